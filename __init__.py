@@ -11,10 +11,12 @@ def register():
     from .addon import ui
     from .operators import family_modules
 
-    # operators before the panels that draw their buttons
-    _modules[:] = family_modules() + [ui]
-    for module in _modules:
+    # operators before the panels that draw their buttons; each family declares its panel
+    families = family_modules()
+    for module in families:
         module.register()
+    ui.register(families)
+    _modules[:] = families + [ui]
 
 
 def unregister():

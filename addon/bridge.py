@@ -1,4 +1,4 @@
-"""Blender mesh <-> :class:`~addon.geometry.mesh.MeshArrays`, by bulk transfer only.
+"""Blender mesh <-> :class:`~addon.geometry.mesh.arrays.MeshArrays`, by bulk transfer only.
 
 This is the one module that converts between Blender data and numpy: every read and write is a
 ``foreach_get``/``foreach_set`` into a preallocated array of the property's exact C type
@@ -13,7 +13,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from .geometry.mesh import Attribute, MeshArrays
+from .geometry.mesh.arrays import Attribute, MeshArrays
 
 __all__ = ["read_mesh", "read_object", "write_mesh", "set_attributes", "replace_object_mesh", "new_object",
            "read_triangles", "write_image", "read_vertex_groups", "write_vertex_groups"]

@@ -1,4 +1,4 @@
-"""Blender metaballs and point sources -> plain arrays for :mod:`addon.geometry.implicit_metaballs`.
+"""Blender metaballs and point sources -> plain arrays for :mod:`addon.geometry.implicit.metaballs`.
 
 Like :mod:`addon.bridge`, every read is a ``foreach_get`` into a preallocated array. The element
 placement reproduces Blender's own (``init_meta`` in ``mball_tessellate.cc``): all metaball
@@ -90,7 +90,7 @@ def read_metaball(obj, scene=None, family=True):
         ``matrices`` (k, 4, 4) float64 element -> ``obj`` space, ``kinds`` (k,) str,
         ``radius``, ``stiffness`` (k,) float64, ``sizes`` (k, 3) float64, ``negative`` (k,) bool,
         and the metaball's ``threshold``, ``resolution``, ``render_resolution``: the keyword
-        arguments of :func:`~addon.geometry.implicit_metaballs.metaball_field` plus the last two.
+        arguments of :func:`~addon.geometry.implicit.metaballs.metaball_field` plus the last two.
 
     Raises
     ------

@@ -1,4 +1,4 @@
-"""Lossless OBJ and PLY writers for :class:`~addon.geometry.mesh.MeshArrays` (bpy-free).
+"""Lossless OBJ and PLY writers for :class:`~addon.geometry.mesh.arrays.MeshArrays` (bpy-free).
 
 Blender's own exporters round coordinates (OBJ: 6 fixed decimals, so a 1e-9-scale mesh comes out
 as zeros; ASCII PLY: 6 significant digits). These writers keep every bit of Blender's float32

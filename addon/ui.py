@@ -1,7 +1,9 @@
-"""The 3D View sidebar tab "Adv Graphics": one panel per operator family.
+"""The 3D View sidebar tab "Adv Graphics" and the drawing its panels share.
 
-A family's panel is listed in ``FAMILIES`` only once its operators exist. Each panel draws its
-operator buttons and the last run's report of the active object (figures and time).
+Each operator family declares its panel as a ``PANEL`` spec (see :func:`panel_class`); the
+extension's ``register()`` hands the families to :func:`register`, so this shell never imports
+the operators it serves. Each panel draws its operator buttons and the last run's report of
+the active object (figures and time).
 """
 
 from __future__ import annotations
@@ -65,7 +67,7 @@ def _fmt(value):
     return str(value)
 
 
-def _panel_class(module):
+def panel_class(module):
     """A panel class from a family module's ``PANEL`` spec.
 
     ``PANEL`` keys: ``label``, ``operators`` ((bl_idname, text, icon), ...), ``report_op``,
@@ -92,10 +94,9 @@ def _panel_class(module):
 classes = []
 
 
-def register():
-    from ..operators import family_modules
-
-    classes[:] = [_panel_class(m) for m in family_modules() if hasattr(m, "PANEL")]
+def register(families=()):
+    """Register the panels of the family modules ``families`` that declare a ``PANEL``."""
+    classes[:] = [panel_class(m) for m in families if hasattr(m, "PANEL")]
     classes.sort(key=lambda c: c.bl_order)
     for cls in classes:
         bpy.utils.register_class(cls)

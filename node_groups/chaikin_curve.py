@@ -1,6 +1,6 @@
 """The "AG Chaikin Curve" group: Chaikin corner cutting of curves in a Repeat zone.
 
-It gives the points of :func:`addon.geometry.polylines.chaikin_polylines_operator` (and so of
+It gives the points of :func:`addon.geometry.subdivision.polylines.chaikin_polylines_operator` (and so of
 ``advgfx.chaikin``) in the same order: per level, every segment ``(a, b)`` becomes
 ``(1 - r) a + r b`` and ``r a + (1 - r) b``; open curves keep their end points when asked
 (``p0``, the cut points, ``p_last``: n -> 2n) or lose them (n -> 2n - 2); closed curves double.

@@ -8,7 +8,7 @@ import bpy
 import numpy as np
 
 from ..addon import bridge, reports
-from ..addon.geometry.polylines import chaikin_limit_error, chaikin_polylines_operator, refine_loose_chains
+from ..addon.geometry.subdivision.polylines import chaikin_limit_error, chaikin_polylines_operator, refine_loose_chains
 
 OP = "chaikin"
 TYPES = ("CURVE", "CURVES", "MESH")

@@ -10,7 +10,7 @@ import numpy as np
 from ..addon import bridge, reports
 from ..addon.geometry.colormap import diverging_colors, symmetric_limit
 from ..addon.geometry.curvature import curvature, value_stats
-from ..addon.geometry.mesh import Attribute
+from ..addon.geometry.mesh.arrays import Attribute
 from ._common import poll_selected_meshes, run_on_selected
 
 OP = "curvature"

@@ -1,6 +1,6 @@
 """``advgfx.voronoi_fracture``: exact Voronoi fracture of a closed mesh into closed shards.
 
-The kernel (:mod:`addon.geometry.voronoi`) computes the cells and intersects them with the mesh
+The kernel (:mod:`addon.geometry.fracture.voronoi`) computes the cells and intersects them with the mesh
 in float64 with ``manifold3d``; this layer only picks the seeds, writes one object per shard in
 a new collection (origin at the shard's centre of mass, the source's materials plus an interior
 material on the cut faces) and hides the original. Nothing is written before the computation
@@ -14,7 +14,8 @@ import numpy as np
 from mathutils import Matrix
 
 from ..addon import bridge, reports
-from ..addon.geometry import voronoi
+from ..addon.geometry import fracture as voronoi
+from ..addon.geometry.fracture import cells as _cells
 from ._common import poll_selected_meshes, run_on_objects, selected_meshes
 
 OP = "fracture"
@@ -98,7 +99,7 @@ def fracture_report(obj, count=20, seed=0, source="RANDOM", source_object=None, 
                 raise
             arrays = _repaired(obj).validate()
             repaired = True
-        tri_corner, _ = voronoi._triangulate(arrays.offsets, arrays.corners)
+        tri_corner, _ = _cells._triangulate(arrays.offsets, arrays.corners)
         triangles = arrays.corners[tri_corner]
         seeds = _seeds(obj, arrays, triangles, source, count, seed, source_object, center, radius,
                        falloff)

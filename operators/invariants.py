@@ -7,7 +7,7 @@ import math
 import bpy
 
 from ..addon import bridge, reports
-from ..addon.geometry.invariants import invariants
+from ..addon.geometry.mesh.invariants import invariants
 from ._common import poll_selected_meshes, run_on_selected
 
 OP = "invariants"

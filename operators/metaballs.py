@@ -6,11 +6,11 @@ import bpy
 import numpy as np
 
 from ..addon import bridge, bridge_meta, reports
-from ..addon.geometry.implicit_forces import FORCES
-from ..addon.geometry.implicit_metaballs import metaball_field
-from ..addon.geometry.mesh import Attribute, MeshArrays
-from ..addon.geometry.polygonize import polygonize
-from ..addon.geometry.topology import Topology
+from ..addon.geometry.implicit.forces import FORCES
+from ..addon.geometry.implicit.metaballs import metaball_field
+from ..addon.geometry.mesh.arrays import Attribute, MeshArrays
+from ..addon.geometry.implicit.polygonize import polygonize
+from ..addon.geometry.mesh.topology import Topology
 from ._common import run_on_objects
 
 OP = "polygonize"

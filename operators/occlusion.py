@@ -23,9 +23,10 @@ import bpy
 import numpy as np
 
 from ..addon import bridge, reports
-from ..addon.geometry.mesh import Attribute
-from ..addon.geometry.occlusion import (IMAGE_SIZES, AOSettings, ao_image, drive, fan_triangles,
-                                       texel_ambient_occlusion, vertex_ambient_occlusion)
+from ..addon.geometry.mesh.arrays import Attribute
+from ..addon.geometry.occlusion.ao import IMAGE_SIZES, AOSettings, drive
+from ..addon.geometry.occlusion.surface import fan_triangles
+from ..addon.geometry.occlusion.targets import ao_image, texel_ambient_occlusion, vertex_ambient_occlusion
 from ._common import poll_selected_meshes, selected_meshes
 
 OP = "bake_ao"

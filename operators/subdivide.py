@@ -9,11 +9,11 @@ import bpy
 import numpy as np
 
 from ..addon import bridge, reports
-from ..addon.geometry import butterfly as bf
-from ..addon.geometry import catmull_clark as cc
-from ..addon.geometry import doo_sabin as ds
-from ..addon.geometry import loop as lp
-from ..addon.geometry.transfer import refine_mesh, refine_vertex_groups
+from ..addon.geometry.subdivision import butterfly as bf
+from ..addon.geometry.subdivision import catmull_clark as cc
+from ..addon.geometry.subdivision import doo_sabin as ds
+from ..addon.geometry.subdivision import loop as lp
+from ..addon.geometry.subdivision.transfer import refine_mesh, refine_vertex_groups
 from ._common import poll_selected_meshes, run_on_selected
 
 OP = "subdivide"

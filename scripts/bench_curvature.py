@@ -29,7 +29,7 @@ except ImportError:
 
 import meshes  # noqa: E402
 from addon.geometry.curvature import curvature  # noqa: E402
-from addon.geometry.topology import Topology  # noqa: E402
+from addon.geometry.mesh.topology import Topology  # noqa: E402
 
 
 def best(fn, repeat):

@@ -29,7 +29,8 @@ sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
 import meshes  # noqa: E402
-from addon.geometry import voronoi as vo  # noqa: E402
+from addon.geometry import fracture as vo  # noqa: E402
+from addon.geometry.fracture import cells as _cells  # noqa: E402
 
 
 def _time(fn, repeat=1):
@@ -79,7 +80,7 @@ def _blender_boolean(V, offsets, corners, cells):
 def _write_objects(V, o, c, res):
     """Seconds to turn the shards into Blender objects (the operator's write step)."""
     from addon import bridge
-    from addon.geometry.mesh import MeshArrays
+    from addon.geometry.mesh.arrays import MeshArrays
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     src = MeshArrays(V, o, c)
@@ -122,7 +123,7 @@ def main(argv=None):
     rows, writes = [], []
     cases = [("icosphere", meshes.icosphere(2)), ("torus", meshes.torus(144, 36, triangles=True))]
     for name, (V, o, c) in cases:
-        tc, _ = vo._triangulate(o, c)
+        tc, _ = _cells._triangulate(o, c)
         T = c[tc]
         normals, offs = vo.bounding_planes(V)
         for n in counts:

@@ -18,7 +18,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import meshes  # noqa: E402
-from addon.geometry.invariants import invariants  # noqa: E402
+from addon.geometry.mesh.invariants import invariants  # noqa: E402
 
 
 def best(fn, repeat):

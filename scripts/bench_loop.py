@@ -27,9 +27,9 @@ except ImportError:
 
 import numpy as np  # noqa: E402
 
-from addon.geometry import sparse  # noqa: E402
-from addon.geometry.butterfly import butterfly_refinement  # noqa: E402
-from addon.geometry.loop import loop_refinement  # noqa: E402
+from addon.geometry.subdivision import sparse  # noqa: E402
+from addon.geometry.subdivision.butterfly import butterfly_refinement  # noqa: E402
+from addon.geometry.subdivision.loop import loop_refinement  # noqa: E402
 from tests.meshes import icosphere  # noqa: E402
 
 

@@ -29,9 +29,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from addon.geometry.implicit_error import surface_error  # noqa: E402
-from addon.geometry.implicit_metaballs import metaball_field  # noqa: E402
-from addon.geometry.polygonize import polygonize  # noqa: E402
+from addon.geometry.implicit.error import surface_error  # noqa: E402
+from addon.geometry.implicit.metaballs import metaball_field  # noqa: E402
+from addon.geometry.implicit.polygonize import polygonize  # noqa: E402
 
 
 def _best(run, repeats=3):

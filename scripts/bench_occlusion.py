@@ -65,7 +65,7 @@ def build_scene():
 
 def world_arrays(objs):
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry.occlusion import fan_triangles
+    from advanced_graphics_toolkit.addon.geometry.occlusion.surface import fan_triangles
 
     Vs, Ts, base = [], [], 0
     for o in objs:
@@ -148,9 +148,9 @@ def main(argv=None):
 
     pkg = _loader.load_package()
     pkg.register()
-    from advanced_graphics_toolkit.addon.geometry._raycast import available_engines, clear_engine_cache
-    from advanced_graphics_toolkit.addon.geometry.occlusion import (AOSettings, ambient_occlusion,
-                                                                     vertex_ambient_occlusion)
+    from advanced_graphics_toolkit.addon.geometry.occlusion.raycast import available_engines, clear_engine_cache
+    from advanced_graphics_toolkit.addon.geometry.occlusion.ao import AOSettings, ambient_occlusion
+    from advanced_graphics_toolkit.addon.geometry.occlusion.targets import vertex_ambient_occlusion
 
     suzanne, plane = build_scene()
     from advanced_graphics_toolkit.addon import bridge
@@ -178,7 +178,7 @@ def main(argv=None):
 
     t = time.perf_counter()
     # the reference on the subset: same points, normals and offsets as the full runs
-    from advanced_graphics_toolkit.addon.geometry.occlusion import corner_spacing, vertex_normals
+    from advanced_graphics_toolkit.addon.geometry.occlusion.surface import corner_spacing, vertex_normals
 
     P = a.positions @ M[:3, :3].T + M[:3, 3]
     N = vertex_normals(a.positions, a.offsets, a.corners) @ np.linalg.inv(M[:3, :3])
@@ -190,7 +190,7 @@ def main(argv=None):
     def error(values):
         return float(np.abs(values[subset] - ref.ao).mean())
 
-    from advanced_graphics_toolkit.addon.geometry._raycast import default_threads
+    from advanced_graphics_toolkit.addon.geometry.occlusion.raycast import default_threads
 
     threads = default_threads()
     rows = []

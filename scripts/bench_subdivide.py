@@ -25,9 +25,10 @@ import time
 import bpy  # noqa: F401  (first, before anything that may load pymeshlab)
 import numpy as np
 
-from addon.geometry import native, sparse
-from addon.geometry.catmull_clark import catmull_clark_refinement
-from addon.geometry.refine import clear_cache
+from addon.geometry import native
+from addon.geometry.subdivision import sparse
+from addon.geometry.subdivision.catmull_clark import catmull_clark_refinement
+from addon.geometry.subdivision.refine import clear_cache
 
 REPEATS = 3
 CACHED_REPEATS = 7  # re-applications are cheap: take the best of more

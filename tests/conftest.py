@@ -48,7 +48,7 @@ def blender():
 @pytest.fixture
 def numpy_only():
     """Sparse products in plain numpy, as inside Blender (which has no scipy)."""
-    from addon.geometry import sparse
+    from addon.geometry.subdivision import sparse
 
     old = sparse.use_scipy(False)
     yield

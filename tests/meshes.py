@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-from addon.geometry.topology import Topology, faces_from_lists
+from addon.geometry.mesh.topology import Topology, faces_from_lists
 
 SHARED = Path(__file__).resolve().parents[2] / "shared"
 OPENSUBDIV = SHARED / "meshes" / "opensubdiv"

@@ -37,7 +37,7 @@ def _same(a, b):
 def test_counts_equal_blender_and_round_trip_is_lossless(blender, path):
     import bpy
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry.invariants import invariants
+    from advanced_graphics_toolkit.addon.geometry.mesh.invariants import invariants
 
     for obj in _import(bpy, path):
         arrays = bridge.read_object(obj)
@@ -94,7 +94,7 @@ def test_every_attribute_type_round_trips(blender):
 def test_write_refuses_bad_arrays_and_creates_nothing(blender):
     import bpy
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry.mesh import MeshArrays
+    from advanced_graphics_toolkit.addon.geometry.mesh.arrays import MeshArrays
 
     V, o, c = meshes.cube()
     before = len(bpy.data.meshes)

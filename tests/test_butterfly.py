@@ -22,10 +22,10 @@ except ImportError:
 pymeshlab = pytest.importorskip("pymeshlab")
 from scipy.spatial import cKDTree  # noqa: E402
 
-from addon.geometry.butterfly import (  # noqa: E402
+from addon.geometry.subdivision.butterfly import (  # noqa: E402
     _level, boundary_weights, butterfly, butterfly_refinement, butterfly_weights,
     crease_vertex_weight, crease_weights, level_change, regular_crease_weights, zorin_weights)
-from addon.geometry.topology import Topology, faces_from_lists  # noqa: E402
+from addon.geometry.mesh.topology import Topology, faces_from_lists  # noqa: E402
 
 from tests import meshes  # noqa: E402
 

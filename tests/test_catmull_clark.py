@@ -22,13 +22,13 @@ bpy = pytest.importorskip("bpy")  # bpy before anything that may load pymeshlab
 
 from scipy.spatial import cKDTree  # noqa: E402
 
-from addon.geometry import sparse  # noqa: E402
-from addon.geometry.catmull_clark import (  # noqa: E402
+from addon.geometry.subdivision import sparse  # noqa: E402
+from addon.geometry.subdivision.catmull_clark import (  # noqa: E402
     catmull_clark, catmull_clark_refinement, crease_to_sharpness, limit_error,
     smooth_limit_weights, smooth_vertex_weights, smooth_vertex_weights_quads, _child_topology)
-from addon.geometry.refine import refine_corner_values  # noqa: E402
-from addon.geometry.sparse import CSR, OperatorChain  # noqa: E402
-from addon.geometry.topology import Topology, faces_from_lists  # noqa: E402
+from addon.geometry.subdivision.refine import refine_corner_values  # noqa: E402
+from addon.geometry.subdivision.sparse import CSR, OperatorChain  # noqa: E402
+from addon.geometry.mesh.topology import Topology, faces_from_lists  # noqa: E402
 
 from tests import meshes  # noqa: E402
 from tests.objio import read_obj  # noqa: E402

@@ -4,7 +4,7 @@ control polygon (evaluated analytically here); the distance falls about 4x per l
 import numpy as np
 import pytest
 
-from addon.geometry.chaikin import chaikin, chaikin_operator, chaikin_weights
+from addon.geometry.subdivision.chaikin import chaikin, chaikin_operator, chaikin_weights
 
 
 def distance_to_bspline(X, P, closed):

@@ -12,7 +12,7 @@ import pytest
 import meshes
 from addon.geometry.colormap import diverging_colors, symmetric_limit
 from addon.geometry.curvature import curvature
-from addon.geometry.topology import Topology, faces_from_lists
+from addon.geometry.mesh.topology import Topology, faces_from_lists
 
 try:  # bpy before pymeshlab in one process (both ship Embree); conftest does this too
     import bpy  # noqa: F401

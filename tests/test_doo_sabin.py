@@ -9,10 +9,10 @@ import os
 import numpy as np
 import pytest
 
-from addon.geometry.chaikin import chaikin
-from addon.geometry.doo_sabin import (doo_sabin, doo_sabin_corner_values, doo_sabin_refinement,
+from addon.geometry.subdivision.chaikin import chaikin
+from addon.geometry.subdivision.doo_sabin import (doo_sabin, doo_sabin_corner_values, doo_sabin_refinement,
                                       doo_sabin_weights)
-from addon.geometry.topology import Topology, faces_from_lists
+from addon.geometry.mesh.topology import Topology, faces_from_lists
 
 from tests import meshes
 from tests.objio import read_obj

@@ -33,7 +33,7 @@ def _closed_suzanne(bpy):
 def test_operator_writes_closed_shards_at_their_centres_of_mass(blender):
     import bpy
     from advanced_graphics_toolkit.addon import bridge, reports
-    from advanced_graphics_toolkit.addon.geometry.volume import volume_centroid
+    from advanced_graphics_toolkit.addon.geometry.mesh.volume import volume_centroid
 
     bpy.ops.mesh.primitive_torus_add(location=(1, 2, 3))
     torus = bpy.context.object
@@ -82,10 +82,11 @@ def test_open_mesh_refused_untouched_and_repaired_on_request(blender):
 def test_closed_suzanne_volumes_add_up(blender, n):
     import bpy
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry import voronoi as vo
+    from advanced_graphics_toolkit.addon.geometry import fracture as vo
+    from advanced_graphics_toolkit.addon.geometry.fracture import cells as _cells
 
     a = bridge.read_object(_closed_suzanne(bpy))
-    tc, _ = vo._triangulate(a.offsets, a.corners)
+    tc, _ = _cells._triangulate(a.offsets, a.corners)
     seeds = vo.random_seeds(a.positions, a.corners[tc], n, seed=5)
     res = vo.fracture(a.positions, a.offsets, a.corners, seeds)
     assert len(res.shards) == n and res.volume_error < 1e-9

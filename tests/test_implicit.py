@@ -6,15 +6,15 @@ import math
 import numpy as np
 import pytest
 
-from addon.geometry.implicit_error import surface_error
-from addon.geometry.implicit_forces import FORCES, falloff, support
-from addon.geometry.implicit_hash import BoxHash
-from addon.geometry.implicit_metaballs import KINDS, metaball_field
-from addon.geometry.implicit_sdf import (Box, Cylinder, Difference, Intersection, SmoothUnion,
+from addon.geometry.implicit.error import surface_error
+from addon.geometry.implicit.forces import FORCES, falloff, support
+from addon.geometry.implicit.spatial_hash import BoxHash
+from addon.geometry.implicit.metaballs import KINDS, metaball_field
+from addon.geometry.implicit.sdf import (Box, Cylinder, Difference, Intersection, SmoothUnion,
                                          Sphere, Torus, Union, sdf_field)
-from addon.geometry.invariants import invariants
-from addon.geometry.polygonize import polygonize
-from addon.geometry.topology import Topology
+from addon.geometry.mesh.invariants import invariants
+from addon.geometry.implicit.polygonize import polygonize
+from addon.geometry.mesh.topology import Topology
 
 RNG = np.random.default_rng(7)
 

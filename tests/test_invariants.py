@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 import meshes
-from addon.geometry.angles import corner_angles
-from addon.geometry.invariants import angle_sums, invariants
-from addon.geometry.topology import Topology, connected_components
+from addon.geometry.mesh.angles import corner_angles
+from addon.geometry.mesh.invariants import angle_sums, invariants
+from addon.geometry.mesh.topology import Topology, connected_components
 
 
 def inv(m, **kw):

@@ -25,11 +25,11 @@ igl = pytest.importorskip("igl")
 trimesh = pytest.importorskip("trimesh")
 from scipy.spatial import cKDTree  # noqa: E402
 
-from addon.geometry import loop as loop_mod  # noqa: E402
-from addon.geometry.loop import (  # noqa: E402
+from addon.geometry.subdivision import triangles  # noqa: E402
+from addon.geometry.subdivision.loop import (  # noqa: E402
     limit_chi, limit_error, loop, loop_beta, loop_refinement, warren_beta)
-from addon.geometry.refine import refine_corner_values  # noqa: E402
-from addon.geometry.topology import Topology, faces_from_lists  # noqa: E402
+from addon.geometry.subdivision.refine import refine_corner_values  # noqa: E402
+from addon.geometry.mesh.topology import Topology, faces_from_lists  # noqa: E402
 
 from tests import meshes  # noqa: E402
 
@@ -313,7 +313,7 @@ def test_cached_refinement_reapplies_to_new_positions():
 def test_child_edges_match_a_fresh_topology():
     V, o, c = _shape("loop_xord_boundary")
     topo = Topology(len(V), o, c)
-    child = loop_mod.split_topology(topo)
+    child = triangles.split_topology(topo)
     fresh = Topology(child.n_verts, child.offsets, child.corners)
     np.testing.assert_array_equal(child.edges, fresh.edges)
     np.testing.assert_array_equal(child.corner_edge, fresh.corner_edge)
@@ -334,7 +334,7 @@ def test_non_triangles_are_refused_or_triangulated():
     with pytest.raises(ValueError, match="6 of 6 faces are not triangles"):
         loop(V, o, c)
     V1, o1, c1, parent = loop(V, o, c, 2, triangulate=True)
-    tris, tparent = loop_mod.triangulate_faces(o, c)
+    tris, tparent = triangles.triangulate_faces(o, c)
     to, tc = faces_from_lists(tris)
     np.testing.assert_array_equal(V1, loop(V, to, tc, 2)[0])
     np.testing.assert_array_equal(parent, np.repeat(tparent, 16))

@@ -17,11 +17,12 @@ import os
 import numpy as np
 import pytest
 
-from addon.geometry import sparse
-from addon.geometry.butterfly import butterfly_refinement
-from addon.geometry.loop import loop_refinement, radix_argsort, triangle_topology
-from addon.geometry.refine import use_stencils
-from addon.geometry.topology import Topology, faces_from_lists
+from addon.geometry.subdivision import sparse
+from addon.geometry.subdivision.butterfly import butterfly_refinement
+from addon.geometry.subdivision.loop import loop_refinement
+from addon.geometry.subdivision.triangles import radix_argsort, triangle_topology
+from addon.geometry.subdivision.refine import use_stencils
+from addon.geometry.mesh.topology import Topology, faces_from_lists
 
 from tests import meshes
 
@@ -98,7 +99,7 @@ def test_stencils_equal_csr_on_generated_meshes(make):
 
 
 def _triangulated(mesh):
-    from addon.geometry.loop import triangulate_faces
+    from addon.geometry.subdivision.triangles import triangulate_faces
 
     V, offsets, corners = mesh
     tris, _ = triangulate_faces(offsets, corners)

@@ -49,7 +49,7 @@ def _blender_mesh(obj):
 
 def _field(obj):
     from advanced_graphics_toolkit.addon import bridge_meta
-    from advanced_graphics_toolkit.addon.geometry.implicit_metaballs import metaball_field
+    from advanced_graphics_toolkit.addon.geometry.implicit.metaballs import metaball_field
 
     src = bridge_meta.read_metaball(obj)
     src.pop("resolution"), src.pop("render_resolution")
@@ -57,7 +57,7 @@ def _field(obj):
 
 
 def test_blender_field_mode_reproduces_blenders_field(blender):
-    from advanced_graphics_toolkit.addon.geometry.implicit_error import surface_error
+    from advanced_graphics_toolkit.addon.geometry.implicit.error import surface_error
 
     obj = _scene()
     theirs = _blender_mesh(obj)
@@ -72,8 +72,8 @@ def test_blender_field_mode_reproduces_blenders_field(blender):
 
 def test_polygonize_beats_blenders_mesh_at_equal_vertex_count(blender):
     import bpy
-    from advanced_graphics_toolkit.addon.geometry.implicit_error import surface_error
-    from advanced_graphics_toolkit.addon.geometry.invariants import invariants
+    from advanced_graphics_toolkit.addon.geometry.implicit.error import surface_error
+    from advanced_graphics_toolkit.addon.geometry.mesh.invariants import invariants
     from advanced_graphics_toolkit.addon import reports
 
     obj = _scene(resolution=0.1)

@@ -8,9 +8,10 @@ single-ray queries. Skipped where the wheel is not installed (the numpy forms th
 import numpy as np
 import pytest
 
-from addon.geometry import native, occlusion
-from addon.geometry.occlusion import corner_spacing, vertex_normals, vertex_spacing
-from addon.geometry.topology import Topology
+from addon.geometry import native
+from addon.geometry.occlusion import sampler as ao_sampler, surface as ao_surface
+from addon.geometry.occlusion.surface import corner_spacing, vertex_normals, vertex_spacing
+from addon.geometry.mesh.topology import Topology
 
 from tests import meshes
 
@@ -58,12 +59,12 @@ def test_bad_corner_indices_are_refused():
 
 
 def test_packet_queries_hit_what_single_rays_hit():
-    from addon.geometry import _raycast
+    from addon.geometry.occlusion import raycast as _raycast
 
     if "embree" not in _raycast.available_engines():
         pytest.skip("embreex is not installed")
     V, offsets, corners = meshes.torus(48, 24)
-    T = occlusion.fan_triangles(offsets, corners)
+    T = ao_surface.fan_triangles(offsets, corners)
     engine = _raycast.make_engine(V, T, "embree")
     if engine._packets is None:
         pytest.skip("this embreex is not one the direct Embree path was verified with")
@@ -90,7 +91,8 @@ def test_packet_queries_hit_what_single_rays_hit():
 def test_ambient_occlusion_is_the_same_either_way(sampler, samples):
     # the native kernel makes the rays from the same random words as numpy does: only float
     # rounding differs (a ray grazing an edge may flip)
-    from addon.geometry.occlusion import AOSettings, vertex_ambient_occlusion
+    from addon.geometry.occlusion.ao import AOSettings
+    from addon.geometry.occlusion.targets import vertex_ambient_occlusion
 
     V, offsets, corners = meshes.torus(32, 16)
     ground = (np.array([[-5., -5, -1], [5, -5, -1], [5, 5, -1], [-5, 5, -1]]), np.array([[0, 1, 2], [0, 2, 3]]))
@@ -109,9 +111,9 @@ def test_ambient_occlusion_is_the_same_either_way(sampler, samples):
 
 @pytest.mark.parametrize("m, sampler", [(16, "jitter"), (64, "sobol"), (256, "sobol"), (32, "jitter")])
 def test_round_stats_equal_the_numpy_variance(m, sampler):
-    k1, k2 = occlusion._grid(m)
+    k1, k2 = ao_sampler._grid(m)
     f = (np.random.default_rng(m).random((500, m)) > 0.4).astype(np.int8)
     hits, var = native.round_stats(f, k1, k2)
     np.testing.assert_array_equal(hits, f.sum(axis=1))
-    expect = occlusion._round_variance(f, m, "jitter")
+    expect = ao_sampler._round_variance(f, m, "jitter")
     np.testing.assert_allclose(var, expect, rtol=1e-15, atol=0)

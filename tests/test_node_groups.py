@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from addon.geometry.colormap import diverging_colors, symmetric_limit
-from addon.geometry.invariants import invariants
-from addon.geometry.volume import volume, volume_centroid
+from addon.geometry.mesh.invariants import invariants
+from addon.geometry.mesh.volume import volume, volume_centroid
 import meshes
 
 pytestmark = pytest.mark.bpy
@@ -37,7 +37,7 @@ def add_curve(bpy, name, splines):
 
 def add_mesh(bpy, name, V, offsets, corners, collection=None):
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry.mesh import MeshArrays
+    from advanced_graphics_toolkit.addon.geometry.mesh.arrays import MeshArrays
 
     return bridge.new_object(MeshArrays(np.asarray(V, float), offsets, corners, name=name), name=name,
                              collection=collection)
@@ -155,7 +155,7 @@ def test_chaikin_group_on_curves_object(blender):
 def test_chaikin_group_limit_is_the_quadratic_bspline(blender):
     """Kernel-independent check: at ratio 1/4, 6 levels put every point within ~4^-6 of the limit."""
     import bpy
-    from advanced_graphics_toolkit.addon.geometry.polylines import chaikin_limit_error
+    from advanced_graphics_toolkit.addon.geometry.subdivision.polylines import chaikin_limit_error
     from advanced_graphics_toolkit.node_groups import chaikin_curve
 
     P = np.random.default_rng(5).normal(size=(6, 3))
@@ -174,7 +174,7 @@ def test_chaikin_group_limit_is_the_quadratic_bspline(blender):
 def test_heat_map_colours_match_the_cpu_map(blender, center, limit):
     import bpy
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry.mesh import Attribute
+    from advanced_graphics_toolkit.addon.geometry.mesh.arrays import Attribute
     from advanced_graphics_toolkit.node_groups import heat_map
 
     V, offsets, corners = meshes.icosphere(2)
@@ -216,7 +216,7 @@ def test_heat_map_material_and_missing_attribute(blender):
 def test_heat_map_operator_sets_range_and_solid_view_colour(blender):
     import bpy
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry.mesh import Attribute
+    from advanced_graphics_toolkit.addon.geometry.mesh.arrays import Attribute
     from advanced_graphics_toolkit.node_groups import heat_map
 
     V, offsets, corners = meshes.torus(16, 8)

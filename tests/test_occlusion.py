@@ -20,9 +20,10 @@ import math
 import numpy as np
 import pytest
 
-from addon.geometry._raycast import available_engines, make_engine
-from addon.geometry.occlusion import (AOSettings, BakeCancelled, ambient_occlusion,
-                                      vertex_ambient_occlusion, vertex_normals)
+from addon.geometry.occlusion.raycast import available_engines, make_engine
+from addon.geometry.occlusion.ao import AOSettings, BakeCancelled, ambient_occlusion
+from addon.geometry.occlusion.surface import vertex_normals
+from addon.geometry.occlusion.targets import vertex_ambient_occlusion
 from meshes import cube, icosphere, mesh, random_rays
 
 ENGINES = available_engines()
@@ -130,7 +131,7 @@ def test_point_under_a_disk_with_and_without_max_distance():
 
 def test_inside_a_closed_box_is_fully_occluded():
     V, offsets, corners = cube()
-    from addon.geometry.occlusion import fan_triangles
+    from addon.geometry.occlusion.surface import fan_triangles
 
     rng = np.random.default_rng(0)
     P = 0.1 + 0.8 * rng.random((50, 3))
@@ -202,7 +203,7 @@ def test_round_variance_is_never_optimistic_on_visibility_edges():
     # straight edge at several offsets, inside and outside a disk. In expectation the block
     # contrast is never below the variance for jittered strata (E c^2 = the strata's variances
     # + a square); for the Sobol net it is after the division by its (least) gain.
-    from addon.geometry.occlusion import _concentric_disk, _round_variance, _square_points
+    from addon.geometry.occlusion.sampler import _concentric_disk, _round_variance, _square_points
 
     rng = np.random.default_rng(11)
     for sampler in ("jitter", "sobol"):
@@ -238,7 +239,7 @@ def test_stratification_beats_independent_sampling():
 
 
 def test_sobol_rounds_are_nets_with_pairs_in_one_box():
-    from addon.geometry.occlusion import _grid, _square_points
+    from addon.geometry.occlusion.sampler import _grid, _square_points
 
     rng = np.random.default_rng(4)
     for m in (2, 8, 16, 32, 256, 1024):
@@ -348,7 +349,7 @@ def test_back_faces_option():
 
 def test_engines_agree_ray_for_ray():
     V, offsets, corners = icosphere(level=2)
-    from addon.geometry.occlusion import fan_triangles
+    from addon.geometry.occlusion.surface import fan_triangles
 
     T = fan_triangles(offsets, corners)
     o, d = random_rays(4, 4000)
@@ -413,7 +414,7 @@ def test_threaded_tracing_gives_the_same_answer():
 
 
 def test_engine_cache_reuses_a_scene_only_for_the_same_occluders():
-    from addon.geometry._raycast import clear_engine_cache
+    from addon.geometry.occlusion.raycast import clear_engine_cache
 
     V, offsets, corners = icosphere(level=2)
     T = fan_triangles_of(offsets, corners)
@@ -438,7 +439,7 @@ def test_engine_cache_reuses_a_scene_only_for_the_same_occluders():
 def test_embree_scene_falls_back_to_embreex_for_an_unverified_release(monkeypatch):
     # the direct C-API fill reads a pointer out of embreex's object: only for a release whose
     # layout was checked; any other takes embreex's own constructor, and traces the same rays
-    from addon.geometry import _raycast
+    from addon.geometry.occlusion import raycast as _raycast
 
     V, offsets, corners = icosphere(level=2)
     T = fan_triangles_of(offsets, corners)
@@ -458,8 +459,8 @@ def test_embree_scene_falls_back_to_embreex_for_an_unverified_release(monkeypatc
 
 def test_vertex_normals_match_the_angle_kernels():
     # the fused, blocked pass against the plain composition of face_normals and corner_angles
-    from addon.geometry import occlusion
-    from addon.geometry.angles import corner_angles, face_normals
+    from addon.geometry.occlusion import surface
+    from addon.geometry.mesh.angles import corner_angles, face_normals
 
     def reference(V, offsets, corners):
         FN = face_normals(V, offsets, corners)
@@ -480,17 +481,17 @@ def test_vertex_normals_match_the_angle_kernels():
     for V, offsets, corners in cases:
         offsets, corners = np.asarray(offsets), np.asarray(corners)
         expect = reference(V, offsets, corners)
-        for block in (occlusion.NORMAL_BLOCK, 7):  # many blocks, and blocks of one face
-            old, occlusion.NORMAL_BLOCK = occlusion.NORMAL_BLOCK, block
+        for block in (surface.NORMAL_BLOCK, 7):  # many blocks, and blocks of one face
+            old, surface.NORMAL_BLOCK = surface.NORMAL_BLOCK, block
             try:
                 got = vertex_normals(V, offsets, corners)
             finally:
-                occlusion.NORMAL_BLOCK = old
+                surface.NORMAL_BLOCK = old
             assert np.allclose(got, expect, atol=1e-12, rtol=0)
 
 
 def test_directions_are_cosine_weighted_and_one_per_stratum():
-    from addon.geometry.occlusion import _directions, _frames, _grid
+    from addon.geometry.occlusion.sampler import _directions, _frames, _grid
 
     rng = np.random.default_rng(5)
     N = rng.normal(size=(3000, 3))
@@ -519,6 +520,6 @@ def test_directions_are_cosine_weighted_and_one_per_stratum():
 
 
 def fan_triangles_of(offsets, corners):
-    from addon.geometry.occlusion import fan_triangles
+    from addon.geometry.occlusion.surface import fan_triangles
 
     return fan_triangles(offsets, corners)

@@ -11,8 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from addon.geometry._texels import corner_triangles, dilate, rasterize_uv
-from addon.geometry.occlusion import AOSettings, ao_image, texel_ambient_occlusion
+from addon.geometry.occlusion.texels import corner_triangles, dilate, rasterize_uv
+from addon.geometry.occlusion.ao import AOSettings
+from addon.geometry.occlusion.targets import ao_image, texel_ambient_occlusion
 from test_occlusion import UP, polygon_form_factor, square
 
 

@@ -96,7 +96,7 @@ def test_agrees_with_cycles_ao_bake_within_the_combined_error(blender):
 
 def test_bad_input_and_cancel_leave_the_mesh_untouched(blender):
     import bpy
-    from advanced_graphics_toolkit.addon.geometry.occlusion import BakeCancelled
+    from advanced_graphics_toolkit.addon.geometry.occlusion.ao import BakeCancelled
     from advanced_graphics_toolkit.operators.occlusion import bake_ao_report, settings_from
 
     sphere, _ = _sphere_on_plane(bpy)

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from addon.geometry.chaikin import chaikin
+from addon.geometry.subdivision.chaikin import chaikin
 from test_cli import COMMON, run
 
 pytestmark = pytest.mark.bpy

@@ -108,7 +108,7 @@ def test_doo_sabin_counts_and_limit_surface(blender):
     from advanced_graphics_toolkit.addon import reports
 
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry.doo_sabin import doo_sabin_weights
+    from advanced_graphics_toolkit.addon.geometry.subdivision.doo_sabin import doo_sabin_weights
 
     bpy.ops.mesh.primitive_cube_add()
     obj = bpy.context.object
@@ -145,8 +145,8 @@ def test_doo_sabin_counts_and_limit_surface(blender):
 def test_triangle_schemes_through_blender_match_kernel(blender, scheme):
     import bpy
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry.butterfly import butterfly
-    from advanced_graphics_toolkit.addon.geometry.loop import loop
+    from advanced_graphics_toolkit.addon.geometry.subdivision.butterfly import butterfly
+    from advanced_graphics_toolkit.addon.geometry.subdivision.loop import loop
 
     bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2)
     obj = bpy.context.object

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from addon.geometry.chaikin import chaikin
-from addon.geometry.polylines import chaikin_limit_error, chaikin_polylines_operator, edge_chains
+from addon.geometry.subdivision.chaikin import chaikin
+from addon.geometry.subdivision.polylines import chaikin_limit_error, chaikin_polylines_operator, edge_chains
 
 
 def polylines(rng):

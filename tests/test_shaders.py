@@ -148,7 +148,7 @@ def test_heat_map_reproduces_cpu_colour_map(gpu_scene):
     import bpy
 
     from advanced_graphics_toolkit.addon import bridge
-    from advanced_graphics_toolkit.addon.geometry.mesh import Attribute
+    from advanced_graphics_toolkit.addon.geometry.mesh.arrays import Attribute
 
     pkg, draw, _, params, render = gpu_scene
     bpy.ops.mesh.primitive_grid_add(x_subdivisions=17, y_subdivisions=9, size=2.0)

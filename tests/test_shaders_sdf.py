@@ -124,7 +124,7 @@ def test_ray_march_matches_analytic_intersection(blender, name, tree):
 
 @pytest.mark.parametrize("stiffness,threshold", [(2.0, 0.6), (10.0, 0.1), (1.0, 0.99)])
 def test_metaball_sphere_radius_is_the_isolated_surface_of_blenders_field(stiffness, threshold):
-    from addon.geometry.implicit_metaballs import metaball_field
+    from addon.geometry.implicit.metaballs import metaball_field
     from addon.shaders.scene_sdf import _surface_radius
 
     r = _surface_radius(2.0, stiffness, threshold)

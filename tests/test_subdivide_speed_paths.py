@@ -15,11 +15,11 @@ import os
 import numpy as np
 import pytest
 
-from addon.geometry import sparse
-from addon.geometry.catmull_clark import catmull_clark_refinement
-from addon.geometry.refine import use_stencils
-from addon.geometry.sparse import CSR
-from addon.geometry.topology import Topology, faces_from_lists
+from addon.geometry.subdivision import sparse
+from addon.geometry.subdivision.catmull_clark import catmull_clark_refinement
+from addon.geometry.subdivision.refine import use_stencils
+from addon.geometry.subdivision.sparse import CSR
+from addon.geometry.mesh.topology import Topology, faces_from_lists
 
 from tests import meshes
 
@@ -168,7 +168,7 @@ def test_row_assembled_operator_is_a_plain_matrix():
 
 
 def test_fans_by_walking_equal_the_general_count():
-    from addon.geometry.catmull_clark import _vertex_fans_by_walking
+    from addon.geometry.subdivision.sharpness import _vertex_fans_by_walking
 
     tet = [[0, 2, 1], [0, 1, 3], [1, 2, 3], [0, 3, 2]]
     bowtie = tet + [[v if v == 0 else v + 3 for v in f] for f in tet]  # two tetrahedra, one apex

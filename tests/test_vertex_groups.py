@@ -13,9 +13,9 @@ function of the positions must stay that function of Blender's subdivided positi
 import numpy as np
 import pytest
 
-from addon.geometry.catmull_clark import catmull_clark_refinement
-from addon.geometry.topology import faces_from_lists
-from addon.geometry.transfer import refine_vertex_groups
+from addon.geometry.subdivision.catmull_clark import catmull_clark_refinement
+from addon.geometry.mesh.topology import faces_from_lists
+from addon.geometry.subdivision.transfer import refine_vertex_groups
 
 
 def groups_per_vertex(obj, mesh=None):

@@ -4,9 +4,10 @@ import numpy as np
 import pytest
 
 import meshes
-from addon.geometry import voronoi as vo
-from addon.geometry.topology import Topology
-from addon.geometry.volume import volume, volume_centroid
+from addon.geometry import fracture as vo
+from addon.geometry.fracture import booleans as _booleans, cells as _cells
+from addon.geometry.mesh.topology import Topology
+from addon.geometry.mesh.volume import volume, volume_centroid
 
 m3d = pytest.importorskip("manifold3d")
 
@@ -28,7 +29,7 @@ MESHES = {
 
 
 def _triangles(V, offsets, corners):
-    tc, _ = vo._triangulate(offsets, corners)
+    tc, _ = _cells._triangulate(offsets, corners)
     return corners[tc]
 
 
@@ -126,7 +127,7 @@ def test_shards_do_not_overlap_on_a_sample():
     V, o, c = meshes.torus()
     seeds = vo.random_seeds(V, _triangles(V, o, c), 60, seed=2)
     res = vo.fracture(V, o, c, seeds)
-    solids = [vo._to_manifold(m3d, s.positions, s.triangles) for s in res.shards]
+    solids = [_booleans._to_manifold(m3d, s.positions, s.triangles) for s in res.shards]
     rng = np.random.default_rng(0)
     pairs = [tuple(rng.choice(len(solids), 2, replace=False)) for _ in range(40)]
     # neighbours too: the shards of the two closest seeds
@@ -219,9 +220,9 @@ def test_interior_cells_equal_their_boolean_and_are_closed(name, n):
     res = vo.fracture(V, o, c, seeds)
     normals, offs = vo.bounding_planes(V)
     cells = vo.voronoi_cells(res.seeds, normals, offs)
-    interior = vo._interior_cells(cells, V, T, 1e-10 * np.linalg.norm(np.ptp(V, axis=0)))
+    interior = _booleans._interior_cells(cells, V, T, 1e-10 * np.linalg.norm(np.ptp(V, axis=0)))
     assert res.interior_cells == interior.sum() >= 5
-    solid = vo._to_manifold(m3d, V, T)
+    solid = _booleans._to_manifold(m3d, V, T)
     by_cell = {s.cell: s for s in res.shards}
     for i in np.flatnonzero(interior):
         shard = by_cell[i]
@@ -240,7 +241,7 @@ def test_grouped_booleans_match_one_boolean_per_cell():
     res = vo.fracture(V, o, c, vo.random_seeds(V, T, 80, seed=4))
     normals, offs = vo.bounding_planes(V)
     cells = vo.voronoi_cells(res.seeds, normals, offs)
-    solid = vo._to_manifold(m3d, V, T)
+    solid = _booleans._to_manifold(m3d, V, T)
     for shard in res.shards:
         piece = solid ^ m3d.Manifold.hull_points(cells.cell_points(shard.cell))
         assert abs(shard.volume - piece.volume()) < 1e-12 * res.volume
@@ -251,17 +252,17 @@ def test_box_pairs_and_groups_against_brute_force():
     rng = np.random.default_rng(2)
     lo = rng.uniform(0, 1, (300, 3))
     hi = lo + rng.uniform(0, 0.15, (300, 3))
-    i, j = vo._box_pairs(lo, hi, lo, hi, 0.1, same=True)
+    i, j = _booleans._box_pairs(lo, hi, lo, hi, 0.1, same=True)
     brute = np.all((lo[:, None] <= hi[None]) & (lo[None] <= hi[:, None]), axis=2)
     ref = {(a, b) for a, b in zip(*np.nonzero(np.triu(brute, 1)))}
     assert set(zip(i.tolist(), j.tolist())) == ref and len(i) == len(ref)
-    g = vo._groups(lo, hi, 1e-3)
+    g = _booleans._groups(lo, hi, 1e-3)
     for a, b in ref:
         assert g[a] != g[b]
 
 
 def test_shard_meshes_in_bulk_and_closed_shards():
-    from addon.geometry.mesh import MeshArrays
+    from addon.geometry.mesh.arrays import MeshArrays
 
     V, o, c = meshes.torus()
     res = vo.fracture(V, o, c, vo.random_seeds(V, _triangles(V, o, c), 25, seed=6))

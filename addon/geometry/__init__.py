@@ -1,4 +1,4 @@
-"""bpy-free numpy kernels.
+"""bpy-free numpy kernels, one package per capability.
 
 Every kernel takes plain arrays and returns plain arrays. Meshes are given as
 
@@ -7,4 +7,9 @@ Every kernel takes plain arrays and returns plain arrays. Meshes are given as
 - ``corners`` : (C,) int64 vertex index of every face corner (Blender's loops),
 
 so polygons of any size share one representation. Nothing in this package imports ``bpy``.
+
+Packages: :mod:`.mesh` (arrays, topology, angles, invariants), :mod:`.subdivision`,
+:mod:`.implicit` (metaballs and the polygonizer), :mod:`.fracture` (Voronoi), :mod:`.occlusion`
+(ambient occlusion); modules: :mod:`.curvature`, :mod:`.colormap`, :mod:`.native` (the optional
+C kernels of ``_native/``, loaded by ctypes).
 """

@@ -73,10 +73,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .angles import _triangle_terms, corner_angles
-from .invariants import vertex_base_angle
-from .topology import Topology
-from .validate import finite_positions
+from .mesh.angles import _triangle_terms, corner_angles
+from .mesh.invariants import vertex_base_angle
+from .mesh.topology import Topology
+from .mesh.validate import finite_positions
 
 __all__ = ["Curvature", "curvature", "value_stats", "AREA_KINDS"]
 

@@ -49,9 +49,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .refine import Refinement, cached_refinement, check_positions, ragged_arange, topology_key
+from .refine import Refinement, check_scheme_args, ragged_arange, refine_positions, scheme_refinement
 from .sparse import CSR, OperatorChain
-from .topology import Topology
+from ..mesh.topology import Topology
 
 __all__ = ["doo_sabin", "doo_sabin_refinement", "doo_sabin_weights", "doo_sabin_corner_values"]
 
@@ -71,33 +71,25 @@ def doo_sabin(V, offsets, corners, levels=1):
 
     Parameters
     ----------
-    V : (n, k) float
-    offsets : (F + 1,) int
-    corners : (C,) int
+    V, offsets, corners
+        The mesh (:mod:`addon.geometry`); ``V`` (n, k) float: positions or any float attribute.
     levels : int
 
     Returns
     -------
-    V' : (n', k) float64
-    offsets' : (F' + 1,) int64
-    corners' : (C',) int64
-    face_parent : (F',) int64
-        For F-faces the face they shrink from; E- and V-faces get -1 (they belong to an edge or
-        a vertex of the input, not a face).
+    (V', offsets', corners', face_parent)
+        As :func:`.refine.refine_positions`; ``face_parent``: for F-faces the face they shrink
+        from; E- and V-faces get -1 (they belong to an edge or a vertex of the input, not a
+        face).
     """
-    V = check_positions(V)
-    ref = doo_sabin_refinement(V.shape[0], offsets, corners, levels)
-    return ref.apply(V), ref.offsets, ref.corners, ref.face_parent
+    return refine_positions(doo_sabin_refinement, V, offsets, corners, levels)
 
 
 def doo_sabin_refinement(n_verts, offsets, corners, levels=1, cache=True):
     """Topology step of Doo-Sabin (cached): see :func:`doo_sabin`; returns a Refinement whose
     ``extra['corner_ops']`` is an OperatorChain mapping (C, k) corner values to (C', k) (see
     :func:`doo_sabin_corner_values`)."""
-    offsets = np.asarray(offsets, dtype=np.int64)
-    corners = np.asarray(corners, dtype=np.int64)
-    if int(levels) < 0:
-        raise ValueError("levels must be >= 0")
+    offsets, corners, levels = check_scheme_args(offsets, corners, levels)
 
     def build():
         topo = Topology(int(n_verts), offsets, corners)
@@ -111,9 +103,7 @@ def doo_sabin_refinement(n_verts, offsets, corners, levels=1, cache=True):
         return Refinement(int(n_verts), topo.offsets, topo.corners, parent, OperatorChain(ops),
                           extra={"corner_ops": OperatorChain(corner_ops)})
 
-    if not cache:
-        return build()
-    return cached_refinement(topology_key("doo_sabin", int(n_verts), offsets, corners, int(levels)), build)
+    return scheme_refinement(build, cache, "doo_sabin", int(n_verts), offsets, corners, levels)
 
 
 def doo_sabin_corner_values(offsets, corners, values, levels=1, n_verts=None):

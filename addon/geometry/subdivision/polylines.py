@@ -232,7 +232,7 @@ def refine_loose_chains(arrays, levels=1, ratio=0.25, keep_endpoints=True):
     curves : (offsets, cyclic, positions)
         The refined polylines, for the report's error figure.
     """
-    from .mesh import Attribute, MeshArrays
+    from ..mesh.arrays import Attribute, MeshArrays
     from .transfer import FLOAT_TYPES
 
     topo = arrays.topology()

@@ -20,8 +20,8 @@ import math
 
 import numpy as np
 
-from .implicit_forces import falloff, support
-from .implicit_hash import BoxHash
+from .forces import falloff, support
+from .spatial_hash import BoxHash
 
 __all__ = ["metaball_field", "MetaballField", "MetaballSegments", "KINDS"]
 

@@ -87,3 +87,68 @@ def vertex_rules(topo, es, vs):
     sharp_count = np.bincount(topo.edges[es > 0].ravel(), minlength=topo.n_verts)
     return np.where((vs > 0) | (sharp_count > 2), _CORNER,
                     np.where(sharp_count == 2, _CREASE, _SMOOTH))
+
+
+def _vertex_fans_by_walking(topo):
+    """Fill ``topo.vertex_fans`` (faces fans around each vertex) by walking around vertices.
+
+    On an edge-manifold, consistently oriented mesh every corner ``c`` has at most one
+    successor around its vertex, the corner of the next face across its incoming side
+    (``mate(prev(c))``); a fan is a chain (ended by a boundary) or a cycle of this map.
+    Pointer doubling labels each corner with its chain's end or its cycle's smallest corner
+    in ``log2(valence)`` rounds, which is cheaper than Topology's general connected
+    components; other meshes keep the general computation.
+    """
+    if "vertex_fans" in topo.__dict__ or topo.n_corners == 0:
+        return
+    efc = topo.edge_face_count
+    if efc.max(initial=0) > 2 or repeated_vertices(topo).size:
+        return
+    eoffs, eorder = topo.edge_corners
+    two = np.flatnonzero(efc == 2)
+    a, b = eorder[eoffs[two]], eorder[eoffs[two] + 1]
+    corners = topo.corners
+    if np.any(corners[a] == corners[b]):        # a side pair running the same way
+        return
+    C = topo.n_corners
+    mate = np.full(C, -1, dtype=np.int64)
+    mate[a] = b
+    mate[b] = a
+    succ = mate[topo.corner_prev]
+    ar = np.arange(C, dtype=np.int64)
+    nxt = np.where(succ >= 0, succ, ar)
+    label = ar.copy()
+    rounds = int(np.ceil(np.log2(max(int(np.bincount(corners).max()), 1)))) + 1
+    for _ in range(rounds):
+        np.minimum(label, label[nxt], out=label)
+        nxt = nxt[nxt]
+    key = np.where(succ[nxt] < 0, nxt, label)
+    topo.__dict__["vertex_fans"] = np.bincount(corners[key == ar], minlength=topo.n_verts)
+
+
+def blend_coefficients(topo, es, vs, ces, cvs):
+    """Per vertex, the shares ``(a_s, a_c, a_k)`` of the smooth, crease and corner masks and
+    the parent's rule (Sdc ``Crease``): where the child's rule (from the decremented sharpness
+    ``ces``, ``cvs``) is smoother than the parent's, blend by the average sharpness of the
+    edges and vertex decaying to 0. Catmull-Clark and Loop share it."""
+    n = topo.n_verts
+    p_rule = vertex_rules(topo, es, vs)
+    c_rule = vertex_rules(topo, ces, cvs)
+    ends = topo.edges.ravel()
+    semi = (es > 0) & (es <= 1.0)
+    vdec = (vs > 0) & (cvs <= 0)
+    t_sum = np.where(vdec, vs, 0.0) + np.bincount(ends, weights=np.repeat(np.where(semi, es, 0.0), 2), minlength=n)
+    t_cnt = vdec.astype(np.float64) + np.bincount(ends, weights=np.repeat(semi.astype(np.float64), 2), minlength=n)
+    p_w = np.minimum(np.divide(t_sum, t_cnt, out=np.zeros(n), where=t_cnt > 0), 1.0)
+    a_s, a_c, a_k = np.zeros(n), np.zeros(n), np.zeros(n)
+    a_s[p_rule == _SMOOTH] = 1.0
+    blend = p_rule != c_rule
+    for rule, coef in ((_CREASE, a_c), (_CORNER, a_k)):
+        sel = p_rule == rule
+        coef[sel & ~blend] = 1.0
+        coef[sel & blend] = p_w[sel & blend]
+    for rule, coef in ((_SMOOTH, a_s), (_CREASE, a_c)):
+        sel = blend & (c_rule == rule)
+        coef[sel] += 1.0 - p_w[sel]
+    return a_s, a_c, a_k, p_rule
+

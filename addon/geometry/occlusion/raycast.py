@@ -42,7 +42,7 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-from . import native
+from .. import native
 
 __all__ = ["make_engine", "available_engines", "clear_engine_cache", "ENGINES"]
 

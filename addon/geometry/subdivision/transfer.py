@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .mesh import Attribute, MeshArrays
+from ..mesh.arrays import Attribute, MeshArrays
 from .refine import refine_corner_values
 
 

@@ -17,11 +17,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import native
+from .. import native
 from .sparse import CSR, OperatorChain
 
 __all__ = ["Refinement", "cached_refinement", "clear_cache", "refine_corner_values",
-           "check_positions", "ragged_arange", "use_stencils"]
+           "check_positions", "ragged_arange", "use_stencils", "refine_positions",
+           "check_scheme_args", "check_creases", "check_crease_shapes", "scheme_refinement",
+           "limit_distance", "exact_limit_operator", "LevelStencil"]
 
 from .sparse import _ragged_arange as ragged_arange
 
@@ -266,6 +268,116 @@ def check_positions(V, n=None):
         bad = int((~np.isfinite(V)).any(axis=tuple(range(1, V.ndim))).sum())
         raise ValueError(f"{bad} vertices have NaN or infinite coordinates; fix or delete them first")
     return V
+
+
+# -- the skeleton every scheme shares ---------------------------------------------------------
+def refine_positions(refinement, V, *args, **options):
+    """``refinement(len(V), *args, **options)`` applied to ``V``: the ``scheme(V, ...)`` API.
+
+    Returns ``(V', offsets', corners', face_parent)``."""
+    V = check_positions(V)
+    ref = refinement(V.shape[0], *args, **options)
+    return ref.apply(V), ref.offsets, ref.corners, ref.face_parent
+
+
+def check_scheme_args(offsets, corners, levels, **choices):
+    """int64 faces and ``levels >= 0``; each ``name=(value, allowed)`` of ``choices`` checked.
+
+    Returns ``(offsets, corners, levels)``."""
+    offsets = np.asarray(offsets, dtype=np.int64)
+    corners = np.asarray(corners, dtype=np.int64)
+    levels = int(levels)
+    if levels < 0:
+        raise ValueError("levels must be >= 0")
+    for name, (value, allowed) in choices.items():
+        if value not in allowed:
+            raise ValueError(f"{name} must be one of {allowed}, got {value!r}")
+    return offsets, corners, levels
+
+
+def check_creases(edge_crease, vertex_crease):
+    """float64 crease arrays (or None), finite."""
+    out = []
+    for name, a in (("edge_crease", edge_crease), ("vertex_crease", vertex_crease)):
+        a = None if a is None else np.asarray(a, dtype=np.float64)
+        if a is not None and not np.isfinite(a).all():
+            raise ValueError(f"{name} contains NaN or infinite values")
+        out.append(a)
+    return out
+
+
+def check_crease_shapes(ec, vc, n_edges, n_verts):
+    """One edge crease per edge and one vertex crease per vertex, when given."""
+    if ec is not None and ec.shape != (n_edges,):
+        raise ValueError(f"edge_crease must have one value per edge ({n_edges}), got shape {ec.shape}")
+    if vc is not None and vc.shape != (n_verts,):
+        raise ValueError(f"vertex_crease must have one value per vertex ({n_verts}), got shape {vc.shape}")
+
+
+def scheme_refinement(build, cache, *key):
+    """``build()``, or the cached result for the topology key of ``key`` (arrays and scalars;
+    None counts as the word "none")."""
+    if not cache:
+        return build()
+    return cached_refinement(topology_key(*("none" if k is None else k for k in key)), build)
+
+
+def limit_distance(L, V_refined, diagonal=None):
+    """Largest ``|L @ V - V|`` over the refined vertices, relative to ``diagonal`` (the bounding
+    box diagonal of ``V_refined`` unless given): the limit error of the schemes."""
+    V_refined = np.asarray(V_refined, dtype=np.float64)
+    if diagonal is None:
+        diagonal = float(np.linalg.norm(V_refined.max(0) - V_refined.min(0))) if len(V_refined) else 0.0
+    d = np.linalg.norm(L @ V_refined - V_refined, axis=1).max() if len(V_refined) else 0.0
+    return float(d / diagonal) if diagonal > 0 else float(d)
+
+
+def exact_limit_operator(topo, es, vs, boundary, manifold, refine_level, limit_operator, sharpen):
+    """Limit masks, exact also where semi-sharp creases remain.
+
+    The limit masks hold only once every sharpness has decayed to 0 or infinity, so refine
+    ``ceil(max semi-sharpness)`` more levels first (``refine_level(topo, es, vs) -> (S, child,
+    es, vs)``, re-tagging with ``sharpen`` on non-manifold input): a vertex keeps its index when
+    refined (vertex points come first), so its limit is row ``i`` of the finer level's masks
+    (``limit_operator(topo, es, vs)``) carried back through those levels.
+    """
+    from .sharpness import INFINITE_SHARPNESS
+
+    semi = np.concatenate([es[(es > 0) & (es < INFINITE_SHARPNESS)],
+                           vs[(vs > 0) & (vs < INFINITE_SHARPNESS)]])
+    extra = int(np.ceil(semi.max())) if semi.size else 0
+    n = topo.n_verts
+    chain = []
+    for _ in range(extra):
+        if not manifold:
+            es, vs = sharpen(topo, es, vs, boundary)
+        S, topo, es, vs = refine_level(topo, es, vs)
+        chain.append(S)
+    L = limit_operator(topo, es, vs)
+    for S in reversed(chain):
+        L = L.head(S.shape[0]) @ S if L.shape[0] > S.shape[0] else L @ S
+    return L.head(n)
+
+
+class LevelStencil:
+    """What the schemes' one-level stencils share: output and scratch buffers, the vertex
+    points ``a x + s`` and the special rows recomputed from their exact CSR rows (``fix``)."""
+
+    def _buffers(self, XT, out, work):
+        if out is None:
+            out = np.empty((XT.shape[0], self.shape[0]))
+        if work is None or work.size < self.work_size:
+            work = np.empty(self.work_size)
+        return out, work
+
+    def _vertex_points(self, row, x, s):
+        np.multiply(x, self.a, out=row)
+        row += s
+
+    def _fixed_rows(self, XT, out):
+        if self.fix_rows.size:
+            out[:, self.fix_rows] = self.fix.matmul_columns(XT)
+        return out
 
 
 # -- face-corner data -----------------------------------------------------------------------

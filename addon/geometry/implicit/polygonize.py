@@ -40,7 +40,7 @@ from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 
-from .implicit_error import surface_error
+from .error import surface_error
 
 __all__ = ["polygonize", "Polygonization"]
 

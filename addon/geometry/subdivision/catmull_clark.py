@@ -37,17 +37,17 @@ from __future__ import annotations
 
 import numpy as np
 
-from .refine import Refinement, cached_refinement, check_positions, ragged_arange, topology_key
+from .refine import (Refinement, check_crease_shapes, check_creases, check_scheme_args, exact_limit_operator,
+                     limit_distance, ragged_arange, refine_positions, scheme_refinement)
 from .sharpness import (_CORNER, _CREASE, _SMOOTH, INFINITE_SHARPNESS, crease_to_sharpness,  # noqa: F401
-                        decrement_sharpness, repeated_vertices as _repeated_vertices,
-                        sharpen_topological as _sharpen_topological, vertex_rules as _rules)
-from . import native
+                        blend_coefficients, decrement_sharpness, repeated_vertices as _repeated_vertices,
+                        sharpen_topological as _sharpen_topological, vertex_rules as _rules,
+                        _vertex_fans_by_walking)
 from .sparse import CSR, LazyChain, OperatorChain
-from .topology import Topology
+from ..mesh.topology import Topology
 
-__all__ = ["catmull_clark", "catmull_clark_refinement", "limit_error", "crease_to_sharpness",
-           "smooth_vertex_weights", "smooth_vertex_weights_quads", "smooth_limit_weights",
-           "INFINITE_SHARPNESS"]
+from .quad_stencil import _Stencil
+
 
 BOUNDARY_MODES = ("ALL", "PRESERVE_CORNERS")
 
@@ -88,10 +88,8 @@ def catmull_clark(V, offsets, corners, levels=1, edge_crease=None, vertex_crease
 
     Parameters
     ----------
-    V : (n, 3) float
-        Vertex positions (any (n, k) float attribute works the same way).
-    offsets : (F + 1,) int
-    corners : (C,) int
+    V, offsets, corners
+        The mesh (:mod:`addon.geometry`); ``V`` (n, k) float: positions or any float attribute.
     levels : int
         Number of refinement levels (0 returns the input, or its limit with ``limit``).
     edge_crease : (E,) float in [0, 1], optional
@@ -105,16 +103,11 @@ def catmull_clark(V, offsets, corners, levels=1, edge_crease=None, vertex_crease
 
     Returns
     -------
-    V' : (n', k) float64
-    offsets' : (F' + 1,) int64
-    corners' : (C',) int64
-    face_parent : (F',) int64
-        Input face of every output face.
+    (V', offsets', corners', face_parent)
+        As :func:`.refine.refine_positions`; ``face_parent``: input face of every output face.
     """
-    V = check_positions(V)
-    ref = catmull_clark_refinement(V.shape[0], offsets, corners, levels, edge_crease,
-                                   vertex_crease, boundary, limit)
-    return ref.apply(V), ref.offsets, ref.corners, ref.face_parent
+    return refine_positions(catmull_clark_refinement, V, offsets, corners, levels, edge_crease,
+                            vertex_crease, boundary, limit)
 
 
 def catmull_clark_refinement(n_verts, offsets, corners, levels=1, edge_crease=None,
@@ -130,30 +123,17 @@ def catmull_clark_refinement(n_verts, offsets, corners, levels=1, edge_crease=No
         refined quads, ``ref.face_parent`` their input faces; ``ref.extra`` holds the last
         level's ``edge_sharpness`` and ``vertex_sharpness``.
     """
-    offsets = np.asarray(offsets, dtype=np.int64)
-    corners = np.asarray(corners, dtype=np.int64)
-    levels = int(levels)
-    if levels < 0:
-        raise ValueError("levels must be >= 0")
-    if boundary not in BOUNDARY_MODES:
-        raise ValueError(f"boundary must be one of {BOUNDARY_MODES}, got {boundary!r}")
+    offsets, corners, levels = check_scheme_args(offsets, corners, levels,
+                                                 boundary=(boundary, BOUNDARY_MODES))
     if limit and levels < 1:
         raise ValueError("the limit masks need quads: use levels >= 1 with limit=True")
-    ec = None if edge_crease is None else np.asarray(edge_crease, dtype=np.float64)
-    vc = None if vertex_crease is None else np.asarray(vertex_crease, dtype=np.float64)
-    for name, a in (("edge_crease", ec), ("vertex_crease", vc)):
-        if a is not None and not np.isfinite(a).all():
-            raise ValueError(f"{name} contains NaN or infinite values")
+    ec, vc = check_creases(edge_crease, vertex_crease)
 
     def build():
         return _build(int(n_verts), offsets, corners, levels, ec, vc, boundary, limit)
 
-    if not cache:
-        return build()
-    key = topology_key("catmull_clark", int(n_verts), offsets, corners, levels,
-                       ec if ec is not None else "none", vc if vc is not None else "none",
-                       boundary, bool(limit))
-    return cached_refinement(key, build)
+    return scheme_refinement(build, cache, "catmull_clark", int(n_verts), offsets, corners, levels,
+                             ec, vc, boundary, bool(limit))
 
 
 def limit_error(V_refined, ref, diagonal=None):
@@ -166,12 +146,8 @@ def limit_error(V_refined, ref, diagonal=None):
         ``ref.apply(V, limit=False)``.
     ref : Refinement from :func:`catmull_clark_refinement` with ``levels >= 1``.
     """
-    V_refined = np.asarray(V_refined, dtype=np.float64)
     L = ref.limit_op if ref.limit_op is not None else _limit_operator_of(ref)
-    if diagonal is None:
-        diagonal = float(np.linalg.norm(V_refined.max(0) - V_refined.min(0))) if len(V_refined) else 0.0
-    d = np.linalg.norm(L @ V_refined - V_refined, axis=1).max() if len(V_refined) else 0.0
-    return float(d / diagonal) if diagonal > 0 else float(d)
+    return limit_distance(L, V_refined, diagonal)
 
 
 # -- construction -----------------------------------------------------------------------------
@@ -181,10 +157,7 @@ def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False):
     topo = Topology(n, offsets, corners)
     _vertex_fans_by_walking(topo)
     E = topo.n_edges
-    if ec is not None and ec.shape != (E,):
-        raise ValueError(f"edge_crease must have one value per edge ({E}), got shape {ec.shape}")
-    if vc is not None and vc.shape != (n,):
-        raise ValueError(f"vertex_crease must have one value per vertex ({n}), got shape {vc.shape}")
+    check_crease_shapes(ec, vc, E, n)
     es = crease_to_sharpness(ec) if ec is not None else np.zeros(E)
     vs = crease_to_sharpness(vc) if vc is not None else np.zeros(n)
     es, vs = _sharpen_base(topo, es, vs, boundary)
@@ -215,64 +188,9 @@ def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False):
 
 
 def _exact_limit_operator(topo, es, vs, boundary, manifold):
-    """Limit masks, exact also where semi-sharp creases remain.
-
-    The limit masks hold only once every sharpness has decayed to 0 or infinity, so refine
-    ``ceil(max semi-sharpness)`` more levels first: a vertex keeps its index when refined
-    (vertex points come first), so its limit is row ``i`` of the finer level's masks carried
-    back through those levels.
-    """
-    semi = np.concatenate([es[(es > 0) & (es < INFINITE_SHARPNESS)],
-                           vs[(vs > 0) & (vs < INFINITE_SHARPNESS)]])
-    extra = int(np.ceil(semi.max())) if semi.size else 0
-    n = topo.n_verts
-    chain = []
-    for _ in range(extra):
-        if not manifold:
-            es, vs = _sharpen_topological(topo, es, vs, boundary)
-        S, topo, es, vs, _ = _refine_level(topo, es, vs)
-        chain.append(S)
-    L = _limit_operator(topo, es, vs)
-    for S in reversed(chain):
-        L = L.head(S.shape[0]) @ S if L.shape[0] > S.shape[0] else L @ S
-    return L.head(n)
-
-
-def _vertex_fans_by_walking(topo):
-    """Fill ``topo.vertex_fans`` (faces fans around each vertex) by walking around vertices.
-
-    On an edge-manifold, consistently oriented mesh every corner ``c`` has at most one
-    successor around its vertex, the corner of the next face across its incoming side
-    (``mate(prev(c))``); a fan is a chain (ended by a boundary) or a cycle of this map.
-    Pointer doubling labels each corner with its chain's end or its cycle's smallest corner
-    in ``log2(valence)`` rounds, which is cheaper than Topology's general connected
-    components; other meshes keep the general computation.
-    """
-    if "vertex_fans" in topo.__dict__ or topo.n_corners == 0:
-        return
-    efc = topo.edge_face_count
-    if efc.max(initial=0) > 2 or _repeated_vertices(topo).size:
-        return
-    eoffs, eorder = topo.edge_corners
-    two = np.flatnonzero(efc == 2)
-    a, b = eorder[eoffs[two]], eorder[eoffs[two] + 1]
-    corners = topo.corners
-    if np.any(corners[a] == corners[b]):        # a side pair running the same way
-        return
-    C = topo.n_corners
-    mate = np.full(C, -1, dtype=np.int64)
-    mate[a] = b
-    mate[b] = a
-    succ = mate[topo.corner_prev]
-    ar = np.arange(C, dtype=np.int64)
-    nxt = np.where(succ >= 0, succ, ar)
-    label = ar.copy()
-    rounds = int(np.ceil(np.log2(max(int(np.bincount(corners).max()), 1)))) + 1
-    for _ in range(rounds):
-        np.minimum(label, label[nxt], out=label)
-        nxt = nxt[nxt]
-    key = np.where(succ[nxt] < 0, nxt, label)
-    topo.__dict__["vertex_fans"] = np.bincount(corners[key == ar], minlength=topo.n_verts)
+    """Limit masks, exact also where semi-sharp creases remain (:func:`.refine.exact_limit_operator`)."""
+    return exact_limit_operator(topo, es, vs, boundary, manifold, lambda t, e, v: _refine_level(t, e, v)[:4],
+                                _limit_operator, _sharpen_topological)
 
 
 def _sharpen_base(topo, es, vs, boundary):
@@ -420,27 +338,8 @@ def _refine_level(topo, es, vs, csr=True):
     # -- vertex points: rule masks and their blend coefficients (Sdc Crease)
     ces = decrement_sharpness(es)
     cvs = decrement_sharpness(vs)
-    p_rule = _rules(topo, es, vs)
-    c_rule = _rules(topo, ces, cvs)
+    a_s, a_c, a_k, p_rule = blend_coefficients(topo, es, vs, ces, cvs)
     ends = edges.ravel()
-    semi = (es > 0) & (es <= 1.0)
-    t_sum = np.where((vs > 0) & (cvs <= 0), vs, 0.0) + np.bincount(
-        ends, weights=np.repeat(np.where(semi, es, 0.0), 2), minlength=n)
-    t_cnt = ((vs > 0) & (cvs <= 0)).astype(np.float64) + np.bincount(
-        ends, weights=np.repeat(semi.astype(np.float64), 2), minlength=n)
-    p_w = np.minimum(np.divide(t_sum, t_cnt, out=np.zeros(n), where=t_cnt > 0), 1.0)
-    a_s = np.zeros(n)
-    a_c = np.zeros(n)
-    a_k = np.zeros(n)
-    a_s[p_rule == _SMOOTH] = 1.0
-    blend = p_rule != c_rule
-    for rule, coef in ((_CREASE, a_c), (_CORNER, a_k)):
-        sel = p_rule == rule
-        coef[sel & ~blend] = 1.0
-        coef[sel & blend] = p_w[sel & blend]
-    for rule, coef in ((_SMOOTH, a_s), (_CREASE, a_c)):
-        sel = blend & (c_rule == rule)
-        coef[sel] += 1.0 - p_w[sel]
     valence = topo.vertex_degree.astype(np.float64)
     n_faces_at = np.bincount(corners, minlength=n)
     if np.any((a_s > 0) & (n_faces_at != topo.vertex_degree)):
@@ -520,8 +419,6 @@ def _refine_level(topo, es, vs, csr=True):
     # the point of an edge from a vertex to itself coincides with that vertex: pin it too
     child_vs[n + np.flatnonzero(edges[:, 0] == edges[:, 1])] = INFINITE_SHARPNESS
     return S, child, child_es, child_vs, stencil
-
-
 
 
 def _assemble(topo, n_child, quads, clean, sp, sub, w_self, w_edge, w_face, n_faces_at, own,
@@ -607,7 +504,6 @@ def _assemble(topo, n_child, quads, clean, sp, sub, w_self, w_edge, w_face, n_fa
     return CSR(indptr, ind, dat, (n_child, n))
 
 
-
 def _edge_rows(topo, sel, soft, face_w, w_end, c1, c2, f1, f2, m):
     """CSR rows of the edge points of edges ``sel`` (all when None), in that order:
     ``[a, b, (soft) the other corners of face 1, then of face 2]``."""
@@ -648,146 +544,6 @@ def _edge_rows(topo, sel, soft, face_w, w_end, c1, c2, f1, f2, m):
         ind[sstart[owner] + kk - 2] = corners[fstart[fo] + (co - fstart[fo] + kk) % sizes[fo]]
         dat[sstart[owner] + kk - 2] = sw[owner] / m[fo]
     return CSR(indptr, ind, dat, (k, topo.n_verts))
-
-
-class _Stencil:
-    """One Catmull-Clark level applied from its structure, numpy only (``apply_columns``).
-
-    Per value column, with ``Q[c] = x[corner c] + (face point of c's face)`` for every corner:
-
-    - face point: the face mean of ``x[corners]``;
-    - smooth edge point: ``(Q_lo + Q_hi) / 4``, the ``Q`` of its two sides (the two ends and the
-      two face points);
-    - smooth vertex point: ``(n - 2)/n x + 1/n**2 S`` with ``S`` the sum, over the corners at the
-      vertex, of the ``Q`` of the corner before it (each edge neighbour and each adjacent face
-      point once).
-
-    On all-quad levels the corners are laid out corner-major (corner ``k`` of every face, then
-    corner ``k + 1``), so face sums and the face-point broadcast are contiguous, and edge and
-    vertex sums are one ``bincount`` each over the corners (cheaper than gathering two sides
-    per edge); other levels gather the two sides per edge. Rows on other rules (creases,
-    corners, boundaries, blends, open or non-manifold fans) are recomputed from the exact CSR
-    rows (``fix``). Everything runs in quarters (exact, a power of two), so that no pass over
-    the edges rescales.
-    """
-
-    def __init__(self, n, E, F, corners, edges, fstart, sizes, a, b, c_lo, c_hi, fix_rows, fix,
-                 corner_edge):
-        self.n, self.E, self.F = n, E, F
-        self.shape = (n + E + F, n)
-        self.quads = bool(F) and bool(np.all(sizes == 4))
-        self._fm = (np.append(fstart, corners.size).astype(np.int64), corners, corner_edge)
-        self._planes = None
-        if not self.quads:
-            self.corners = corners
-            self.lo = np.ascontiguousarray(edges[:, 0])
-            self.hi = np.ascontiguousarray(edges[:, 1])
-            self.c_lo, self.c_hi = c_lo, c_hi
-        elif not native.available():        # the numpy path's corner-major layout only
-            self.planes
-        self.fstart, self.sizes, self.m = fstart, sizes, sizes.astype(np.float64)
-        self.a, self.b4, self.b = a, 4.0 * b, b
-        self.fix_rows, self.fix = fix_rows, fix
-
-    @property
-    def planes(self):
-        """Quads, corner-major (corner ``k`` of every face, then ``k + 1``): the corners, the
-        vertex after each corner and the edge each corner leaves by (numpy path)."""
-        if self._planes is None:
-            _, corners, corner_edge = self._fm
-            q = corners.reshape(self.F, 4)
-            self._planes = (np.ascontiguousarray(q.T).reshape(-1),
-                            np.ascontiguousarray(np.roll(q, -1, axis=1).T).reshape(-1),
-                            np.ascontiguousarray(corner_edge.reshape(self.F, 4).T).reshape(-1))
-            if not native.available():
-                self._fm = None
-        return self._planes
-
-    @property
-    def face_major(self):
-        """(offsets, corners, corner_edge) face by face (native path)."""
-        if self._fm is None:
-            corners, _, side_edge = self._planes
-            F = self.F
-            self._fm = (np.arange(0, 4 * F + 1, 4, dtype=np.int64),
-                        np.ascontiguousarray(corners.reshape(4, F).T).reshape(-1),
-                        np.ascontiguousarray(side_edge.reshape(4, F).T).reshape(-1))
-        return self._fm
-
-    @property
-    def nbytes(self):
-        arrays = [self.a, self.b4, self.b, self.fix_rows]
-        arrays += list(self._fm or ()) + list(self._planes or ())
-        if not self.quads:
-            arrays += [self.lo, self.hi, self.c_lo, self.c_hi]
-        return sum(a.nbytes for a in arrays) + self.fix.nbytes
-
-    @property
-    def work_size(self):
-        """float64 scratch values :meth:`apply_columns` needs (``work``)."""
-        return 4 * self.F + 2 * self.E + self.F + self.n if self.quads else \
-            self.corners.size + 2 * self.E + self.F + self.n
-
-    def apply_rows(self, X, out):
-        """Row-major form through the native kernel: (n, k) C-contiguous float64 ->
-        ``out`` (n + E + F, k) float64."""
-        offsets, corners, corner_edge = self.face_major
-        native.cc_level(offsets, corners, corner_edge, self.a, self.b, X, out, self.E)
-        if self.fix_rows.size:
-            native.csr_rows(self.fix, self.fix_rows, X, out)
-        return out
-
-    def apply_columns(self, XT, out=None, work=None):
-        """(k, n) float64 -> (k, n + E + F) float64; ``out`` may be a strided view, ``work``
-        a reusable float64 scratch buffer of at least :attr:`work_size` values."""
-        k = XT.shape[0]
-        n, E, F = self.n, self.E, self.F
-        if out is None:
-            out = np.empty((k, self.shape[0]))
-        if work is None or work.size < self.work_size:
-            work = np.empty(self.work_size)
-        if self.quads:
-            corners, after, side_edge = self.planes
-        else:
-            corners = self.corners
-        C = corners.size
-        G, t_lo, t_hi, fq, xq = (work[:C], work[C:C + E], work[C + E:C + 2 * E],
-                                 work[C + 2 * E:C + 2 * E + F],
-                                 work[C + 2 * E + F:C + 2 * E + F + n])
-        for j in range(k):
-            x = XT[j]
-            np.multiply(x, 0.25, out=xq)
-            np.take(xq, corners, out=G, mode="clip")  # indices are valid: skip the checks
-            if self.quads:
-                # face points: sums of the four corner planes (numpy loops; a BLAS product
-                # would wake OpenBLAS's spinning threads, which compete with Blender's own)
-                G4 = G.reshape(4, F)
-                np.add(G4[0], G4[1], out=fq)
-                fq += G4[2]
-                fq += G4[3]
-                out[j, n + E:] = fq
-                fq *= 0.25
-                G4 += fq                                    # Q / 4
-                out[j, n:n + E] = np.bincount(side_edge, weights=G, minlength=E)
-                s = np.bincount(after, weights=G, minlength=n)
-            else:
-                if F:
-                    np.multiply(np.add.reduceat(G, self.fstart), 4.0 / self.m, out=fq)
-                    out[j, n + E:] = fq
-                    fq *= 0.25
-                    G += np.repeat(fq, self.sizes)
-                np.take(G, self.c_lo, out=t_lo, mode="clip")
-                np.take(G, self.c_hi, out=t_hi, mode="clip")
-                np.add(t_lo, t_hi, out=out[j, n:n + E])     # edge points
-                s = np.bincount(self.hi, weights=t_lo, minlength=n)
-                s += np.bincount(self.lo, weights=t_hi, minlength=n)
-            s *= self.b4
-            vp = out[j, :n]
-            np.multiply(x, self.a, out=vp)
-            vp += s                                         # vertex points
-        if self.fix_rows.size:
-            out[:, self.fix_rows] = self.fix.matmul_columns(XT)
-        return out
 
 
 def _limit_operator(topo, es, vs):

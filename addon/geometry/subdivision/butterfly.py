@@ -41,9 +41,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .loop import (_compressed, _corner_slots, _Halves, opposite_vertices, split_topology,
-                   triangle_topology)
-from .refine import Refinement, cached_refinement, check_positions, topology_key
+from .triangles import (_compressed, _corner_slots, _Halves, opposite_vertices, split_topology,
+                        triangle_topology)
+from .refine import LevelStencil, Refinement, check_scheme_args, refine_positions, scheme_refinement
 from .sparse import CSR, OperatorChain
 
 __all__ = ["butterfly", "butterfly_refinement", "level_change", "butterfly_weights",
@@ -143,10 +143,8 @@ def butterfly(V, offsets, corners, levels=1, tension=1.0 / 16.0, rules="MODIFIED
 
     Parameters
     ----------
-    V : (n, 3) float
-        Vertex positions (any (n, k) float attribute works the same way).
-    offsets : (F + 1,) int
-    corners : (C,) int
+    V, offsets, corners
+        The mesh (:mod:`addon.geometry`); ``V`` (n, k) float: positions or any float attribute.
         A manifold, consistently oriented triangle mesh (boundaries allowed).
     levels : int
     tension : float
@@ -158,14 +156,10 @@ def butterfly(V, offsets, corners, levels=1, tension=1.0 / 16.0, rules="MODIFIED
 
     Returns
     -------
-    V' : (n', k) float64
-    offsets' : (F' + 1,) int64
-    corners' : (C',) int64
-    face_parent : (F',) int64
+    (V', offsets', corners', face_parent)
+        As :func:`.refine.refine_positions`.
     """
-    V = check_positions(V)
-    ref = butterfly_refinement(V.shape[0], offsets, corners, levels, tension, rules, triangulate)
-    return ref.apply(V), ref.offsets, ref.corners, ref.face_parent
+    return refine_positions(butterfly_refinement, V, offsets, corners, levels, tension, rules, triangulate)
 
 
 def butterfly_refinement(n_verts, offsets, corners, levels=1, tension=1.0 / 16.0, rules="MODIFIED",
@@ -175,13 +169,7 @@ def butterfly_refinement(n_verts, offsets, corners, levels=1, tension=1.0 / 16.0
     Parameters are those of :func:`butterfly` (``n_verts`` instead of positions); ``ref.extra``
     holds the last level's ``topology``, ``tension`` and ``rules``.
     """
-    offsets = np.asarray(offsets, dtype=np.int64)
-    corners = np.asarray(corners, dtype=np.int64)
-    levels = int(levels)
-    if levels < 0:
-        raise ValueError("levels must be >= 0")
-    if rules not in RULES:
-        raise ValueError(f"rules must be one of {RULES}, got {rules!r}")
+    offsets, corners, levels = check_scheme_args(offsets, corners, levels, rules=(rules, RULES))
     tension = float(tension)
     if not np.isfinite(tension):
         raise ValueError("tension must be a finite number")
@@ -189,11 +177,8 @@ def butterfly_refinement(n_verts, offsets, corners, levels=1, tension=1.0 / 16.0
     def build():
         return _build(int(n_verts), offsets, corners, levels, tension, rules, bool(triangulate))
 
-    if not cache:
-        return build()
-    key = topology_key("butterfly", int(n_verts), offsets, corners, levels, tension, rules,
-                       bool(triangulate))
-    return cached_refinement(key, build)
+    return scheme_refinement(build, cache, "butterfly", int(n_verts), offsets, corners, levels, tension, rules,
+                             bool(triangulate))
 
 
 def level_change(V_refined, ref, diagonal=None):
@@ -396,7 +381,7 @@ def _level(topo, tension, rules, child=False, lazy=False, stencil=True):
     return S, child_topo, st
 
 
-class _Stencil:
+class _Stencil(LevelStencil):
     """One Butterfly level applied from its structure, numpy only (``apply_columns``): the
     input vertices are copied (bit for bit), a regular edge point is
     ``1/2 (a + b) + 2w (c + d) - w (four wings)`` from eight gathers; the other edge rows
@@ -421,10 +406,7 @@ class _Stencil:
         """(k, n) float64 -> (k, n + E) float64 (``out`` may be a strided view)."""
         k = XT.shape[0]
         n, E = self.n, self.E
-        if out is None:
-            out = np.empty((k, self.shape[0]))
-        if work is None or work.size < self.work_size:
-            work = np.empty(self.work_size)
+        out, work = self._buffers(XT, out, work)
         g, acc = work[:E], work[E:2 * E]
         a, b, c, d, w0, w1, w2, w3 = self.cols
         for j in range(k):
@@ -446,9 +428,7 @@ class _Stencil:
                 acc += g
             acc *= self.w_wing
             ep += acc
-        if self.fix_rows.size:
-            out[:, self.fix_rows] = self.fix.matmul_columns(XT)
-        return out
+        return self._fixed_rows(XT, out)
 
 
 

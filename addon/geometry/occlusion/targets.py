@@ -1,0 +1,175 @@
+"""The two bake targets: AO per vertex of a polygon mesh, and per texel of its UV map (an image).
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+
+from .texels import corner_triangles
+
+from .ao import AOSettings, IMAGE_SIZES, _warm_engine, ambient_occlusion, ambient_occlusion_steps
+from .surface import corner_normals, fan_triangles, normals_and_spacing
+
+
+def vertex_ambient_occlusion(V, offsets, corners, occluders=(), settings=None, progress=None, steps=False,
+                             matrix=None):
+    """Per-vertex ambient occlusion of a polygon mesh, occluded by itself and ``occluders``.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    offsets : (F + 1,) int64
+    corners : (C,) int64
+    occluders : iterable of ((k, 3) float64, (m, 3) int64)
+        Other triangle sets in the same space (e.g. the other objects, in world space).
+    settings : AOSettings, optional
+    progress : callable, optional
+        As in :func:`ambient_occlusion`.
+    steps : bool
+        Return the generator of :func:`ambient_occlusion_steps` instead of the result.
+    matrix : (4, 4) float64, optional
+        Object-to-world transform of the mesh (``occluders`` are then in world space); normals
+        go through its inverse transpose, so mirrored objects keep outward normals.
+
+    Returns
+    -------
+    Occlusion
+    """
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    settings = (settings or AOSettings()).validate()
+    local = V
+    if matrix is not None:
+        M = np.asarray(matrix, dtype=np.float64).reshape(4, 4)
+        if not np.isfinite(M).all() or abs(np.linalg.det(M[:3, :3])) < 1e-300:
+            raise ValueError("the object's transform is degenerate (zero scale on some axis)")
+        V = V @ M[:3, :3].T + M[:3, 3]
+    tri = fan_triangles(offsets, corners)
+    Vs, Ts, base = [V], [tri], len(V)
+    for OV, OT in occluders:
+        OV = np.asarray(OV, dtype=np.float64).reshape(-1, 3)
+        Vs.append(OV)
+        Ts.append(np.asarray(OT, dtype=np.int64).reshape(-1, 3) + base)
+        base += len(OV)
+    allV, allT = np.vstack(Vs), np.vstack(Ts)
+    # the normals (object space) and spacing (world space) while the engine is built: both are
+    # C calls that let the GIL go (the native kernels, Embree's commit)
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="advgfx-ao-normals") as side:
+        shading = side.submit(normals_and_spacing, local, offsets, corners, None if matrix is None else V)
+        prepared = _warm_engine(V, allV, allT, settings)
+        N, spacing = shading.result()
+    if matrix is not None:
+        N = N @ np.linalg.inv(M[:3, :3])  # rows times the inverse transpose
+    args = (V, N, allV, allT, settings, spacing)
+    if steps:
+        return ambient_occlusion_steps(*args, prepared=prepared)
+    return ambient_occlusion(*args, progress=progress, prepared=prepared)
+
+
+def _check_size(size):
+    lo, hi = IMAGE_SIZES
+    if isinstance(size, bool) or not float(size).is_integer() or not lo <= int(size) <= hi:
+        raise ValueError(f"image size must be a whole number of texels from {lo} to {hi} (got {size})")
+    return int(size)
+
+
+def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), settings=None, sharp_faces=None,
+                            matrix=None, progress=None, steps=False):
+    """Per-texel ambient occlusion through a UV map: the texels covered by the mesh's UV layout.
+
+    Every texel whose centre lies in a UV triangle gets the world position and the interpolated
+    shading normal of the surface point it maps to, and the same estimator as the vertices
+    (stratified, adaptive, with its standard error). See :func:`ao_image` for the picture.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+    offsets : (F + 1,) int64
+    corners : (C,) int64
+    uv : (C, 2) float64
+        The UV map, per corner.
+    size : int
+        Image width and height in texels.
+    occluders, settings, matrix, progress
+        As in :func:`vertex_ambient_occlusion`.
+    sharp_faces : (F,) bool, optional
+        Flat-shaded faces (their texels use the face normal).
+    steps : bool
+        Return ``(texels, generator)`` instead of ``(texels, Occlusion)``.
+
+    Returns
+    -------
+    texels : _texels.Texels
+        Which texels were baked (``texels.index``) and from where.
+    result : Occlusion
+        One entry per covered texel, in the order of ``texels.index``.
+
+    Raises
+    ------
+    ValueError
+        Bad size, UVs with NaN, no texel centre covered (all UVs outside [0, 1] or degenerate).
+    """
+    from .texels import rasterize_uv
+
+    size = _check_size(size)
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    corners = np.asarray(corners, dtype=np.int64)
+    uv = np.asarray(uv, dtype=np.float64).reshape(-1, 2)
+    if len(uv) != len(corners):
+        raise ValueError(f"the UV map has {len(uv)} values for {len(corners)} face corners")
+    CT = corner_triangles(offsets)
+    texels = rasterize_uv(uv, CT, size)
+    if not len(texels.index):
+        raise ValueError(f"no texel of the {size}x{size} image is covered by the UV map "
+                         f"(UVs outside [0, 1] or zero area): unwrap the mesh first")
+    N = corner_normals(V, offsets, corners, sharp_faces)
+    W = V
+    if matrix is not None:
+        M = np.asarray(matrix, dtype=np.float64).reshape(4, 4)
+        if not np.isfinite(M).all() or abs(np.linalg.det(M[:3, :3])) < 1e-300:
+            raise ValueError("the object's transform is degenerate (zero scale on some axis)")
+        W = V @ M[:3, :3].T + M[:3, 3]
+        N = N @ np.linalg.inv(M[:3, :3])
+    length = np.linalg.norm(N, axis=1, keepdims=True)
+    N = np.divide(N, length, out=np.zeros_like(N), where=length > 0)
+    b = texels.bary[:, :, None]
+    ct = CT[texels.triangle]  # (k, 3) corners
+    P = (W[corners[ct]] * b).sum(axis=1)
+    Nt = (N[ct] * b).sum(axis=1)
+    # the origin offset scales with the triangle's edges, as a vertex's with its edges
+    tri_V = W[corners[CT]]
+    edge = np.linalg.norm(tri_V - np.roll(tri_V, -1, axis=1), axis=2).mean(axis=1)
+    spacing = edge[texels.triangle]
+    Vs, Ts, base = [W], [corners[CT]], len(W)
+    for OV, OT in occluders:
+        OV = np.asarray(OV, dtype=np.float64).reshape(-1, 3)
+        Vs.append(OV)
+        Ts.append(np.asarray(OT, dtype=np.int64).reshape(-1, 3) + base)
+        base += len(OV)
+    args = (P, Nt, np.vstack(Vs), np.vstack(Ts), settings, spacing)
+    if steps:
+        return texels, ambient_occlusion_steps(*args)
+    return texels, ambient_occlusion(*args, progress=progress)
+
+
+def ao_image(texels, result, margin=8):
+    """The baked picture: ``ao`` and ``stderr`` images with the islands extended by ``margin``.
+
+    Returns
+    -------
+    ao, stderr : (size, size) float64
+        Row 0 at ``v = 0`` (Blender's pixel order). Texels neither covered nor within the
+        margin are 1 (open) and 0.
+    covered : (size, size) bool
+        Texels baked directly; ``filled`` (size, size) bool adds the margin.
+    """
+    from .texels import dilate
+
+    covered = texels.mask()
+    stacked = texels.image(np.stack([result.ao, result.stderr], axis=1))
+    values, filled = dilate(stacked, covered, margin)
+    ao = np.where(filled, values[..., 0], 1.0)
+    stderr = np.where(filled, values[..., 1], 0.0)
+    return ao, stderr, covered, filled
