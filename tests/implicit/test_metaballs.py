@@ -11,7 +11,7 @@ import pytest
 
 pytestmark = pytest.mark.bpy
 
-CLI = Path(__file__).resolve().parents[1] / "scripts" / "advgfx.py"
+CLI = Path(__file__).resolve().parents[2] / "scripts" / "advgfx.py"
 
 
 def _scene(resolution=0.1):

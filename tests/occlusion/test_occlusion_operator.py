@@ -10,7 +10,7 @@ import pytest
 
 pytestmark = pytest.mark.bpy
 
-CLI = Path(__file__).resolve().parents[1] / "scripts" / "advgfx.py"
+CLI = Path(__file__).resolve().parents[2] / "scripts" / "advgfx.py"
 
 
 def _values(mesh, name):

@@ -13,7 +13,7 @@ from test_occlusion import UP, polygon_form_factor
 
 pytestmark = pytest.mark.bpy
 
-CLI = Path(__file__).resolve().parents[1] / "scripts" / "advgfx.py"
+CLI = Path(__file__).resolve().parents[2] / "scripts" / "advgfx.py"
 
 
 def _plane_under_square(bpy, L=6.0, half=1.0, h=0.8):

@@ -15,7 +15,7 @@ from addon.geometry.colormap import diverging_colors, symmetric_limit
 pytestmark = pytest.mark.bpy
 
 TOL = 2 / 255
-CLI = Path(__file__).resolve().parents[1] / "scripts" / "advgfx.py"
+CLI = Path(__file__).resolve().parents[2] / "scripts" / "advgfx.py"
 
 
 @pytest.fixture
