@@ -142,16 +142,18 @@ def _parser(families):
 def main(argv=None):
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
-    try:
-        import bpy
-    except ImportError:
-        print("advgfx: the bpy module is not importable (pip install bpy==5.0.1, or run inside "
-              "blender -b --python scripts/advgfx.py -- ...)", file=sys.stderr)
-        return 2
-    # Blender's C code prints to stdout (importer timings, warnings); keep stdout for JSON lines
+    # The CLI owns stdout: only its JSON lines go there. Everything else that writes to file
+    # descriptor 1 -- Blender's C code from the moment bpy is imported (e.g. "color_management |
+    # Using OCIO=..." wherever $OCIO is set), importers, add-ons, libraries -- goes to stderr.
     sys.stdout.flush()
     json_out = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
+    try:
+        import bpy
+    except ImportError:
+        print("advgfx: the bpy module is not importable (pip install bpy, or run inside "
+              "blender -b --python scripts/advgfx.py -- ...)", file=sys.stderr)
+        return 2
     _loader.load_package()
     parser = _parser(_families())
     try:

@@ -149,3 +149,20 @@ def test_blend_input_object_filter_and_attributes_kept(tmp_path):
     assert np.array_equal(vals, np.arange(8))
     code, _, err = run("invariants", src, "--object", "Nope")
     assert code == 2 and "no mesh object named" in err
+
+
+def test_stdout_is_json_lines_only_with_ocio_set(tmp_path):
+    # Studios set $OCIO; Blender then logs its colour-management set-up to stdout at import
+    import os
+
+    import bpy
+
+    config = Path(bpy.utils.resource_path("LOCAL")) / "datafiles" / "colormanagement" / "config.ocio"
+    assert config.is_file(), config
+    env = dict(os.environ, OCIO=str(config))
+    proc = subprocess.run([sys.executable, str(CLI), "invariants", meshes.OPENSUBDIV / "catmark_cube.obj"],
+                          capture_output=True, text=True, timeout=300, env=env)
+    assert proc.returncode == 0, proc.stderr
+    lines = [line for line in proc.stdout.splitlines() if line.strip()]
+    assert lines and all(line.startswith("{") for line in lines), proc.stdout[:500]
+    assert json.loads(lines[0])["euler"] == 2
