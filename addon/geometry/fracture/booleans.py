@@ -31,13 +31,68 @@ def have_manifold():
     return True
 
 
+# manifold3d releases whose behaviour the fracture tests verified: [first, end) ranges. Inside
+# Blender all extensions share one wheel folder and the highest version wins, so any release
+# can turn up; an unverified one is refused rather than risking wrong shards.
+_MANIFOLD_VERIFIED = (((3, 5, 5), (3, 6, 0)), ((4, 0, 0), (4, 1, 0)))
+_MANIFOLD_VERIFIED_TEXT = "3.5.5 to 3.5.x and 4.0.x"
+
+
+def _manifold_version(m3d):
+    """(major, minor, patch) of the imported ``manifold3d``: the module's own ``version()``
+    (4.0+), else the installed distribution's metadata (3.x); None when neither tells."""
+    import re
+
+    try:
+        return tuple(int(x) for x in m3d.version())[:3]
+    except Exception:
+        pass
+    try:
+        from importlib.metadata import version
+        m = re.match(r"(\d+)\.(\d+)(?:\.(\d+))?", version("manifold3d"))
+    except Exception:
+        return None
+    return (int(m[1]), int(m[2]), int(m[3] or 0)) if m else None
+
+
 def _manifold():
     try:
         import manifold3d
     except ImportError as err:
         raise ValueError("the fracture kernel needs the 'manifold3d' package "
                          "(pip install manifold3d)") from err
+    found = _manifold_version(manifold3d)
+    if found is None or not any(lo <= found < hi for lo, hi in _MANIFOLD_VERIFIED):
+        shown = "of unknown version" if found is None else ".".join(map(str, found))
+        raise ValueError(f"manifold3d {shown} is not a release the fracture was verified with "
+                         f"({_MANIFOLD_VERIFIED_TEXT}); install one of those "
+                         f"(pip install \"manifold3d>=3.5.5,<4.1\")")
     return manifold3d
+
+
+def _mesh64(m3d, V, triangles, face_id):
+    """A ``Mesh64`` marked with a new unique original ID (one run).
+
+    manifold3d 4.0 gives a mesh without ``run_original_id`` the shared ID 0 (3.x gave it a new
+    one), and a Boolean of two ID-0 operands merges them into one run: the source triangles
+    could no longer be told from the cut faces. Reserving the ID works in both.
+    """
+    T = np.ascontiguousarray(triangles, dtype=np.uint64).reshape(-1, 3)
+    return m3d.Mesh64(np.ascontiguousarray(V, dtype=np.float64), T,
+                      run_index=np.array([0, 3 * len(T)], dtype=np.uint64),
+                      run_original_id=np.array([m3d.Manifold.reserve_ids(1)], dtype=np.uint32),
+                      face_id=None if face_id is None else np.ascontiguousarray(face_id, dtype=np.uint64))
+
+
+def _solid(m3d, mesh):
+    """``(Manifold(mesh), None)``, or ``(None, reason)`` when the engine refuses the mesh (3.x
+    sets an error status, 4.0 raises ``ManifoldError``)."""
+    try:
+        solid = m3d.Manifold(mesh)
+        status = solid.status()
+    except getattr(m3d, "ManifoldError", ()) as err:  # 4.0
+        return None, getattr(getattr(err, "code", None), "name", str(err))
+    return (solid, None) if status == m3d.Error.NoError else (None, status.name)
 
 
 @dataclass
@@ -140,12 +195,9 @@ def check_closed(V, offsets, corners):
 
 
 def _to_manifold(m3d, V, triangles, face_id=None):
-    mesh = m3d.Mesh64(np.ascontiguousarray(V, dtype=np.float64),
-                      np.ascontiguousarray(triangles, dtype=np.uint64),
-                      face_id=None if face_id is None else np.ascontiguousarray(face_id, dtype=np.uint64))
-    solid = m3d.Manifold(mesh)
-    if solid.status() != m3d.Error.NoError:
-        raise ValueError(f"the boolean engine refused the mesh ({solid.status().name}): it must be a "
+    solid, reason = _solid(m3d, _mesh64(m3d, V, triangles, face_id))
+    if solid is None:
+        raise ValueError(f"the boolean engine refused the mesh ({reason}): it must be a "
                          f"closed, oriented 2-manifold")
     return solid
 
@@ -366,11 +418,8 @@ def _cell_booleans(m3d, solid, source_id, cells, todo, tri, tri_cell, gap):
         verts = vorder[gstart[g]:gstart[g + 1]]
         tris = torder[tstart[g]:tstart[g + 1]]
         members = todo[group == g]
-        mesh = m3d.Mesh64(np.ascontiguousarray(cells.points[verts]),
-                          np.ascontiguousarray(vrank[tri[tris]], dtype=np.uint64),
-                          face_id=np.ascontiguousarray(tri_cell[tris], dtype=np.uint64))
-        cutter = m3d.Manifold(mesh)
-        if cutter.status() != m3d.Error.NoError:
+        cutter, _ = _solid(m3d, _mesh64(m3d, cells.points[verts], vrank[tri[tris]], tri_cell[tris]))
+        if cutter is None:
             # a degenerate cell: fall back to convex hulls, one boolean per cell
             for i in members:
                 piece = solid ^ m3d.Manifold.hull_points(cells.cell_points(i))
