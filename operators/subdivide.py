@@ -21,6 +21,8 @@ SCHEMES = {"CATMULL_CLARK": "Catmull-Clark", "DOO_SABIN": "Doo-Sabin", "LOOP": "
 LIMIT_SCHEMES = {"CATMULL_CLARK": cc, "LOOP": lp}
 BOUNDARY = {"SMOOTH": "ALL", "CORNERS": "PRESERVE_CORNERS"}  # ours -> Blender's boundary_smooth
 CREASES = ("crease_edge", "crease_vert")
+# schemes whose corner data (UVs) is refined with pinched value vertices split per island
+SPLIT_FANS = ("BUTTERFLY",)
 
 
 @dataclass(frozen=True)
@@ -71,7 +73,11 @@ def _creases(arrays, topo):
 
 def refine(arrays, settings):
     """The refinement of ``arrays`` for ``settings`` and the one for its corner data (UVs), which
-    is the same scheme without creases on the UV mesh (bpy-free; cached by topology)."""
+    is the same scheme without creases on the UV mesh (bpy-free; cached by topology).
+
+    Butterfly's rules need a manifold UV mesh, which is pinched where islands touch at a point:
+    its corner data is refined with such points split, one copy per island (:data:`SPLIT_FANS`,
+    :func:`..addon.geometry.refine.corner_topology`)."""
     s = settings
     n, offsets, corners = arrays.n_verts, arrays.offsets, arrays.corners
     if s.scheme in ("CATMULL_CLARK", "LOOP"):
@@ -89,10 +95,11 @@ def refine(arrays, settings):
         corner = partial(lp.loop_refinement, levels=s.levels, beta=s.loop_beta, boundary="PRESERVE_CORNERS",
                          triangulate=s.triangulate)
     elif s.scheme == "BUTTERFLY":
-        ref = bf.butterfly_refinement(n, offsets, corners, s.levels, s.tension, s.butterfly_rules, s.triangulate)
+        ref = bf.butterfly_refinement(n, offsets, corners, s.levels, s.tension, s.butterfly_rules, s.triangulate,
+                                      what="the surface")
         # UVs by the same interpolating scheme on the UV mesh (seams are its boundaries)
         corner = partial(bf.butterfly_refinement, levels=s.levels, tension=s.tension,
-                         rules=s.butterfly_rules, triangulate=s.triangulate)
+                         rules=s.butterfly_rules, triangulate=s.triangulate, what="the UV map")
     else:
         ref = ds.doo_sabin_refinement(n, offsets, corners, s.levels)
         # a UV seam is a boundary of the UV mesh, where Doo-Sabin changes the face count, so the
@@ -128,8 +135,9 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         before = arrays.topology()
         euler_in = arrays.n_verts - before.n_edges + arrays.n_faces
         ref, corner = refine(arrays, settings)
-        refined, dropped = refine_mesh(arrays, ref, corner, limit=settings.limit,
-                                       exclude=CREASES if settings.use_creases else ())
+        refined, dropped, split = refine_mesh(arrays, ref, corner, limit=settings.limit,
+                                              exclude=CREASES if settings.use_creases else (),
+                                              split_fans=settings.scheme in SPLIT_FANS)
         # vertex groups: the same operator as positions (names, order, locks, active kept)
         groups, weights, members = bridge.read_vertex_groups(obj)
         if groups:
@@ -148,6 +156,9 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         "limit": bool(settings.limit), **figures,
         "euler_in": int(euler_in), "faces_in": arrays.n_faces,
         "operator_bytes": int(ref.held_nbytes), "dropped_attributes": dropped,
+        # corner attribute -> vertices of its own topology where islands touch at a point, refined
+        # once per island (Butterfly; see refine())
+        "split_corner_vertices": split,
         "vertex_groups": len(groups),
     })
     reports.store(obj, report)
@@ -157,8 +168,10 @@ def subdivide_report(obj, settings=SubdivideSettings()):
 def summary(r):
     err = (f", limit error {r['limit_error']:.1e}" if r["limit_error"] is not None else
            f", level change {r['level_change']:.1e}" if r["level_change"] is not None else "")
+    split = "".join(f", {name}: islands touching at {k} vertices refined apart"
+                    for name, k in r.get("split_corner_vertices", {}).items())
     return (f"{r['object']}: {SCHEMES[r['scheme']]} x{r['levels']}: {r['faces_in']} -> {r['F']} faces, "
-            f"euler {r['euler_in']} -> {r['euler']}{err}, {reports.format_time(r['time_s'])}")
+            f"euler {r['euler_in']} -> {r['euler']}{err}{split}, {reports.format_time(r['time_s'])}")
 
 
 class ADVGFX_OT_subdivide(bpy.types.Operator):

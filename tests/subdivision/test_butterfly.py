@@ -25,6 +25,7 @@ from scipy.spatial import cKDTree  # noqa: E402
 from addon.geometry.subdivision.butterfly import (  # noqa: E402
     _level, boundary_weights, butterfly, butterfly_refinement, butterfly_weights,
     crease_vertex_weight, crease_weights, level_change, regular_crease_weights, zorin_weights)
+from addon.geometry.subdivision.refine import corner_topology, refine_corner_values  # noqa: E402
 from addon.geometry.mesh.topology import Topology, faces_from_lists  # noqa: E402
 
 from tests import meshes  # noqa: E402
@@ -406,6 +407,49 @@ def test_needle_zero_area_and_scale():
         for s in (1e-9, 1e9):
             np.testing.assert_allclose(butterfly(W * s, o, c, 2, rules=rules)[0] / s, out,
                                        rtol=0, atol=1e-14)
+
+
+def _pinched_uv_grid(n=7):
+    """A triangulated n x n grid whose UV map is the plane but for the faces of one quadrant,
+    scaled by 2 about the centre vertex p: two UV islands touching at p only (the surface is a
+    disk, p an interior vertex of it)."""
+    V, o, c = meshes.grid(n)
+    quads = c.reshape(-1, 4)
+    tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+    o, c = faces_from_lists(tris)
+    p = (n // 2) * n + n // 2
+    xy = V[:, :2]
+    quadrant = (xy[tris] >= xy[p]).all(axis=(1, 2))
+    uv = xy[c].copy()
+    in_q = np.repeat(quadrant, 3)
+    uv[in_q] = xy[p] + 2 * (uv[in_q] - xy[p])
+    return V, o, c, uv, quadrant, p
+
+
+@pytest.mark.parametrize("rules", ["MODIFIED", "CLASSIC"])
+def test_uv_islands_touching_at_a_point_are_refined_apart(rules):
+    # issue #15: the UV map's corner topology is pinched where the surface is not
+    V, o, c, uv, quadrant, p = _pinched_uv_grid()
+    values, index, split = corner_topology(o, c, uv)
+    assert split == 0 and Topology(len(values), o, index).nonmanifold_vertex_mask.sum() == 1
+    with pytest.raises(ValueError, match=r"the UV map has 1 non-manifold vertices \(where sheets"):
+        butterfly_refinement(len(values), o, index, rules=rules, what="the UV map")
+    assert corner_topology(o, c, uv, split_fans=True)[2] == 1
+    out = refine_corner_values(butterfly_refinement, o, c, uv, split_fans=True, rules=rules)
+    # the same as each island refined as a mesh of its own (child k of face f is face 4f + k)
+    for island in (quadrant, ~quadrant):
+        faces = np.flatnonzero(island)
+        cs = (3 * faces[:, None] + np.arange(3)).ravel()
+        verts, local = np.unique(c[cs], return_inverse=True)
+        ref = butterfly_refinement(len(verts), o[:faces.size + 1], local.ravel(), rules=rules, cache=False)
+        first_uv = np.zeros((len(verts), 2))
+        first_uv[local.ravel()] = uv[cs]
+        expected = ref.apply(first_uv)[ref.corners]
+        children = (3 * (4 * faces[:, None] + np.arange(4)).ravel()[:, None] + np.arange(3)).ravel()
+        np.testing.assert_allclose(out[children], expected, rtol=0, atol=1e-14)
+    # the surface itself was never pinched; p keeps its UV in both islands
+    surface = butterfly_refinement(len(V), o, c, rules=rules)
+    np.testing.assert_array_equal(out[surface.corners == p], np.tile(V[p, :2], (6, 1)))
 
 
 def test_bad_input():

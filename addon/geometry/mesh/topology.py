@@ -264,8 +264,10 @@ class Topology:
         return bool(self.edge_is_consistent.all())
 
     @cached_property
-    def vertex_fans(self):
-        """(n,) number of edge-connected fans of faces around each vertex (0 if no face)."""
+    def corner_fan(self):
+        """(C,) int64 fan of each corner, numbered 0..k-1: the corners at one vertex whose faces
+        are connected across two-sided edges around it share a label (so every label belongs to
+        one vertex, and a vertex with several labels is pinched, e.g. a bow tie)."""
         c1, c2 = self._manifold_pairs
         nxt = self.corner_next
         same_dir = self.corners[c1] == self.corners[c2]
@@ -274,7 +276,12 @@ class Topology:
         at_b = np.where(same_dir, nxt[c2], c2)
         labels, _ = connected_components(self.n_corners, np.concatenate([c1, nxt[c1]]),
                                          np.concatenate([at_a, at_b]))
-        pairs = np.unique(self.corners * self.n_corners + labels)
+        return labels
+
+    @cached_property
+    def vertex_fans(self):
+        """(n,) number of edge-connected fans of faces around each vertex (0 if no face)."""
+        pairs = np.unique(self.corners * self.n_corners + self.corner_fan)
         return np.bincount(pairs // self.n_corners, minlength=self.n_verts)
 
     @cached_property

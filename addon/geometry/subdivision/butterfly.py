@@ -163,11 +163,15 @@ def butterfly(V, offsets, corners, levels=1, tension=1.0 / 16.0, rules="MODIFIED
 
 
 def butterfly_refinement(n_verts, offsets, corners, levels=1, tension=1.0 / 16.0, rules="MODIFIED",
-                         triangulate=False, cache=True):
+                         triangulate=False, cache=True, what="the mesh"):
     """Topology step of Butterfly subdivision: refined triangles and per-level operators (cached).
 
     Parameters are those of :func:`butterfly` (``n_verts`` instead of positions); ``ref.extra``
-    holds the last level's ``topology``, ``tension`` and ``rules``.
+    holds the last level's ``topology``, ``tension`` and ``rules``. ``what`` names the
+    topology in the error raised on a non-manifold one (e.g. "the surface").
+
+    A UV map is refined on its own corner topology, which is pinched where islands touch at a
+    point: pass it through :func:`.refine.corner_topology` with ``split_fans=True`` first.
     """
     offsets, corners, levels = check_scheme_args(offsets, corners, levels, rules=(rules, RULES))
     tension = float(tension)
@@ -175,7 +179,7 @@ def butterfly_refinement(n_verts, offsets, corners, levels=1, tension=1.0 / 16.0
         raise ValueError("tension must be a finite number")
 
     def build():
-        return _build(int(n_verts), offsets, corners, levels, tension, rules, bool(triangulate))
+        return _build(int(n_verts), offsets, corners, levels, tension, rules, bool(triangulate), what)
 
     return scheme_refinement(build, cache, "butterfly", int(n_verts), offsets, corners, levels, tension, rules,
                              bool(triangulate))
@@ -207,17 +211,35 @@ def level_change(V_refined, ref, diagonal=None):
 
 
 # -- construction -----------------------------------------------------------------------------
-def _build(n, offsets, corners, levels, tension, rules, triangulate):
-    topo, tri_parent = triangle_topology(n, offsets, corners, triangulate, who="Butterfly subdivision")
-    bad_e = int(((topo.edge_face_count > 2) | ~topo.edge_is_consistent).sum())
-    bad_v = int(topo.nonmanifold_vertex_mask.sum())
+def _check_manifold(topo, tri_parent, what):
+    """ValueError naming what is wrong with ``topo`` and where (first few vertex or face indices,
+    counted as :func:`.invariants.invariants` counts them), unless it is a manifold,
+    consistently oriented triangle mesh without repeated vertices."""
     t = topo.corners.reshape(-1, 3)
-    rep = int(((t[:, 0] == t[:, 1]) | (t[:, 1] == t[:, 2]) | (t[:, 2] == t[:, 0])).sum())
-    if bad_e or bad_v or rep:
-        raise ValueError(
-            f"Butterfly subdivision needs a manifold, consistently oriented triangle mesh: found "
-            f"{bad_e} non-manifold or flipped edges, {bad_v} non-manifold vertices and {rep} "
-            "triangles repeating a vertex (split or delete them, or use Loop, which handles them)")
+    rep = np.flatnonzero((t[:, 0] == t[:, 1]) | (t[:, 1] == t[:, 2]) | (t[:, 2] == t[:, 0]))
+    if tri_parent is not None:
+        rep = np.unique(tri_parent[rep])
+    problems = [(np.flatnonzero(topo.edge_face_count > 2), "edges with more than two faces", "vertex pairs"),
+                (np.flatnonzero(~topo.edge_is_consistent), "edges whose two faces disagree in orientation",
+                 "vertex pairs"),
+                (np.flatnonzero(topo.nonmanifold_vertex_mask), "non-manifold vertices (where sheets of "
+                 "faces meet at a point or an edge)", "vertices"),
+                (rep, "faces repeating a vertex", "faces")]
+    found = []
+    for idx, text, unit in problems:
+        if idx.size:
+            first = ([f"{u}-{v}" for u, v in topo.edges[idx[:3]]] if unit == "vertex pairs"
+                     else [str(i) for i in idx[:5]])
+            found.append(f"{idx.size} {text} (first {unit}: {', '.join(first)})")
+    if found:
+        raise ValueError(f"Butterfly subdivision needs a manifold, consistently oriented triangle mesh, "
+                         f"but {what} has {'; '.join(found)}: split or delete them, or use Loop, "
+                         "which handles them")
+
+
+def _build(n, offsets, corners, levels, tension, rules, triangulate, what="the mesh"):
+    topo, tri_parent = triangle_topology(n, offsets, corners, triangulate, who="Butterfly subdivision")
+    _check_manifold(topo, tri_parent, what)
     face_parent = tri_parent if tri_parent is not None else np.arange(topo.n_faces, dtype=np.int64)
     # the last level's child edges are derived on demand unless a closed two-face fan (whose
     # split repeats edges) is present

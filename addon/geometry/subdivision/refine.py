@@ -19,8 +19,9 @@ import numpy as np
 
 from .. import native
 from .sparse import CSR, OperatorChain
+from ..mesh.topology import Topology
 
-__all__ = ["Refinement", "cached_refinement", "clear_cache", "refine_corner_values",
+__all__ = ["Refinement", "cached_refinement", "clear_cache", "corner_topology", "refine_corner_values",
            "check_positions", "ragged_arange", "use_stencils", "refine_positions",
            "check_scheme_args", "check_creases", "check_crease_shapes", "scheme_refinement",
            "limit_distance", "exact_limit_operator", "LevelStencil"]
@@ -381,26 +382,32 @@ class LevelStencil:
 
 
 # -- face-corner data -----------------------------------------------------------------------
-def refine_corner_values(refiner, offsets, corners, values, **options):
-    """Refine face-corner data (UVs) on its own topology so seams stay seams.
+def corner_topology(offsets, corners, values, split_fans=False):
+    """The mesh face-corner data (UVs) is refined on, so seams stay seams.
 
     Corners that share a vertex *and* an equal value are welded into one value vertex; the
-    value mesh (same faces, corners pointing at value vertices) is refined by ``refiner`` —
-    a function ``refiner(n_verts, offsets, corners, **options) -> Refinement`` whose child
-    faces come in the same order for any corner indexing, like the schemes in this package —
-    and the refined values are read back per refined corner.
+    value mesh has the same faces, its corners pointing at value vertices. Where UV islands
+    touch at a single point (or seams meet with equal values on both sides), one value vertex
+    gets several fans of faces, i.e. the value mesh is pinched there although the surface is
+    not; ``split_fans`` gives such a vertex one copy per fan (same value), so every island is
+    refined on its own, as if the touching point were a seam.
 
     Parameters
     ----------
-    refiner : callable
     offsets : (F + 1,) int64
     corners : (C,) int64
     values : (C, k) float
         One value per face corner.
+    split_fans : bool
 
     Returns
     -------
-    (C', k) float64 values of the refined corners.
+    vertex_values : (m, k) float64
+        Value of every value vertex.
+    value_index : (C,) int64
+        Value vertex of every corner (the value mesh's corners).
+    split : int
+        Number of pinched value vertices that were split (0 without ``split_fans``).
     """
     values = np.asarray(values, dtype=np.float64)
     if values.ndim == 1:
@@ -411,5 +418,40 @@ def refine_corner_values(refiner, offsets, corners, values, **options):
     keyed = np.concatenate([corners[:, None].astype(np.float64), values], axis=1)
     uniq, value_index = np.unique(keyed, axis=0, return_inverse=True)
     value_index = value_index.reshape(-1).astype(np.int64)
-    ref = refiner(len(uniq), offsets, value_index, **options)
-    return ref.apply(uniq[:, 1:])[ref.corners]
+    split = 0
+    if split_fans and corners.size:
+        value_topo = Topology(len(uniq), offsets, value_index)
+        fans = value_topo.vertex_fans
+        split = int((fans > 1).sum())
+        if split:
+            fan = value_topo.corner_fan   # one label per (value vertex, fan), 0..k-1
+            parent = np.empty(int(fan.max()) + 1, dtype=np.int64)
+            parent[fan] = value_index
+            uniq, value_index = uniq[parent], fan
+    return uniq[:, 1:], value_index, split
+
+
+def refine_corner_values(refiner, offsets, corners, values, split_fans=False, **options):
+    """Refine face-corner data (UVs) on its own topology (:func:`corner_topology`).
+
+    The value mesh is refined by ``refiner`` — a function ``refiner(n_verts, offsets, corners,
+    **options) -> Refinement`` whose child faces come in the same order for any corner indexing,
+    like the schemes in this package — and the refined values are read back per refined corner.
+
+    Parameters
+    ----------
+    refiner : callable
+    offsets : (F + 1,) int64
+    corners : (C,) int64
+    values : (C, k) float
+        One value per face corner.
+    split_fans : bool
+        See :func:`corner_topology` (for schemes that need a manifold value mesh: Butterfly).
+
+    Returns
+    -------
+    (C', k) float64 values of the refined corners.
+    """
+    vertex_values, value_index, _ = corner_topology(offsets, corners, values, split_fans)
+    ref = refiner(len(vertex_values), offsets, value_index, **options)
+    return ref.apply(vertex_values)[ref.corners]

@@ -5,8 +5,10 @@ One topology step serves every attribute (see :mod:`.refine`):
 - point attributes of float kind (positions' siblings: colours, weights, vectors, UV-like
   FLOAT2) go through the refinement's operator, ``S @ values``;
 - face-corner attributes of float kind (UV maps, corner colours) are refined on their own corner
-  topology (:func:`.refine.refine_corner_values`), so seams stay seams, or, for a refinement
-  that carries a corner-space operator (``ref.extra['corner_ops']``, Doo-Sabin), by that one;
+  topology (:func:`.refine.corner_topology`), so seams stay seams (optionally with UV islands
+  that touch at a point split there, for schemes that need a manifold value mesh), or, for a
+  refinement that carries a corner-space operator (``ref.extra['corner_ops']``, Doo-Sabin), by
+  that one;
 - vertex groups (:func:`refine_vertex_groups`) go through the same operator as positions, and
   a child vertex belongs to a group when a parent member has a nonzero weight in its stencil;
 - face attributes (``material_index``, ``sharp_face``, any other) are inherited by child faces;
@@ -19,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..mesh.arrays import Attribute, MeshArrays
-from .refine import refine_corner_values
+from .refine import corner_topology
 
 
 __all__ = ["refine_mesh", "refine_vertex_groups", "FLOAT_TYPES"]
@@ -27,7 +29,8 @@ __all__ = ["refine_mesh", "refine_vertex_groups", "FLOAT_TYPES"]
 FLOAT_TYPES = {"FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR", "BYTE_COLOR"}
 
 
-def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=None, exclude=()):
+def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=None, exclude=(),
+                split_fans=False):
     """Positions and attributes of ``arrays`` refined by ``ref``.
 
     Parameters
@@ -43,15 +46,22 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
         Passed to ``ref.apply`` for the positions (attributes are never pushed to the limit).
     exclude : iterable of str
         Attributes the refinement consumed (e.g. creases): neither carried nor reported.
+    split_fans : bool
+        Give a corner value vertex one copy per fan before ``corner_refiner`` sees it
+        (:func:`.refine.corner_topology`): UV islands touching at a point are refined each on
+        its own instead of making the value mesh non-manifold there (Butterfly needs this).
 
     Returns
     -------
     refined : MeshArrays
     dropped : list of str
         Attributes that could not be carried.
+    split : dict of str to int
+        Corner attributes whose value mesh was split at pinched vertices (``split_fans``), with
+        the number of those vertices; attributes without any are left out.
     """
     positions = ref.apply(arrays.positions, limit=limit)
-    attributes, dropped = {}, []
+    attributes, dropped, split = {}, [], {}
     parent = ref.face_parent
     has_parent = parent >= 0
     corner_ops = ref.extra.get("corner_ops") if corner_refiner is None else None
@@ -79,7 +89,12 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
             continue
         flat = attr.values.reshape(len(attr.values), -1)
         if corner_refiner is not None:
-            values = refine_corner_values(corner_refiner, arrays.offsets, arrays.corners, flat)
+            vertex_values, value_index, n_split = corner_topology(arrays.offsets, arrays.corners, flat,
+                                                                  split_fans)
+            corner_ref = corner_refiner(len(vertex_values), arrays.offsets, value_index)
+            values = corner_ref.apply(vertex_values)[corner_ref.corners]
+            if n_split:
+                split[attr_name] = n_split
         elif corner_ops.ops:
             values = corner_ops @ np.asarray(flat, dtype=np.float64)
         else:
@@ -94,7 +109,7 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
         active_color=arrays.active_color if arrays.active_color in attributes else None,
         name=name or arrays.name,
     )
-    return refined, sorted(dropped)
+    return refined, sorted(dropped), split
 
 
 def refine_vertex_groups(ref, weights, membership):
