@@ -19,36 +19,45 @@ import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats"]
 
-VERSION = 5
-_STATE = {"lib": None, "loaded": False, "on": True}
+VERSION = 5  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
+_STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
+
+# every entry point and its C signature: a library that lacks one is refused whole
+_I64, _PTR = ctypes.c_int64, ctypes.c_void_p
+_SIGNATURES = {
+    "advgfx_cc_level": [_I64, _I64, _I64, _I64] + [_PTR] * 7,
+    "advgfx_csr_rows": [_I64, _I64] + [_PTR] * 6,
+    "advgfx_normals_spacing": [_I64, _I64] + [_PTR] * 5,
+    "advgfx_finish_normals_spacing": [_I64] + [_PTR] * 3,
+    "advgfx_ao_trace": [_PTR, _PTR, _I64, _I64, ctypes.c_int] + [_PTR] * 7 + [ctypes.c_float, _PTR],
+    "advgfx_round_stats": [_I64, _I64, _I64] + [_PTR] * 3,
+    "advgfx_occluded8": [_PTR, _PTR, _I64, _I64] + [_PTR] * 7 + [ctypes.c_float, _PTR],
+}
 
 
 def _load():
+    """The library, or None (the reason in ``_STATE["why"]``): not installed, not loadable here,
+    another ABI (an older or newer wheel than this add-on's), or an entry point missing. Every
+    check runs before the library is handed out, so a mismatch means the numpy paths, never a
+    call with the wrong signature."""
     if _STATE["loaded"]:
         return _STATE["lib"]
     _STATE["loaded"] = True
     try:
         import advgfx_native
         lib = ctypes.CDLL(advgfx_native.LIBRARY)
-        if lib.advgfx_native_version() != VERSION:
+        lib.advgfx_native_version.restype = ctypes.c_int
+        lib.advgfx_native_version.argtypes = []
+        found = lib.advgfx_native_version()
+        if found != VERSION:
+            _STATE["why"] = f"advgfx_native has ABI {found}, this add-on needs {VERSION}"
             return None
-    except (ImportError, OSError, AttributeError):
+        for name, args in _SIGNATURES.items():
+            fn = getattr(lib, name)
+            fn.restype, fn.argtypes = None, args
+    except (ImportError, OSError, AttributeError) as exc:
+        _STATE["why"] = f"advgfx_native not loaded: {exc}"
         return None
-    i64, ptr = ctypes.c_int64, ctypes.c_void_p
-    lib.advgfx_cc_level.restype = None
-    lib.advgfx_cc_level.argtypes = [i64, i64, i64, i64] + [ptr] * 7
-    lib.advgfx_csr_rows.restype = None
-    lib.advgfx_csr_rows.argtypes = [i64, i64] + [ptr] * 6
-    lib.advgfx_normals_spacing.restype = None
-    lib.advgfx_normals_spacing.argtypes = [i64, i64] + [ptr] * 5
-    lib.advgfx_finish_normals_spacing.restype = None
-    lib.advgfx_finish_normals_spacing.argtypes = [i64] + [ptr] * 3
-    lib.advgfx_ao_trace.restype = None
-    lib.advgfx_ao_trace.argtypes = [ptr, ptr, i64, i64, ctypes.c_int] + [ptr] * 7 + [ctypes.c_float, ptr]
-    lib.advgfx_round_stats.restype = None
-    lib.advgfx_round_stats.argtypes = [i64, i64, i64] + [ptr] * 3
-    lib.advgfx_occluded8.restype = None
-    lib.advgfx_occluded8.argtypes = [ptr, ptr, i64, i64] + [ptr] * 7 + [ctypes.c_float, ptr]
     _STATE["lib"] = lib
     return lib
 

@@ -77,8 +77,11 @@ def _embreex():
 _EMBREE_C = {}  # the Embree library embreex loaded, its entry points, the EmbreeScene layout
 # embreex releases whose ``EmbreeScene`` layout (the ``RTCScene`` pointer just before
 # ``is_committed``) was checked by reading it back through Embree; any other version builds its
-# scenes through embreex's own constructor (slower, never a guessed pointer)
-VERIFIED_EMBREEX = ("4.4.0.post1",)
+# scenes through embreex's own constructor (slower, never a guessed pointer). Checked on CPython
+# 3.11 and 3.13 (the layout is the pxd's, after the 16-byte object head of both): 4.4.0 and
+# 4.4.0.post1 have the same pxd and bundle the same Embree 4 library; 2.17.x binds Embree 2 (no
+# embree4 library to find, so it is refused even if listed here).
+VERIFIED_EMBREEX = ("4.4.0", "4.4.0.post1")
 
 
 def _embreex_version():
@@ -92,7 +95,10 @@ def _embreex_version():
     except PackageNotFoundError:  # e.g. a copy bundled without its metadata
         import embreex
 
-        return str(getattr(embreex, "__version__", ""))
+        try:  # (embreex 4.4's __version__ looks the metadata up again, and raises)
+            return str(getattr(embreex, "__version__", ""))
+        except ImportError:
+            return ""
 
 
 def _embree_c():
@@ -104,10 +110,12 @@ def _embree_c():
     attached to the ``EmbreeScene``'s ``RTCScene`` and committed (~10 ms, and the commit
     releases the GIL). The ``RTCScene`` pointer is the C field declared just before the public
     ``is_committed`` in embreex's ``rtcore_scene.pxd``; its offset is found by writing a marker
-    through ``is_committed`` and looking for it in the object, and anything unexpected (an
-    embreex release not in ``VERIFIED_EMBREEX``, whose layout could differ and whose pointer
-    could then be garbage; no library file inside embreex's own installation; no marker; a
-    device error) turns this path off for good, back to embreex's constructor.
+    through ``is_committed`` and looking for it in the object (so it follows the CPython's
+    object head: 16 bytes on 3.11 and 3.13), and anything unexpected (an embreex release not in
+    ``VERIFIED_EMBREEX``, whose layout could differ and whose pointer could then be garbage; no
+    library file inside embreex's own installation; no marker, or an object size other than
+    the pxd's three fields after it; a device error) turns this path off for good, back to
+    embreex's constructor.
     """
     if "lib" in _EMBREE_C:
         return _EMBREE_C["lib"]
@@ -136,6 +144,8 @@ def _embree_c():
                 ("rtcGetDeviceError", ctypes.c_int, [vp])):
             fn = getattr(lib, name)
             fn.restype, fn.argtypes = res, args
+        if not ctypes.cast(lib.rtcOccluded8, vp).value:  # what the native packet path calls
+            return None
         probe = rtcore_scene.EmbreeScene()
         size = type(probe).__basicsize__
         marker = 0x5A17C0DE
@@ -144,6 +154,10 @@ def _embree_c():
         probe.is_committed = 0
         at = raw.find(marker.to_bytes(4, "little"))
         if at < 24 or at % 8 or raw.find(marker.to_bytes(4, "little"), at + 1) >= 0:
+            return None
+        # the pxd's fields, in order: RTCScene scene_i, int is_committed (+4 bytes of padding),
+        # EmbreeDevice device, and nothing after them (any other build or release of the class)
+        if size != at + 16:
             return None
         _EMBREE_C.update(offset=at - 8)
         scene = ctypes.c_void_p.from_address(id(probe) + at - 8).value
