@@ -1,7 +1,13 @@
 #!/usr/bin/env bash
 # Make this checkout ready on a fresh Debian machine: the Debian libraries bpy needs for
-# headless (EGL/Mesa) work and a virtual environment .venv with bpy==5.0.1 and the test peers.
-# Idempotent: does nothing that is already done.
+# headless (EGL/Mesa) work and a virtual environment per Blender version of the test matrix
+# (scripts/locks/matrix.txt), each installed exactly from its lock (scripts/locks/bpy-V.txt).
+#
+#   bash scripts/setup.sh            # the current release (first matrix line) into .venv
+#   bash scripts/setup.sh 4.2.23     # that version into .venv-4.2.23
+#   bash scripts/setup.sh all        # every version of the matrix
+#
+# Idempotent: a venv whose installed packages already match its lock is left alone.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -16,27 +22,55 @@ if (( ${#missing[@]} )); then
   DEBIAN_FRONTEND=noninteractive $sudo apt-get install -y -qq "${missing[@]}" >/dev/null
 fi
 
-# bpy 5.0.1 wheels are built for CPython 3.11
-py=""
-for cand in python3.11 python3; do
-  if command -v "$cand" >/dev/null && "$cand" -c 'import sys; sys.exit(sys.version_info[:2] != (3, 11))'; then
-    py="$cand"; break
-  fi
-done
-[ -n "$py" ] || { echo "setup: CPython 3.11 is needed for bpy==5.0.1" >&2; exit 1; }
+matrix() { grep -v '^#' scripts/locks/matrix.txt | awk 'NF {print $1, $2}'; }
+current=$(matrix | head -1 | cut -d' ' -f1)
 
-if ! .venv/bin/python -c 'import bpy, numpy, pytest, pymeshlab, igl, scipy' 2>/dev/null; then
-  echo "setup: creating .venv (bpy is a large download)" >&2
-  "$py" -m venv .venv
-  .venv/bin/python -m pip install -q --upgrade pip
-  .venv/bin/python -m pip install -q -r requirements.txt
-fi
+venv_of() { if [ "$1" = "$current" ]; then echo .venv; else echo ".venv-$1"; fi; }
 
-# this project's own C kernels (optional fast path; the wheel is built by scripts/build_native.py)
-native=(wheels/advgfx_native-*-py3-none-manylinux*_x86_64.whl)
-if [ "$(uname -m)" = x86_64 ] && [ -f "${native[0]}" ]; then
-  version=$(basename "${native[0]}" | cut -d- -f2)
-  if ! .venv/bin/python -c "import importlib.metadata as m, sys; sys.exit(m.version('advgfx_native') != '$version')" 2>/dev/null; then
-    .venv/bin/python -m pip install -q --force-reinstall "${native[0]}"
+setup_one() {
+  local version=$1 python=$2 venv lock py
+  venv=$(venv_of "$version")
+  lock=scripts/locks/bpy-$version.txt
+  [ -f "$lock" ] || { echo "setup: no lock $lock (bash scripts/lock.sh $version)" >&2; exit 1; }
+  py=""
+  for cand in "python$python" python3; do
+    if command -v "$cand" >/dev/null && "$cand" -c "import sys; sys.exit(sys.version_info[:2] != tuple(map(int, '$python'.split('.'))))"; then
+      py="$cand"; break
+    fi
+  done
+  [ -n "$py" ] || { echo "setup: CPython $python is needed for bpy==$version" >&2; exit 1; }
+  # the venv matches when every locked requirement is installed at its version
+  if ! "$venv/bin/python" - "$lock" 2>/dev/null <<'PY'
+import sys, importlib.metadata as m
+for line in open(sys.argv[1]):
+    line = line.split("#")[0].strip()
+    if line:
+        name, version = line.split("==")
+        if m.version(name) != version:
+            sys.exit(1)
+PY
+  then
+    echo "setup: creating $venv (bpy==$version, CPython $python; bpy is a large download)" >&2
+    rm -rf "$venv"
+    "$py" -m venv "$venv"
+    "$venv/bin/python" -m pip install -q --upgrade pip
+    "$venv/bin/python" -m pip install -q --no-deps -r "$lock"
   fi
-fi
+  # this project's own C kernels (optional fast path; the wheel is built by scripts/build_native.py)
+  local native=(wheels/advgfx_native-*-py3-none-manylinux*_x86_64.whl) nversion
+  if [ "$(uname -m)" = x86_64 ] && [ -f "${native[0]}" ]; then
+    nversion=$(basename "${native[0]}" | cut -d- -f2)
+    if ! "$venv/bin/python" -c "import importlib.metadata as m, sys; sys.exit(m.version('advgfx_native') != '$nversion')" 2>/dev/null; then
+      "$venv/bin/python" -m pip install -q --no-deps --force-reinstall "${native[0]}"
+    fi
+  fi
+}
+
+want=${1:-$current}
+found=0
+while read -r version python; do
+  if [ "$want" = all ] || [ "$want" = "$version" ]; then
+    setup_one "$version" "$python"; found=1
+  fi
+done < <(matrix)
+(( found )) || { echo "setup: $want is not in scripts/locks/matrix.txt" >&2; exit 2; }
