@@ -43,7 +43,7 @@ from .sharpness import (_CORNER, _CREASE, _SMOOTH, INFINITE_SHARPNESS, crease_to
                         blend_coefficients, decrement_sharpness, repeated_vertices as _repeated_vertices,
                         sharpen_topological as _sharpen_topological, vertex_rules as _rules,
                         _vertex_fans_by_walking)
-from .sparse import CSR, LazyChain, OperatorChain
+from .sparse import CSR, LazyChain, Masks, OperatorChain
 from ..mesh.topology import Topology
 
 from .quad_stencil import _Stencil
@@ -546,8 +546,9 @@ def _edge_rows(topo, sel, soft, face_w, w_end, c1, c2, f1, f2, m):
     return CSR(indptr, ind, dat, (k, topo.n_verts))
 
 
-def _limit_operator(topo, es, vs):
-    """Limit-position masks of every vertex of a quad mesh (OpenSubdiv PrimvarRefiner::Limit)."""
+def _limit_operator(topo, es, vs, local=False):
+    """Limit-position masks of every vertex of a quad mesh (OpenSubdiv PrimvarRefiner::Limit):
+    a CSR, or with ``local`` the unassembled :class:`.sparse.Masks`."""
     if topo.n_faces and np.any(topo.face_sizes != 4):
         raise ValueError("limit masks need an all-quad mesh (refine at least one level)")
     n = topo.n_verts
@@ -569,8 +570,11 @@ def _limit_operator(topo, es, vs):
     rows = np.concatenate([np.arange(n), own, vc])
     cols = np.concatenate([np.arange(n), other, diag])
     vals = np.concatenate([self_w, edge_w, w_diag[vc]])
-    return CSR.from_coo(rows, cols, vals, (n, n))
+    masks = Masks(rows, cols, vals, (n, n))
+    return masks if local else masks.csr()
 
 
 def _limit_operator_of(ref):
-    return _limit_operator(ref.extra["topology"], ref.extra["edge_sharpness"], ref.extra["vertex_sharpness"])
+    """The last level's limit masks, applied locally (the reported error needs no CSR)."""
+    return _limit_operator(ref.extra["topology"], ref.extra["edge_sharpness"], ref.extra["vertex_sharpness"],
+                           local=True)

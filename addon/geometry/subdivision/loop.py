@@ -42,7 +42,7 @@ from .refine import (LevelStencil, Refinement, check_crease_shapes, check_crease
                      limit_distance, refine_positions, scheme_refinement)
 from .sharpness import _CREASE, _SMOOTH, sharpen_topological as _sharpen_topological
 from .sharpness import vertex_rules as _rules
-from .sparse import CSR, OperatorChain
+from .sparse import Masks, OperatorChain
 from ..mesh.topology import Topology
 
 from .triangles import _Halves, _compressed, _corner_slots, opposite_vertices, split_topology, triangle_topology
@@ -156,9 +156,16 @@ def limit_error(V_refined, ref, diagonal=None):
     L = ref.limit_op
     if L is None:
         x = ref.extra
-        L = _exact_limit_operator(x["topology"], x["edge_sharpness"], x["vertex_sharpness"],
-                                  x["beta"], x["boundary"], x["manifold"])
+        es, vs = x["edge_sharpness"], x["vertex_sharpness"]
+        if _semi_sharp(es, vs):
+            L = _exact_limit_operator(x["topology"], es, vs, x["beta"], x["boundary"], x["manifold"])
+        else:  # the last level's masks are exact: apply them locally, no CSR
+            L = _limit_operator(x["topology"], es, vs, x["beta"], local=True)
     return limit_distance(L, V_refined, diagonal)
+
+
+def _semi_sharp(es, vs):
+    return bool(np.any((es > 0) & (es < INFINITE_SHARPNESS)) or np.any((vs > 0) & (vs < INFINITE_SHARPNESS)))
 
 
 def _build(n, offsets, corners, levels, beta, ec, vc, boundary, limit, triangulate):
@@ -356,8 +363,9 @@ class _Stencil(LevelStencil):
 
 
 # -- limit --------------------------------------------------------------------------------------
-def _limit_operator(topo, es, vs, beta):
-    """Loop's limit masks of every vertex (all sharpness 0 or infinite)."""
+def _limit_operator(topo, es, vs, beta, local=False):
+    """Loop's limit masks of every vertex (all sharpness 0 or infinite): a CSR, or with ``local``
+    the unassembled :class:`.sparse.Masks`."""
     n = topo.n_verts
     rule = _rules(topo, es, vs)
     valence = topo.vertex_degree
@@ -371,8 +379,9 @@ def _limit_operator(topo, es, vs, beta):
     other = topo.edges[:, ::-1].ravel()
     is_sharp = np.repeat(es > 0, 2)
     edge_w = np.where(smooth[own], chi[own], 0.0) + np.where(crease[own] & is_sharp, CREASE_LIMIT_WEIGHTS[1], 0.0)
-    return CSR.from_coo(np.concatenate([np.arange(n), own]), np.concatenate([np.arange(n), other]),
-                        np.concatenate([self_w, edge_w]), (n, n))
+    masks = Masks(np.concatenate([np.arange(n), own]), np.concatenate([np.arange(n), other]),
+                  np.concatenate([self_w, edge_w]), (n, n))
+    return masks if local else masks.csr()
 
 
 def _exact_limit_operator(topo, es, vs, beta, boundary, manifold):

@@ -255,6 +255,31 @@ class CSR:
         return CSR.from_coo(rows, B.indices[pos], vals, (self.shape[0], B.shape[1]))
 
 
+class Masks:
+    """Sparse rows kept as unsorted triplets and applied by ``bincount``: ``L @ X`` without
+    assembling a CSR (no sort of the entries), for an operator applied once, e.g. the limit
+    masks behind a reported limit error. ``Masks(...).csr()`` gives the assembled operator."""
+
+    def __init__(self, rows, cols, vals, shape):
+        self.rows = np.asarray(rows, dtype=np.int64)
+        self.cols = np.asarray(cols, dtype=np.int64)
+        self.vals = np.asarray(vals, dtype=np.float64)
+        self.shape = (int(shape[0]), int(shape[1]))
+
+    def csr(self):
+        return CSR.from_coo(self.rows, self.cols, self.vals, self.shape)
+
+    def __matmul__(self, X):
+        X = np.asarray(X, dtype=np.float64)
+        if X.shape[0] != self.shape[1]:
+            raise ValueError(f"expected {self.shape[1]} rows, got {X.shape[0]}")
+        X2 = X.reshape(X.shape[0], -1)
+        out = np.empty((self.shape[0], X2.shape[1]))
+        for k in range(X2.shape[1]):
+            out[:, k] = np.bincount(self.rows, weights=self.vals * X2[self.cols, k], minlength=self.shape[0])
+        return out.reshape((self.shape[0],) + X.shape[1:])
+
+
 class OperatorChain:
     """Levels of refinement applied one after the other: ``chain @ X = S_k @ ... @ S_1 @ X``.
 
