@@ -15,11 +15,18 @@ Example
 ...     t.output("Geometry", "NodeSocketGeometry")
 ...     t.link(t.out(t.group_input, "Geometry"), t.group_output.inputs["Geometry"])
 >>> group = ensure_group("AG Example", 1, populate)           # doctest: +SKIP
+
+Sockets of built-in nodes are addressed by type and position (``("GEOMETRY", 0)``, see
+:mod:`._compat`), never by name: names and identifiers change between Blender versions. Names
+are for the group's own interface (the Group Input / Output nodes), which the builders define.
 """
 
 from __future__ import annotations
 
 import bpy
+
+from . import _compat
+from ._compat import socket_type as kind_of
 
 VERSION_KEY = "advgfx_version"
 BUILDER_KEY = "advgfx_builder"
@@ -111,16 +118,24 @@ def set_modifier_inputs(modifier, values):
     for name, value in values.items():
         if name not in ids:
             raise ValueError(f"group '{modifier.node_group.name}' has no input '{name}'")
-        modifier[ids[name]] = value
+        _compat.set_modifier_input(modifier, ids[name], value)
     # ID properties set from Python do not tag the depsgraph by themselves
     modifier.id_data.update_tag()
+
+
+def get_modifier_input(modifier, name):
+    """The value a Geometry Nodes modifier holds for its group's input ``name``."""
+    ids = input_identifiers(modifier.node_group)
+    if name not in ids:
+        raise ValueError(f"group '{modifier.node_group.name}' has no input '{name}'")
+    return _compat.modifier_input(modifier, ids[name])
 
 
 class Tree:
     """Thin wiring helper around a node tree: ``node()`` with inputs, ``link()``, interface sockets.
 
-    Sockets are found by name among the *enabled* sockets (nodes such as Mix or Switch carry one
-    socket per data type under the same name), or by index.
+    A socket key is ``(socket type, position)`` among the node's enabled sockets of that type
+    (:func:`._compat.pick`), or, on the Group Input / Output nodes only, an interface socket's name.
     """
 
     def __init__(self, tree, group_nodes=True):
@@ -177,14 +192,19 @@ class Tree:
         return item.name
 
     # -- nodes ----------------------------------------------------------------------------
-    def node(self, idname, inputs=None, label="", **props):
-        """A new node; ``props`` are set before ``inputs`` (they may switch the enabled sockets).
+    def node(self, idname, inputs=None, label="", menus=(), **props):
+        """A new node; ``props``, then ``menus``, are set before ``inputs`` (they may switch the
+        enabled sockets).
 
-        ``inputs`` maps a socket name (or index) to a constant or to an output socket to link.
+        ``inputs`` maps a socket key (see the class) to a constant or to an output socket to link.
+        ``menus`` is a sequence of ``(property, value, item)``, the node's menu sockets in order
+        (:func:`._compat.set_menu`).
         """
         node = self.tree.nodes.new(idname)
         for key, value in props.items():
             setattr(node, key, value)
+        for position, (prop, value, item) in enumerate(menus):
+            _compat.set_menu(node, prop, value, item, position)
         if label:
             node.label = label
         for key, value in (inputs or {}).items():
@@ -211,71 +231,109 @@ class Tree:
             rows[column] = rows.get(column, 0) + 1
 
     def set(self, node, key, value):
-        socket = socket_of(node.inputs, key)
+        socket = socket_of(node, node.inputs, key)
         if isinstance(value, bpy.types.NodeSocket):
             self.tree.links.new(value, socket)
         else:
             socket.default_value = value
 
-    def menu(self, node, name, value):
-        """Set a menu input (Blender 4.4+ sockets) or, before, the node's enum property of that name
-        (``"Resolution Mode" = "Size"`` -> ``resolution_mode = 'VOXEL_SIZE'``)."""
-        socket = node.inputs.get(name)
-        if socket is not None and socket.type == "MENU":
-            socket.default_value = value
-            return
-        legacy = {"Size": "VOXEL_SIZE", "Amount": "VOXEL_AMOUNT"}.get(value, value.upper())
-        setattr(node, name.lower().replace(" ", "_"), legacy)
-
     def link(self, from_socket, to_socket):
         self.tree.links.new(from_socket, to_socket)
 
-    def out(self, node, key=0):
-        return socket_of(node.outputs, key)
+    def inp(self, node, key):
+        return socket_of(node, node.inputs, key)
 
-    # -- small arithmetic, each one node --------------------------------------------------
+    def out(self, node, key=None):
+        """Output ``key`` of ``node``; without a key, its only enabled output."""
+        if key is None:
+            outputs = _compat.enabled(node.outputs)
+            if len(outputs) != 1:
+                raise KeyError(f"{node.bl_idname} has {len(outputs)} enabled outputs: name one by "
+                               f"(type, position) among {[f'{o.name}:{o.type}' for o in outputs]}")
+            return outputs[0]
+        return socket_of(node, node.outputs, key)
+
+    # -- small helpers, each one node ---------------------------------------------------------
     def math(self, operation, a, b=None, c=None):
-        inputs = {0: a}
-        if b is not None:
-            inputs[1] = b
-        if c is not None:
-            inputs[2] = c
-        return self.out(self.node("ShaderNodeMath", inputs, operation=operation))
+        inputs = {("VALUE", i): v for i, v in enumerate((a, b, c)) if v is not None}
+        return self.out(self.node("ShaderNodeMath", inputs, operation=operation), ("VALUE", 0))
 
-    def vmath(self, operation, a, b=None, out=0, **inputs):
-        ins = {0: a}
-        if b is not None:
-            ins[1] = b
-        ins.update(inputs)
-        return self.out(self.node("ShaderNodeVectorMath", ins, operation=operation), out)
-
-    def boolean(self, operation, a, b=None):
-        inputs = {0: a}
-        if b is not None:
-            inputs[1] = b
-        return self.out(self.node("FunctionNodeBooleanMath", inputs, operation=operation))
-
-    def switch(self, input_type, condition, if_false, if_true):
-        return self.out(self.node("GeometryNodeSwitch", {"Switch": condition, "False": if_false,
-                                                         "True": if_true}, input_type=input_type))
-
-    def compare(self, operation, a, b, data_type="INT"):
-        keys = {"INT": ("A_INT", "B_INT"), "FLOAT": ("A", "B")}[data_type]
-        node = self.node("FunctionNodeCompare", {keys[0]: a, keys[1]: b}, data_type=data_type,
-                         operation=operation)
+    def vmath(self, operation, a, b=None, scale=None):
+        """Vector Math; the result is the float output for LENGTH-like operations."""
+        inputs = {("VECTOR", i): v for i, v in enumerate((a, b)) if v is not None}
+        if scale is not None:
+            inputs[("VALUE", 0)] = scale
+        node = self.node("ShaderNodeVectorMath", inputs, operation=operation)
         return self.out(node)
 
+    def boolean(self, operation, a, b=None):
+        inputs = {("BOOLEAN", i): v for i, v in enumerate((a, b)) if v is not None}
+        return self.out(self.node("FunctionNodeBooleanMath", inputs, operation=operation), ("BOOLEAN", 0))
 
-def socket_of(sockets, key):
-    """The socket ``key`` (index, identifier or name; enabled sockets first) of ``sockets``."""
-    if isinstance(key, int):
-        enabled = [s for s in sockets if s.enabled and s.identifier != "__extend__"]
-        return enabled[key]
-    for s in sockets:
-        if s.identifier == key and s.enabled:
+    def switch(self, input_type, condition, if_false, if_true):
+        kind = kind_of(input_type)
+        first = 1 if kind == "BOOLEAN" else 0  # the Switch condition is the first boolean
+        node = self.node("GeometryNodeSwitch", {("BOOLEAN", 0): condition, (kind, first): if_false,
+                                                (kind, first + 1): if_true}, input_type=input_type)
+        return self.out(node, (kind, 0))
+
+    def compare(self, operation, a, b, data_type="INT"):
+        kind = kind_of(data_type)
+        node = self.node("FunctionNodeCompare", {(kind, 0): a, (kind, 1): b}, data_type=data_type,
+                         operation=operation)
+        return self.out(node, ("BOOLEAN", 0))
+
+    def mix(self, data_type, factor, a, b, clamp=False):
+        """Mix (uniform factor): ``a (1 - factor) + b factor``."""
+        kind = kind_of(data_type)
+        first = 1 if kind == "VALUE" else 0  # the factor is the first float
+        props = {} if kind == "VALUE" else {"factor_mode": "UNIFORM"}
+        node = self.node("ShaderNodeMix", {("VALUE", 0): factor, (kind, first): a, (kind, first + 1): b},
+                         data_type=data_type, clamp_factor=clamp, **props)
+        return self.out(node, (kind, 0))
+
+    def named_attribute(self, name, data_type):
+        """Named Attribute: ``(attribute, exists)`` outputs."""
+        kind = kind_of(data_type)
+        node = self.node("GeometryNodeInputNamedAttribute", {("STRING", 0): name}, data_type=data_type)
+        return self.out(node, (kind, 0)), self.out(node, ("BOOLEAN", 1 if kind == "BOOLEAN" else 0))
+
+    def store(self, geometry, name, value, data_type, domain="POINT"):
+        """Store Named Attribute; returns its geometry output."""
+        kind = kind_of(data_type)
+        node = self.node("GeometryNodeStoreNamedAttribute",
+                         {("GEOMETRY", 0): geometry, ("STRING", 0): name,
+                          # the Selection is the first boolean
+                          (kind, 1 if kind == "BOOLEAN" else 0): value},
+                         data_type=data_type, domain=domain)
+        return self.out(node, ("GEOMETRY", 0))
+
+    def at_index(self, value, index, data_type, domain="POINT"):
+        """Evaluate at Index (not for INT values: Value and Index swapped places in 4.3)."""
+        kind = kind_of(data_type)
+        if kind == "INT":
+            raise ValueError("at_index cannot tell an INT value from the index across versions")
+        node = self.node("GeometryNodeFieldAtIndex", {(kind, 0): value, ("INT", 0): index},
+                         domain=domain, data_type=data_type)
+        return self.out(node, (kind, 0))
+
+
+GROUP_NODES = ("NodeGroupInput", "NodeGroupOutput")
+
+
+def socket_of(node, sockets, key):
+    """Socket ``key`` of ``sockets`` (``node.inputs`` or ``node.outputs``).
+
+    ``key`` is ``(socket type, position)`` among the enabled sockets of that type; a name only
+    on the Group Input / Output nodes, whose sockets are the group's own interface.
+    """
+    if isinstance(key, tuple):
+        return _compat.pick(sockets, *key)
+    if node.bl_idname not in GROUP_NODES:
+        raise TypeError(f"socket '{key}' of {node.bl_idname}: name sockets of built-in nodes by "
+                        f"(type, position), names change between Blender versions")
+    for s in _compat.enabled(sockets):
+        if s.name == key:
             return s
-    for s in sockets:
-        if s.name == key and s.enabled:
-            return s
-    names = [s.name for s in sockets if s.enabled]
+    names = [s.name for s in _compat.enabled(sockets)]
     raise KeyError(f"no enabled socket '{key}' among {names}")

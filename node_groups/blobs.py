@@ -12,6 +12,7 @@ shape and topology, not its exact surface: the operator is the accurate, reporte
 from __future__ import annotations
 
 from ._build import ensure_group
+from ._compat import GEOMETRY
 
 NAME = "AG Blobs"
 VERSION = 1
@@ -30,16 +31,19 @@ def _populate(t):
     t.output("Mesh", "NodeSocketGeometry")
     gi = t.group_input
 
-    attr = t.node("GeometryNodeInputNamedAttribute", {"Name": "radius"}, data_type="FLOAT")
-    scale = t.switch("FLOAT", t.out(attr, "Exists"), 1.0, t.out(attr, "Attribute"))
+    attribute, exists = t.named_attribute("radius", "FLOAT")
+    scale = t.switch("FLOAT", exists, 1.0, attribute)
     radius = t.math("MULTIPLY", t.out(gi, "Radius"), scale)
+    # Points to Volume: (Points) (Density, Voxel Size, [Voxel Amount: 5.x shows both], Radius)
     volume = t.node("GeometryNodePointsToVolume",
-                    {"Points": t.out(gi, "Points"), "Density": t.out(gi, "Density"),
-                     "Voxel Size": t.out(gi, "Voxel Size"), "Radius": radius})
+                    {GEOMETRY: t.out(gi, "Points"), ("VALUE", 0): t.out(gi, "Density"),
+                     ("VALUE", 1): t.out(gi, "Voxel Size"), ("VALUE", -1): radius},
+                    menus=[("resolution_mode", "VOXEL_SIZE", "Size")])
+    # Volume to Mesh: (Volume) ([Voxel Size, Voxel Amount: 5.x shows both], Threshold, Adaptivity)
     mesh = t.node("GeometryNodeVolumeToMesh",
-                  {"Volume": t.out(volume), "Threshold": t.out(gi, "Threshold"), "Adaptivity": t.out(gi, "Adaptivity")})
-    t.menu(volume, "Resolution Mode", "Size")
-    t.menu(mesh, "Resolution Mode", "Grid")
+                  {GEOMETRY: t.out(volume), ("VALUE", -2): t.out(gi, "Threshold"),
+                   ("VALUE", -1): t.out(gi, "Adaptivity")},
+                  menus=[("resolution_mode", "GRID", "Grid")])
     t.link(t.out(mesh), t.group_output.inputs["Mesh"])
 
 

@@ -22,6 +22,7 @@ and handles are not kept (the operator is the path for that).
 from __future__ import annotations
 
 from ._build import ensure_group
+from ._compat import GEOMETRY, SELECTION
 
 NAME = "AG Chaikin Curve"
 VERSION = 1
@@ -43,46 +44,43 @@ def _populate(t):
     rep_out.repeat_items.clear()
     rep_out.repeat_items.new("GEOMETRY", "Curve")
     # the loop works on control points: NURBS and Bezier splines become poly splines first
-    poly = t.node("GeometryNodeCurveSplineType", {"Curve": t.out(gi, "Curve")}, spline_type="POLY")
-    t.link(t.out(poly), rep_in.inputs["Curve"])
-    t.link(t.out(gi, "Iterations"), rep_in.inputs["Iterations"])
+    poly = t.node("GeometryNodeCurveSplineType", {GEOMETRY: t.out(gi, "Curve")}, spline_type="POLY")
+    t.link(t.out(poly), t.inp(rep_in, GEOMETRY))
+    t.link(t.out(gi, "Iterations"), t.inp(rep_in, ("INT", 0)))
 
     # -- per point, before duplication: next point, first point, curve index, ...
     position = t.out(t.node("GeometryNodeInputPosition"))
     radius = t.out(t.node("GeometryNodeInputRadius"))
-    offset = t.node("GeometryNodeOffsetPointInCurve", {"Offset": 1})
+    # Offset Point in Curve: (Point Index, Offset) in; (Is Valid Offset,) (Point Index,) out
+    offset = t.node("GeometryNodeOffsetPointInCurve", {("INT", 1): 1})
+    next_index, has_next = t.out(offset, ("INT", 0)), t.out(offset, ("BOOLEAN", 0))
+    # Curve of Point: (Curve Index, Index in Curve) out
     curve_of = t.node("GeometryNodeCurveOfPoint")
-    first = t.node("GeometryNodePointsOfCurve", {"Curve Index": t.out(curve_of, "Curve Index"), "Sort Index": 0})
-
-    def at_index(value, index, data_type):
-        return t.out(t.node("GeometryNodeFieldAtIndex", {"Value": value, "Index": index},
-                            domain="POINT", data_type=data_type))
+    curve_index, index_in_curve = t.out(curve_of, ("INT", 0)), t.out(curve_of, ("INT", 1))
+    # Points of Curve: (Curve Index, Sort Index) in; (Point Index, Total) out
+    first = t.out(t.node("GeometryNodePointsOfCurve", {("INT", 0): curve_index, ("INT", 1): 0}), ("INT", 0))
 
     # stored under named attributes rather than captured: anonymous attributes would ride along
     # to the output (one per level and field), named ones are removed at the end of each level
     fields = {
-        "next": ("FLOAT_VECTOR", at_index(position, t.out(offset, "Point Index"), "FLOAT_VECTOR")),
-        "first": ("FLOAT_VECTOR", at_index(position, t.out(first, "Point Index"), "FLOAT_VECTOR")),
-        "next_radius": ("FLOAT", at_index(radius, t.out(offset, "Point Index"), "FLOAT")),
-        "first_radius": ("FLOAT", at_index(radius, t.out(first, "Point Index"), "FLOAT")),
-        "curve": ("INT", t.out(curve_of, "Curve Index")),
-        "local": ("INT", t.out(curve_of, "Index in Curve")),
-        "last": ("BOOLEAN", t.boolean("NOT", t.out(offset, "Is Valid Offset"))),
+        "next": ("FLOAT_VECTOR", t.at_index(position, next_index, "FLOAT_VECTOR")),
+        "first": ("FLOAT_VECTOR", t.at_index(position, first, "FLOAT_VECTOR")),
+        "next_radius": ("FLOAT", t.at_index(radius, next_index, "FLOAT")),
+        "first_radius": ("FLOAT", t.at_index(radius, first, "FLOAT")),
+        "curve": ("INT", curve_index),
+        "local": ("INT", index_in_curve),
+        "last": ("BOOLEAN", t.boolean("NOT", has_next)),
         "cyclic": ("BOOLEAN", t.out(t.node("GeometryNodeInputSplineCyclic"))),
     }
-    geometry = rep_in.outputs["Curve"]
+    geometry = t.out(rep_in, GEOMETRY)
     for name, (data_type, field) in fields.items():
-        geometry = t.out(t.node("GeometryNodeStoreNamedAttribute",
-                                {"Geometry": geometry, "Name": TEMP + name, "Value": field},
-                                data_type=data_type, domain="POINT"))
-    cap = {name: t.out(t.node("GeometryNodeInputNamedAttribute", {"Name": TEMP + name}, data_type=data_type),
-                       "Attribute")
-           for name, (data_type, _) in fields.items()}
+        geometry = t.store(geometry, TEMP + name, field, data_type)
+    cap = {name: t.named_attribute(TEMP + name, data_type)[0] for name, (data_type, _) in fields.items()}
 
     # -- two copies of every point (of a point cloud: Points to Curves wants one; the evaluated
     # points of a poly spline are its control points)
-    points = t.node("GeometryNodeCurveToPoints", {"Curve": geometry}, mode="EVALUATED")
-    dup = t.node("GeometryNodeDuplicateElements", {"Geometry": t.out(points, "Points"), "Amount": 2},
+    points = t.node("GeometryNodeCurveToPoints", {GEOMETRY: geometry}, mode="EVALUATED")
+    dup = t.node("GeometryNodeDuplicateElements", {GEOMETRY: t.out(points, GEOMETRY), ("INT", 0): 2},
                  domain="POINT")
     # Duplicate Elements puts the copies of a point next to each other, so the copy number is
     # the index mod 2 (its Duplicate Index output would be kept to the output as an anonymous
@@ -94,13 +92,7 @@ def _populate(t):
 
     def cut(a, b, data_type):
         # Mix computes a (1 - f) + b f, the operator's row (1 - r, r)
-        if data_type == "VECTOR":
-            node = t.node("ShaderNodeMix", {"Factor_Float": factor, "A_Vector": a, "B_Vector": b},
-                          data_type="VECTOR", factor_mode="UNIFORM", clamp_factor=False)
-            return t.out(node, "Result_Vector")
-        node = t.node("ShaderNodeMix", {"Factor_Float": factor, "A_Float": a, "B_Float": b},
-                      data_type="FLOAT", clamp_factor=False)
-        return t.out(node, "Result_Float")
+        return t.mix(data_type, factor, a, b)
 
     # the last point of an open curve: copy 0 -> p0, copy 1 -> itself
     last = cap["last"]
@@ -108,23 +100,24 @@ def _populate(t):
                        t.switch("VECTOR", second, cap["first"], position))
     new_radius = t.switch("FLOAT", last, cut(radius, cap["next_radius"], "FLOAT"),
                           t.switch("FLOAT", second, cap["first_radius"], radius))
-    moved = t.node("GeometryNodeSetPosition", {"Geometry": t.out(dup, "Geometry"), "Position": new_pos})
-    radii = t.node("GeometryNodeStoreNamedAttribute",
-                   {"Geometry": t.out(moved), "Name": "radius", "Value": new_radius},
-                   data_type="FLOAT", domain="POINT")
+    # Set Position: (Geometry) (Selection) (Position, Offset)
+    moved = t.node("GeometryNodeSetPosition", {GEOMETRY: t.out(dup, GEOMETRY), ("VECTOR", 0): new_pos})
+    radii = t.store(t.out(moved), "radius", new_radius, "FLOAT")
 
     weight = t.math("ADD", t.math("MULTIPLY", cap["local"], 2.0), k)
     weight = t.switch("FLOAT", t.boolean("AND", last, t.boolean("NOT", second)), weight, -1.0)
     drop = t.boolean("AND", last, t.boolean("NOT", t.out(gi, "Keep End Points")))
-    kept = t.node("GeometryNodeDeleteGeometry", {"Geometry": t.out(radii), "Selection": drop},
+    kept = t.node("GeometryNodeDeleteGeometry", {GEOMETRY: radii, SELECTION: drop},
                   domain="POINT", mode="ALL")
+    # Points to Curves: (Points) (Curve Group ID) (Weight)
     curves = t.node("GeometryNodePointsToCurves",
-                    {"Points": t.out(kept), "Curve Group ID": cap["curve"], "Weight": weight})
-    cyclic = t.node("GeometryNodeSetSplineCyclic", {"Curve": t.out(curves), "Cyclic": cap["cyclic"]})
-    clean = t.node("GeometryNodeRemoveAttribute", {"Geometry": t.out(cyclic), "Name": TEMP + "*"})
-    t.menu(clean, "Pattern Mode", "Wildcard")
-    t.link(t.out(clean), rep_out.inputs["Curve"])
-    t.link(rep_out.outputs["Curve"], t.group_output.inputs["Curve"])
+                    {GEOMETRY: t.out(kept), ("INT", 0): cap["curve"], ("VALUE", 0): weight})
+    # Set Spline Cyclic: (Curve) (Selection, Cyclic)
+    cyclic = t.node("GeometryNodeSetSplineCyclic", {GEOMETRY: t.out(curves), ("BOOLEAN", 1): cap["cyclic"]})
+    clean = t.node("GeometryNodeRemoveAttribute", {GEOMETRY: t.out(cyclic), ("STRING", 0): TEMP + "*"},
+                   menus=[("pattern_mode", "WILDCARD", "Wildcard")])
+    t.link(t.out(clean), t.inp(rep_out, GEOMETRY))
+    t.link(t.out(rep_out, GEOMETRY), t.group_output.inputs["Curve"])
 
 
 def build():

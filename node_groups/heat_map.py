@@ -17,6 +17,7 @@ that this works). A missing attribute reads as 0 (white everywhere).
 from __future__ import annotations
 
 from ._build import ensure_group, ensure_material
+from ._compat import GEOMETRY
 
 NAME = "AG Attribute Heat Map"
 MATERIAL = "AG Heat Map"
@@ -27,9 +28,10 @@ MATERIAL_VERSION = 1
 
 def _populate_material(t):
     attr = t.node("ShaderNodeAttribute", attribute_type="GEOMETRY", attribute_name=COLOR_ATTRIBUTE)
-    bsdf = t.node("ShaderNodeBsdfPrincipled", {"Base Color": t.out(attr, "Color"), "Roughness": 0.6})
+    # Principled BSDF: Base Color is its first colour input, Roughness its second float
+    bsdf = t.node("ShaderNodeBsdfPrincipled", {("RGBA", 0): t.out(attr, ("RGBA", 0)), ("VALUE", 1): 0.6})
     output = t.node("ShaderNodeOutputMaterial")
-    t.link(t.out(bsdf, "BSDF"), output.inputs["Surface"])
+    t.link(t.out(bsdf), t.inp(output, ("SHADER", 0)))  # Surface
 
 
 def material():
@@ -49,20 +51,21 @@ def _populate(t):
     t.output("Geometry", "NodeSocketGeometry")
     gi = t.group_input
 
-    value = t.node("GeometryNodeInputNamedAttribute", {"Name": t.out(gi, "Attribute")}, data_type="FLOAT")
-    shifted = t.math("SUBTRACT", t.out(value, "Attribute"), t.out(gi, "Center"))
+    value = t.named_attribute(t.out(gi, "Attribute"), "FLOAT")[0]
+    shifted = t.math("SUBTRACT", value, t.out(gi, "Center"))
     ratio = t.math("DIVIDE", shifted, t.out(gi, "Limit"))
-    tt = t.out(t.node("ShaderNodeClamp", {"Value": ratio, "Min": -1.0, "Max": 1.0}))
+    # Clamp: (Value, Min, Max)
+    tt = t.out(t.node("ShaderNodeClamp", {("VALUE", 0): ratio, ("VALUE", 1): -1.0, ("VALUE", 2): 1.0}))
     neg = t.math("MINIMUM", tt, 0.0)
     pos = t.math("MAXIMUM", tt, 0.0)
     red = t.math("ADD", 1.0, neg)
     green = t.math("SUBTRACT", red, pos)
     blue = t.math("SUBTRACT", 1.0, pos)
-    color = t.node("FunctionNodeCombineColor", {"Red": red, "Green": green, "Blue": blue, "Alpha": 1.0})
-    store = t.node("GeometryNodeStoreNamedAttribute",
-                   {"Geometry": t.out(gi, "Geometry"), "Name": COLOR_ATTRIBUTE, "Value": t.out(color)},
-                   data_type="FLOAT_COLOR", domain="POINT")
-    shaded = t.node("GeometryNodeSetMaterial", {"Geometry": t.out(store), "Material": t.out(gi, "Material")})
+    # Combine Color (RGB): (Red, Green, Blue, Alpha)
+    color = t.node("FunctionNodeCombineColor", {("VALUE", 0): red, ("VALUE", 1): green, ("VALUE", 2): blue,
+                                                ("VALUE", 3): 1.0})
+    store = t.store(t.out(gi, "Geometry"), COLOR_ATTRIBUTE, t.out(color), "FLOAT_COLOR")
+    shaded = t.node("GeometryNodeSetMaterial", {GEOMETRY: store, ("MATERIAL", 0): t.out(gi, "Material")})
     t.link(t.out(shaded), t.group_output.inputs["Geometry"])
 
 

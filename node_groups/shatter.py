@@ -18,6 +18,8 @@ collection. The modifier object's own geometry is joined in unchanged (use an em
 from __future__ import annotations
 
 from ._build import ensure_group
+from ._compat import GEOMETRY
+from ._compat import socket_type as kind_of
 
 NAME = "AG Shatter"
 SHARD_ATTRIBUTE = "ag_shard"
@@ -38,44 +40,50 @@ def _populate(t):
     t.output("Geometry", "NodeSocketGeometry")
     gi = t.group_input
 
+    # Collection Info: (Collection) (Separate Children, Reset Children)
     info = t.node("GeometryNodeCollectionInfo",
-                  {"Collection": t.out(gi, "Shards"), "Separate Children": True, "Reset Children": False},
+                  {("COLLECTION", 0): t.out(gi, "Shards"), ("BOOLEAN", 0): True, ("BOOLEAN", 1): False},
                   transform_space="RELATIVE")
     index = t.out(t.node("GeometryNodeInputIndex"))
-    tagged = t.node("GeometryNodeStoreNamedAttribute",
-                    {"Geometry": t.out(info), "Name": SHARD_ATTRIBUTE, "Value": index},
-                    data_type="INT", domain="INSTANCE")
-    real = t.node("GeometryNodeRealizeInstances", {"Geometry": t.out(tagged)})
+    tagged = t.store(t.out(info), SHARD_ATTRIBUTE, index, "INT", domain="INSTANCE")
+    real = t.node("GeometryNodeRealizeInstances", {GEOMETRY: tagged})
 
-    shard = t.out(t.node("GeometryNodeInputNamedAttribute", {"Name": SHARD_ATTRIBUTE}, data_type="INT"),
-                  "Attribute")
+    shard = t.named_attribute(SHARD_ATTRIBUTE, "INT")[0]
     position = t.out(t.node("GeometryNodeInputPosition"))
-    total = t.node("GeometryNodeAccumulateField", {"Value": position, "Group ID": shard},
-                   data_type="FLOAT_VECTOR", domain="POINT")
-    count = t.node("GeometryNodeAccumulateField", {"Value": 1.0, "Group ID": shard},
-                   data_type="FLOAT", domain="POINT")
-    center = t.vmath("SCALE", t.out(total, "Total"), None, Scale=t.math("DIVIDE", 1.0, t.out(count, "Total")))
+
+    def total(value, data_type):
+        # Accumulate Field: (Value) (Group ID) in, (Leading, Trailing, Total) out
+        kind = kind_of(data_type)
+        node = t.node("GeometryNodeAccumulateField", {(kind, 0): value, ("INT", -1): shard},
+                      data_type=data_type, domain="POINT")
+        return t.out(node, (kind, 2))
+
+    center = t.vmath("SCALE", total(position, "FLOAT_VECTOR"), scale=t.math("DIVIDE", 1.0, total(1.0, "FLOAT")))
 
     away = t.vmath("SUBTRACT", center, t.out(gi, "Impact"))
-    dist = t.vmath("LENGTH", away, out="Value")
+    dist = t.vmath("LENGTH", away)
     falloff = t.out(gi, "Falloff")
     # divide by zero gives 0 in Blender's Math node, so Falloff = 0 gives w = 1
     scaled = t.math("DIVIDE", dist, falloff)
     w = t.math("DIVIDE", 1.0, t.math("ADD", 1.0, t.math("MULTIPLY", scaled, scaled)))
-    offset = t.vmath("SCALE", away, None, Scale=t.math("MULTIPLY", t.out(gi, "Factor"), w))
+    offset = t.vmath("SCALE", away, scale=t.math("MULTIPLY", t.out(gi, "Factor"), w))
 
     angle = t.out(gi, "Rotation")
+    # Random Value (vector): (Min, Max) (ID, Seed)
     random = t.node("FunctionNodeRandomValue",
-                    {"Min": (-1.0, -1.0, -1.0), "Max": (1.0, 1.0, 1.0), "ID": shard, "Seed": t.out(gi, "Seed")},
+                    {("VECTOR", 0): (-1.0, -1.0, -1.0), ("VECTOR", 1): (1.0, 1.0, 1.0), ("INT", 0): shard,
+                     ("INT", 1): t.out(gi, "Seed")},
                     data_type="FLOAT_VECTOR")
-    euler = t.vmath("SCALE", t.out(random, "Value"), None, Scale=angle)
-    turned = t.node("ShaderNodeVectorRotate", {"Vector": position, "Center": center, "Rotation": euler},
+    euler = t.vmath("SCALE", t.out(random), scale=angle)
+    # Vector Rotate (Euler): (Vector, Center, Rotation)
+    turned = t.node("ShaderNodeVectorRotate", {("VECTOR", 0): position, ("VECTOR", 1): center, ("VECTOR", 2): euler},
                     rotation_type="EULER_XYZ")
+    # Set Position: (Geometry) (Selection) (Position, Offset)
     moved = t.node("GeometryNodeSetPosition",
-                   {"Geometry": t.out(real), "Position": t.out(turned), "Offset": offset})
+                   {GEOMETRY: t.out(real), ("VECTOR", 0): t.out(turned), ("VECTOR", 1): offset})
     joined = t.node("GeometryNodeJoinGeometry")
-    t.link(t.out(moved), joined.inputs["Geometry"])
-    t.link(t.out(gi, "Geometry"), joined.inputs["Geometry"])
+    t.link(t.out(moved), t.inp(joined, GEOMETRY))
+    t.link(t.out(gi, "Geometry"), t.inp(joined, GEOMETRY))
     t.link(t.out(joined), t.group_output.inputs["Geometry"])
 
 

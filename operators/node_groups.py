@@ -12,7 +12,7 @@ import numpy as np
 
 from .. import node_groups
 from ..addon import reports
-from ..node_groups import _build
+from ..node_groups import _build, _compat
 
 OP = "add_node_group"
 
@@ -31,7 +31,11 @@ GROUPS = {
 
 def _evaluated_counts(obj, depsgraph):
     """(V, E, F) of ``obj``'s evaluated geometry: mesh counts, or (points, segments, 0) of curves."""
-    geometry = obj.evaluated_get(depsgraph).evaluated_geometry()  # owns its components: keep it
+    with _compat.evaluated_geometry(obj, depsgraph) as geometry:
+        return _counts(geometry)
+
+
+def _counts(geometry):
     mesh, curves = geometry.mesh, geometry.curves
     if mesh is not None:
         return len(mesh.vertices), len(mesh.edges), len(mesh.polygons)

@@ -43,11 +43,12 @@ def _curve(name, P, sizes, cyclic):
 
 def _evaluated_curve_points(obj):
     from advanced_graphics_toolkit.addon import bridge
+    from advanced_graphics_toolkit.node_groups._compat import evaluated_geometry
 
     depsgraph = bpy.context.evaluated_depsgraph_get()
     depsgraph.update()
-    geometry = obj.evaluated_get(depsgraph).evaluated_geometry()
-    return bridge.read_curves(geometry.curves)[0]
+    with evaluated_geometry(obj, depsgraph) as geometry:
+        return bridge.read_curves(geometry.curves)[0]
 
 
 def bench_chaikin(m, n, levels):

@@ -62,11 +62,12 @@ def with_group(obj, group, **values):
 
 def evaluated_curves(bpy, obj):
     from advanced_graphics_toolkit.addon import bridge
+    from advanced_graphics_toolkit.node_groups import _compat
 
     depsgraph = bpy.context.evaluated_depsgraph_get()
     depsgraph.update()
-    geometry = obj.evaluated_get(depsgraph).evaluated_geometry()  # owns the Curves: keep it alive
-    positions, offsets, cyclic, attributes = bridge.read_curves(geometry.curves)
+    with _compat.evaluated_geometry(obj, depsgraph) as geometry:
+        positions, offsets, cyclic, attributes = bridge.read_curves(geometry.curves)
     radius = attributes["radius"].values if "radius" in attributes else None
     return positions, offsets, cyclic, radius
 
@@ -123,32 +124,26 @@ def test_chaikin_group_matches_operator_point_for_point(blender, case, iteration
 
 def test_chaikin_group_on_curves_object(blender):
     import bpy
-    from advanced_graphics_toolkit.node_groups import chaikin_curve
-    from advanced_graphics_toolkit.operators.chaikin import ChaikinSettings, chaikin_report
+    from advanced_graphics_toolkit.addon.geometry.subdivision.polylines import chaikin_polylines_operator
+    from advanced_graphics_toolkit.node_groups import _compat, chaikin_curve
 
     P = np.random.default_rng(2).normal(size=(12, 3))
-
-    def hair(name):
-        curves = bpy.data.hair_curves.new(name)
-        curves.add_curves([4, 5, 3])
-        curves.position_data.foreach_set("vector", P.astype(np.float32).ravel())
-        cyclic = curves.attributes.new("cyclic", "BOOLEAN", "CURVE")
-        cyclic.data.foreach_set("value", np.array([False, True, True]))
-        return link(bpy, bpy.data.objects.new(name, curves))
-
-    live, baked = hair("Live"), hair("Baked")
+    sizes, closed = [4, 5, 3], np.array([False, True, True])
+    curves = bpy.data.hair_curves.new("Live")
+    curves.add_curves(sizes)
+    curves.position_data.foreach_set("vector", P.astype(np.float32).ravel())
+    curves.attributes.new("cyclic", "BOOLEAN", "CURVE").data.foreach_set("value", closed)
+    live = link(bpy, bpy.data.objects.new("Live", curves))
     with_group(live, chaikin_curve.build(), iterations=3, ratio=0.2)
     out, offsets, cyclic, _ = evaluated_curves(bpy, live)
-    chaikin_report(baked, ChaikinSettings(3, 0.2, True))
-    from advanced_graphics_toolkit.addon import bridge
-
-    ref, ref_offsets, ref_cyclic, _ = bridge.read_curves(baked.data)
-    assert offsets.tolist() == ref_offsets.tolist() and cyclic.tolist() == ref_cyclic.tolist()
-    assert np.abs(out - ref).max() < 1e-6
+    # the kernel of advgfx.chaikin as the reference (the operator on Curves objects is
+    # test_operators_chaikin's; writing Curves back needs Curves.resize_curves, Blender 4.3+)
+    S, ref_offsets = chaikin_polylines_operator(np.r_[0, np.cumsum(sizes)], closed, levels=3, ratio=0.2)
+    assert offsets.tolist() == ref_offsets.tolist() and cyclic.tolist() == closed.tolist()
+    assert np.abs(out - S @ P).max() < 1e-6
     # nothing of the per-level bookkeeping is left on the output, named or anonymous
-    depsgraph = bpy.context.evaluated_depsgraph_get()
-    geometry = live.evaluated_get(depsgraph).evaluated_geometry()
-    names = {a.name for a in geometry.curves.attributes}
+    with _compat.evaluated_geometry(live, bpy.context.evaluated_depsgraph_get()) as geometry:
+        names = {a.name for a in geometry.curves.attributes}
     assert names == {"position", "curve_type", "cyclic", "radius"}, names
 
 
@@ -427,5 +422,36 @@ def test_rebuild_keeps_matching_sockets_and_their_modifier_values(blender):
     assert _build.ensure_group("AG Test", 2, v2) == group
     new_ids = _build.input_identifiers(group)
     assert list(new_ids) == ["Geometry", "New", "Amount"]
-    assert new_ids["Amount"] == ids["Amount"] and modifier[ids["Amount"]] == 7.0
+    assert new_ids["Amount"] == ids["Amount"] and _build.get_modifier_input(modifier, "Amount") == 7.0
     assert [g.name for g in bpy.data.node_groups] == ["AG Test"]
+
+
+# -- the compatibility layer --------------------------------------------------------------------
+def test_builtin_sockets_are_picked_by_type_and_position(blender):
+    import bpy
+    from advanced_graphics_toolkit.node_groups import _build, _compat
+
+    tree = bpy.data.node_groups.new("Probe", "GeometryNodeTree")
+    t = _build.Tree(tree)
+    compare = t.node("FunctionNodeCompare", data_type="INT", operation="EQUAL")
+    a, b = _compat.pick(compare.inputs, "INT", 0), _compat.pick(compare.inputs, "INT", -1)
+    assert (a.name, b.name) == ("A", "B") and a.enabled and b.enabled
+    volume = t.node("GeometryNodePointsToVolume", menus=[("resolution_mode", "VOXEL_SIZE", "Size")])
+    # Radius is the last float whether 4.x hides Voxel Amount or 5.x shows it
+    assert _compat.pick(volume.inputs, "VALUE", -1).name == "Radius"
+    assert _compat.pick(volume.inputs, "VALUE", 1).name == "Voxel Size"
+    with pytest.raises(KeyError, match="INT"):
+        _compat.pick(compare.inputs, "INT", 2)
+    with pytest.raises(TypeError, match="type, position"):
+        t.inp(compare, "A")  # names are for the group's own interface only
+
+
+def test_evaluated_geometry_of_a_curve_object_leaves_nothing_behind(blender):
+    import bpy
+    from advanced_graphics_toolkit.node_groups import chaikin_curve
+
+    curve = add_curve(bpy, "Curve", [("POLY", np.eye(3), False, None)])
+    with_group(curve, chaikin_curve.build(), iterations=1)
+    before = (len(bpy.data.objects), len(bpy.data.node_groups), len(bpy.data.hair_curves))
+    assert len(evaluated_curves(bpy, curve)[0]) == 6
+    assert (len(bpy.data.objects), len(bpy.data.node_groups), len(bpy.data.hair_curves)) == before
