@@ -416,27 +416,56 @@ def read_curves(curves):
     return positions, offsets, cyclic, attributes
 
 
-def write_curves(curves, positions, offsets, attributes):
+def write_curves(curves, positions, offsets, attributes, owner=None):
     """Resize every curve of ``curves`` to ``offsets`` and write positions and point attributes.
 
     Point attributes not in ``attributes`` are removed (their old values would be misplaced);
-    returns their names.
+    returns their names. Blender 4.2 cannot resize curves (``Curves.resize_curves`` is 4.3+):
+    there the object ``owner`` gets a new Curves datablock with the same curve-domain
+    attributes, materials and surface (the old one is removed when nothing else uses it).
     """
     sizes = np.diff(np.asarray(offsets, dtype=np.int64))
-    curves.resize_curves(sizes.astype(np.int32).tolist())
+    if hasattr(curves, "resize_curves"):
+        curves.resize_curves(sizes.astype(np.int32).tolist())
+    else:
+        curves = _replace_curves(curves, sizes, owner)
     _set(curves.position_data, "vector", positions, np.float32)
     dropped = []
     for attr in list(curves.attributes):
         name = attr.name
-        if name.startswith(".") or name == "position" or attr.domain != "POINT":
+        if name.startswith(".") or name == "position" or attr.domain != "POINT" or name in attributes:
             continue
-        if name in attributes:
-            _store(curves, name, attributes[name])
-        else:
-            dropped.append(name)
-            curves.attributes.remove(curves.attributes[name])
+        dropped.append(name)
+        curves.attributes.remove(curves.attributes[name])
+    for name, attr in attributes.items():
+        _store(curves, name, attr)
     curves.update_tag()
     return dropped
+
+
+def _replace_curves(curves, sizes, owner):
+    """Blender 4.2: a copy of ``curves`` with curves of ``sizes`` points, put on ``owner``."""
+    if owner is None or owner.data != curves:
+        raise ValueError("this Blender cannot resize Curves data in place (4.3+ can); "
+                         "the Curves object is needed to replace its data")
+    m = len(curves.curves)
+    if len(sizes) != m:
+        raise ValueError(f"expected {m} curves, got {len(sizes)}")
+    new = bpy.data.hair_curves.new(curves.name)
+    new.add_curves(sizes.astype(np.int32).tolist())
+    for attr in curves.attributes:
+        if attr.domain != "CURVE" or attr.name.startswith(".") or attr.data_type not in _LAYOUT:
+            continue
+        _store(new, attr.name, Attribute("CURVE", attr.data_type, _read_attribute(attr, m)))
+    for material in curves.materials:
+        new.materials.append(material)
+    for prop in ("surface", "surface_uv_map"):
+        setattr(new, prop, getattr(curves, prop))
+    old = owner.data
+    owner.data = new
+    if old.users == 0:
+        bpy.data.hair_curves.remove(old)
+    return new
 
 
 # -- vertex groups --------------------------------------------------------------------------

@@ -90,7 +90,7 @@ def chaikin_report(obj, settings=ChaikinSettings()):
                 if attr.data_type in ("FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR"):
                     attr.values = (S @ attr.values.reshape(len(positions), -1)).reshape((-1,) + attr.values.shape[1:])
             keep = {n: a for n, a in attributes.items() if a.data_type in ("FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR")}
-            dropped = bridge.write_curves(obj.data, points, offsets, keep)
+            dropped = bridge.write_curves(obj.data, points, offsets, keep, owner=obj)
             counts = (len(points), int(np.sum(np.diff(offsets) - ~cyclic)), 0)
         else:
             arrays = bridge.read_object(obj).validate()

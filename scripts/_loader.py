@@ -22,3 +22,21 @@ def load_package():
     sys.modules[PACKAGE] = module
     spec.loader.exec_module(module)
     return module
+
+
+def leave(code):
+    """Exit with ``code`` once stdout and stderr are flushed.
+
+    Blender 4.2's bpy module crashes in its own teardown at interpreter exit after GPU (EGL)
+    work (SIGSEGV, exit status -11, after everything was written), so where bpy is older than
+    4.3, or inside a Blender binary (which would go on running its own main loop), the process
+    leaves at once with ``os._exit``; elsewhere through ``sys.exit``.
+    """
+    import os
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    bpy = sys.modules.get("bpy")
+    if "--" in sys.argv or (bpy is not None and bpy.app.version < (4, 3, 0)):
+        os._exit(code)
+    sys.exit(code)

@@ -194,9 +194,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    code = main()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    if "--" in sys.argv:  # inside a Blender binary: leave at once with our status
-        os._exit(code)
-    sys.exit(code)
+    _loader.leave(main())

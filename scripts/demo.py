@@ -98,4 +98,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else None))
+    _loader.leave(main(sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else None))

@@ -33,8 +33,9 @@ setup_one() {
   lock=scripts/locks/bpy-$version.txt
   [ -f "$lock" ] || { echo "setup: no lock $lock (bash scripts/lock.sh $version)" >&2; exit 1; }
   py=""
-  for cand in "python$python" python3; do
-    if command -v "$cand" >/dev/null && "$cand" -c "import sys; sys.exit(sys.version_info[:2] != tuple(map(int, '$python'.split('.'))))"; then
+  # on PATH, or installed by pyenv but not selected (its shim then refuses to run it)
+  for cand in "python$python" python3 "${PYENV_ROOT:-$HOME/.pyenv}"/versions/"$python".*/bin/"python$python"; do
+    if command -v "$cand" >/dev/null && "$cand" -c "import sys; sys.exit(sys.version_info[:2] != tuple(map(int, '$python'.split('.'))))" 2>/dev/null; then
       py="$cand"; break
     fi
   done

@@ -22,6 +22,25 @@ except ImportError:
     HAVE_BPY = False
 
 
+_EXIT = {}
+
+
+def pytest_sessionfinish(session, exitstatus):
+    _EXIT["status"] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config):
+    # Blender 4.2's bpy crashes in its teardown at interpreter exit after GPU work (SIGSEGV
+    # after the summary): leave with pytest's own status before that teardown runs
+    if HAVE_BPY and bpy.app.version < (4, 3, 0) and "status" in _EXIT:
+        import os
+
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(_EXIT["status"])
+
+
 def pytest_collection_modifyitems(config, items):
     if HAVE_BPY:
         return

@@ -64,6 +64,8 @@ def test_every_attribute_type_round_trips(blender):
     types = [("FLOAT", "POINT"), ("INT", "FACE"), ("BOOLEAN", "EDGE"), ("INT8", "POINT"),
              ("INT32_2D", "EDGE"), ("QUATERNION", "FACE"), ("FLOAT4X4", "POINT"),
              ("FLOAT_VECTOR", "CORNER"), ("INT16_2D", "POINT"), ("FLOAT2", "EDGE")]
+    known = {e.identifier for e in bpy.types.Attribute.bl_rna.properties["data_type"].enum_items}
+    types = [(t, d) for t, d in types if t in known]  # INT16_2D is 4.3+
     for t, d in types:
         m.attributes.new(f"a_{t}", t, d)
     m.color_attributes.new("bytes", "BYTE_COLOR", "CORNER")

@@ -168,7 +168,8 @@ def _sdf_create_info(scene_glsl):
     iface.no_perspective("VEC2", "v_ndc")
     info.vertex_out(iface)
     info.fragment_out(0, "VEC4", "frag_color")
-    info.depth_write("ANY")
+    if hasattr(info, "depth_write"):  # 4.3+; Blender 4.2's OpenGL backend takes gl_FragDepth as it is
+        info.depth_write("ANY")
     info.vertex_source(source("fullscreen_vert.glsl"))
     info.fragment_source(source("lighting_lib.glsl") + "\n" + scene_glsl + "\n"
                          + source("sdf_march_frag.glsl"))

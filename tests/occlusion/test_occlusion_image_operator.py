@@ -79,6 +79,7 @@ def test_margin_extends_islands_in_the_saved_png(blender, tmp_path):
     buf = np.empty(2 * len(uv), dtype=np.float32)
     uv.foreach_get("uv", buf)
     uv.foreach_set("uv", 0.25 + 0.5 * buf)  # the island is the middle half of the image
+    ground.data.update()  # (Blender 4.2 does not tag a script's foreach_set for the depsgraph)
     assert bpy.ops.advgfx.bake_ao(target="IMAGE", image_size=32, samples=64, margin=3,
                                   image_path=str(tmp_path)) == {"FINISHED"}
     from advanced_graphics_toolkit.addon import reports

@@ -65,6 +65,7 @@ def test_curves_object_with_radius(blender):
     bpy.context.scene.collection.objects.link(obj)
     obj.select_set(True)
     bpy.ops.advgfx.chaikin(iterations=1)
+    curves = obj.data  # Blender 4.2 cannot resize Curves data: there the object gets new data
     assert len(curves.points) == 18 and [len(c.points) for c in curves.curves] == [8, 10]
     out = np.zeros(18 * 3, np.float32)
     curves.position_data.foreach_get("vector", out)
