@@ -78,8 +78,17 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
     report.update(
         output_object=out.name, force=force, cell_size=result.cell_size,
         adaptive=bool(adaptive), newton_steps=int(newton_steps),
+        # the distance of the faces from the surface (between vertices); the vertex residual
+        # on its own
         surface_error_max=result.error["max"], surface_error_mean=result.error["mean"],
-        surface_error_max_abs=result.error["max_abs"], cells=result.cells,
+        surface_error_max_abs=result.error["max_abs"],
+        surface_error_mean_abs=result.error["mean_abs"],
+        surface_error_samples=result.error["samples"],
+        surface_error_unbracketed=result.error["unbracketed"],
+        vertex_error_max=result.vertex_error["max"],
+        vertex_error_max_abs=result.vertex_error["max_abs"],
+        target_error=float(target_error) if target_error else None,
+        measure_time_s=round(result.measure_time_s, 6), cells=result.cells,
         components=int(topo.n_components), manifold=bool(topo.is_manifold),
         oriented=bool(topo.is_oriented), closed=not bool(topo.boundary_edge_mask.any()),
         polygonize_time_s=round(result.time_s, 6))
@@ -92,7 +101,7 @@ def summary(report):
     return (f"{report['object']} -> {report['output_object']}: V{report['V']} F{report['F']}, "
             f"{report['components']} components, euler {report['euler']}, "
             f"{'closed manifold' if report['closed'] and report['manifold'] else 'NOT closed manifold'}, "
-            f"surface error max {report['surface_error_max']:.2e} mean "
+            f"distance from the surface max {report['surface_error_max']:.2e} mean "
             f"{report['surface_error_mean']:.2e} (of the diagonal), {report['cells']} cells, "
             f"{reports.format_time(report['time_s'])}")
 
@@ -133,8 +142,8 @@ class ADVGFX_OT_polygonize(bpy.types.Operator):
         description="Cell size in object space (0: the metaball's viewport resolution)")
     target_error: bpy.props.FloatProperty(
         name="Target Error", default=0.0, min=0.0, precision=8,
-        description="Instead of a resolution: largest surface error relative to the "
-                    "bounding-box diagonal (0: off)")
+        description="Instead of a resolution: largest distance of the mesh from the surface "
+                    "relative to the bounding-box diagonal, measured (0: off)")
     adaptive: bpy.props.BoolProperty(
         name="Adaptive", default=True,
         description="Octree that only subdivides cells the surface can cross")
@@ -174,9 +183,11 @@ PANEL = {
                   ("advgfx.add_node_group", "Live Node Group (modifier)", "NODETREE", {"group": "BLOBS"})),
     "report_op": OP,
     "report_fields": (
-        ("surface_error_max", "Error max (rel.)"), ("surface_error_mean", "Error mean (rel.)"),
-        ("cells", "Cells"), ("components", "Components"), ("manifold", "Manifold"),
-        ("cell_size", "Cell size"),
+        ("surface_error_max", "Distance max (rel.)"), ("surface_error_mean", "Distance mean (rel.)"),
+        ("surface_error_max_abs", "Distance max"), ("vertex_error_max", "Vertex residual (rel.)"),
+        ("polygonize_time_s", "Polygonize time (s)"), ("measure_time_s", "Measure time (s)"),
+        ("cells", "Cells"), ("components", "Components"),
+        ("manifold", "Manifold"), ("cell_size", "Cell size"),
     ),
 }
 
@@ -187,7 +198,8 @@ def cli_family():
         group.add_argument("--resolution", type=float,
                            help="cell size in object space (default: the metaball's resolution)")
         group.add_argument("--target-error", type=float,
-                           help="largest surface error relative to the bounding-box diagonal")
+                           help="largest distance of the mesh from the surface, relative to the "
+                                "bounding-box diagonal (measured; halves the cell until met)")
         parser.add_argument("--force", choices=FORCES, default="blender",
                             help="force function (default: blender, Blender's own field)")
         parser.add_argument("--uniform", action="store_true",

@@ -139,7 +139,7 @@ def test_one_ball_is_a_sphere_with_outward_orientation():
     T = p.positions[p.corners.reshape(-1, 3)]
     fn = np.cross(T[:, 1] - T[:, 0], T[:, 2] - T[:, 0])
     assert (np.einsum("ij,ij->i", fn, p.normals[p.corners.reshape(-1, 3)[:, 0]]) > 0).mean() > 0.99
-    assert p.error["max"] < 1e-9
+    assert p.vertex_error["max"] < 1e-9
 
 
 def test_ring_of_balls_is_a_torus_and_far_balls_are_two_spheres():
@@ -159,7 +159,7 @@ def test_every_force_and_element_kind_gives_a_closed_oriented_manifold(force):
     _check(p)
     assert _signed_volume(p) > 0
     linear = polygonize(_mixed_field(force), 0.12, newton_steps=0)
-    assert p.error["max"] < 1e-2 * linear.error["max"]
+    assert p.vertex_error["max"] < 1e-2 * linear.vertex_error["max"]
 
 
 def test_sdf_csg_topology():
@@ -190,10 +190,10 @@ def test_thin_feature_is_not_skipped_by_the_octree():
 def test_error_falls_with_resolution_and_newton_buys_orders_of_magnitude():
     f = metaball_field([[0, 0, 0], [1.8, 0.3, 0], [0.5, 1.5, 0.4]], radius=1.5, stiffness=2.0,
                        threshold=0.6)
-    errs = [polygonize(f, h, newton_steps=0).error["mean"] for h in (0.2, 0.1, 0.05)]
+    errs = [polygonize(f, h, newton_steps=0).vertex_error["mean"] for h in (0.2, 0.1, 0.05)]
     assert errs[0] > 2.5 * errs[1] > 2.5 ** 2 * errs[2]  # second order: ~4x per halving
-    refined = polygonize(f, 0.2, newton_steps=3).error
-    assert refined["max"] < 1e-3 * polygonize(f, 0.2, newton_steps=0).error["max"]
+    refined = polygonize(f, 0.2, newton_steps=3).vertex_error
+    assert refined["max"] < 1e-3 * polygonize(f, 0.2, newton_steps=0).vertex_error["max"]
 
 
 def test_target_error_picks_a_resolution_that_meets_it():
@@ -232,7 +232,7 @@ def test_tiny_and_huge_radius_scale_exactly(scale):
     p = polygonize(metaball_field(C * scale, radius=scale, threshold=0.6), 0.1 * scale, newton_steps=1)
     assert len(p.positions) == len(ref.positions)
     _check(p, euler=_check(ref).euler)
-    assert p.error["max"] == pytest.approx(ref.error["max"], rel=1e-3, abs=1e-12)
+    assert p.vertex_error["max"] == pytest.approx(ref.vertex_error["max"], rel=1e-3, abs=1e-12)
 
 
 def test_stiffness_extremes():
@@ -248,7 +248,7 @@ def test_threshold_near_zero_and_near_the_maximum():
     low = polygonize(metaball_field([[0, 0, 0]], radius=1.0, stiffness=2.0, threshold=1e-6), 0.05)
     _check(low, euler=2)
     assert np.linalg.norm(low.positions, axis=1).max() <= 1.0 + 1e-9
-    assert np.isfinite(low.error["max"])
+    assert np.isfinite(low.vertex_error["max"])
     high = polygonize(metaball_field([[0, 0, 0]], radius=1.0, stiffness=2.0, threshold=1.999), 0.002)
     _check(high, euler=2)
     with pytest.raises(ValueError, match="empty"):
@@ -316,10 +316,10 @@ def test_two_balls_touching_at_a_pinch_point_have_every_vertex_on_the_surface(ga
     tol = _residual_tolerance(f)
     assert np.abs(F - T).max() <= tol
     # the first-order error is then rounding over |grad F|, near the pinch as well
-    assert p.error["max_abs"] <= tol / np.linalg.norm(G, axis=1).min()
-    assert p.error["max_abs"] < 1e-12
+    assert p.vertex_error["max_abs"] <= tol / np.linalg.norm(G, axis=1).min()
+    assert p.vertex_error["max_abs"] < 1e-12
     # the gradient-only refinement of the linear interpolation stalls at the pinch
-    old = polygonize(f, 0.1, newton_steps=3, edge_steps=0)
+    old = polygonize(f, 0.1, newton_steps=3, edge_steps=0, method="tetrahedra")
     Fo = f.values(old.positions)
     assert np.abs(Fo - T)[np.linalg.norm(old.positions - pinch, axis=1) < 0.2].max() > 1e3 * tol
 
@@ -342,7 +342,7 @@ def test_edge_roots_on_sdf_fields_use_the_point_evaluator():
     p = polygonize(f, 0.07, newton_steps=1)
     _check(p, components=1)
     assert np.abs(node.distance(p.positions)).max() < 1e-12
-    assert p.error["max_abs"] < 1e-12
+    assert p.vertex_error["max_abs"] < 1e-12
 
 
 def test_edge_roots_buy_more_error_per_second_than_gradient_newton():
@@ -352,8 +352,8 @@ def test_edge_roots_buy_more_error_per_second_than_gradient_newton():
     f = metaball_field(C, radius=1.5, stiffness=2.0, threshold=0.6)
 
     def best(**kw):
-        runs = [polygonize(f, **kw) for _ in range(3)]
-        return min(r.time_s for r in runs), runs[0].error["max_abs"]
+        runs = [polygonize(f, method="tetrahedra", measure=False, **kw) for _ in range(3)]
+        return min(r.time_s for r in runs), runs[0].vertex_error["max_abs"]
 
     t_new, e_new = best(cell_size=0.2, newton_steps=1)
     t_old, e_old = best(cell_size=0.1, newton_steps=3, edge_steps=0)
@@ -371,7 +371,8 @@ def test_adaptive_is_not_much_slower_than_uniform_on_a_dense_scene():
     for h in (0.4, 0.25):
         t = {}
         for adaptive in (True, False):
-            runs = [polygonize(f, h, adaptive=adaptive, newton_steps=0) for _ in range(3)]
+            runs = [polygonize(f, h, adaptive=adaptive, newton_steps=0, measure=False)
+                    for _ in range(3)]
             t[adaptive] = min(r.time_s for r in runs)
-            assert runs[0].error["max"] > 0
+            assert runs[0].vertex_error["max"] > 0
         assert t[True] <= 2.0 * t[False]

@@ -70,32 +70,49 @@ def test_blender_field_mode_reproduces_blenders_field(blender):
     assert surface_error(wrong, theirs.positions)["max_abs"] > 10 * e["max_abs"]
 
 
-def test_polygonize_beats_blenders_mesh_at_equal_vertex_count(blender):
+def _triangles(mesh):
+    """Fan triangles (t, 3) of a polygon mesh."""
+    counts = np.diff(mesh.offsets)
+    first = np.repeat(mesh.offsets[:-1], counts - 2)
+    k = np.arange(len(first)) - np.repeat(np.cumsum(counts - 2) - (counts - 2), counts - 2)
+    return np.column_stack([mesh.corners[first], mesh.corners[first + k + 1],
+                            mesh.corners[first + k + 2]])
+
+
+def test_polygonize_matches_blenders_mesh_at_the_same_cell(blender):
     import bpy
+    from advanced_graphics_toolkit.addon.geometry.implicit.distance import mesh_distance
     from advanced_graphics_toolkit.addon.geometry.implicit.error import surface_error
     from advanced_graphics_toolkit.addon.geometry.mesh.invariants import invariants
     from advanced_graphics_toolkit.addon import reports
 
     obj = _scene(resolution=0.1)
     theirs = _blender_mesh(obj)
-    their_err = surface_error(_field(obj), theirs.positions)["max"]
+    field = _field(obj)
+    their_vertex = surface_error(field, theirs.positions)["max"]
+    their = mesh_distance(field, theirs.positions, _triangles(theirs), 0.1)
     their_inv = invariants(theirs.positions, theirs.offsets, theirs.corners)
     for o in bpy.context.scene.objects:
         o.select_set(o is obj)
-    # marching tetrahedra makes ~3x the vertices of marching cubes per cell: coarser cells
-    assert bpy.ops.advgfx.polygonize(resolution=0.18, newton_steps=4) == {"FINISHED"}
+    assert bpy.ops.advgfx.polygonize(resolution=0.1) == {"FINISHED"}
     report = reports.get(obj, "polygonize")
     out = bpy.data.objects[report["output_object"]]
     assert out.type == "MESH"
     np.testing.assert_allclose(np.array(out.matrix_world), np.array(obj.matrix_world), atol=1e-6)
-    assert report["V"] <= len(theirs.positions)
-    assert report["surface_error_max"] < their_err / 10
+    # marching cubes: one vertex per crossed cube edge, as Blender's
+    assert report["V"] <= 1.1 * len(theirs.positions)
+    assert report["vertex_error_max"] < their_vertex / 10
+    # the distance of the faces, between vertices: the cell sets it, for both
+    assert report["surface_error_mean_abs"] < 1.5 * their["mean_abs"]
+    assert report["surface_error_max_abs"] < 1.5 * their["max_abs"]
     assert report["manifold"] and report["oriented"] and report["closed"]
-    assert report["components"] == 5 and report["euler"] == 10  # five separate blobs
+    assert report["components"] == their_inv.components == 5
+    assert report["euler"] == their_inv.euler == 10  # five separate blobs
     ours = invariants(*(lambda a: (a.positions, a.offsets, a.corners))(_read(out)))
     assert ours.manifold and ours.boundary_loops == 0
-    print(f"Blender: V {len(theirs.positions)} err {their_err:.2e} manifold {their_inv.manifold}; "
-          f"ours: V {report['V']} err {report['surface_error_max']:.2e}")
+    print(f"Blender: V {len(theirs.positions)} distance mean {their['mean_abs']:.2e} max "
+          f"{their['max_abs']:.2e}; ours: V {report['V']} mean {report['surface_error_mean_abs']:.2e}"
+          f" max {report['surface_error_max_abs']:.2e}")
 
 
 def _read(obj):

@@ -1,18 +1,20 @@
-"""Adaptive-octree marching tetrahedra: implicit surface -> closed, oriented triangle mesh.
+"""Adaptive-octree marching cubes: implicit surface -> closed, oriented triangle mesh.
 
-Why marching tetrahedra: each cube of the grid is split into the six Kuhn (Freudenthal)
-tetrahedra sharing its main diagonal, which tile space consistently across all cubes; on a
-tetrahedron the sign pattern of the four corners determines the surface piece uniquely, so
-there are no ambiguous cases and the pieces of neighbouring tetrahedra always meet on their
-shared face. The result is the level set of the piecewise-linear interpolant, a closed
-2-manifold wherever the grid surrounds the surface (it does: the grid holds the field's bounds
-with a cell of margin), oriented by the gradient of that interpolant (outward: F decreases).
+Cells: marching cubes with each ambiguous face decided by the field sampled at its centre
+(:mod:`.cubes`; the older six-tetrahedra split, :mod:`.tetrahedra`, on request). One vertex per
+sign-change cube edge, as Blender's polygonizer, and the topology of the field wherever the
+face samples resolve it (see :mod:`.cubes` for why a tetrahedral split gets handles wrong).
+The result is a closed 2-manifold wherever the grid surrounds the surface (it does: the grid
+holds the field's bounds with a cell of margin), oriented outward (F decreases).
+
+Error: the reported figure (``error``) is the distance of the faces from the surface, measured
+between the vertices (:mod:`.distance`); the vertex residual is ``vertex_error``.
 
 Why no cracks: the octree (the lecture's adaptive scheme) subdivides only cells whose
 conservative field interval contains the threshold (``field.interval``, an interval or
 Lipschitz bound, so a thin feature is never skipped for lack of a sample) and discards the
 rest; a discarded cell has all its corners on one side of the threshold, so the output is
-exactly that of marching tetrahedra on the full fine grid (``adaptive=False`` computes it that
+exactly that of marching cubes on the full fine grid (``adaptive=False`` computes it that
 way), only without evaluating the empty space. Testing stops at the level where a test costs
 more than the lattice points it could save (blocks of 4 cells for metaballs, 2 for SDF bounds);
 the blocks that survive are evaluated on their lattice, and when they cover half the grid or
@@ -33,13 +35,15 @@ only vertices still above rounding (non-smooth fields), and only where they lowe
 from __future__ import annotations
 
 import functools
-import itertools
 import math
 import time
 from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 
+from .cubes import extract_cubes
+from .tetrahedra import extract_tetrahedra
+from .distance import mesh_distance
 from .error import surface_error
 
 __all__ = ["polygonize", "Polygonization"]
@@ -48,52 +52,6 @@ _CORNER = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)], dtyp
 _MAX_AXIS = 1 << 19  # lattice ids * 8 must fit in int64
 _GRID_FRACTION = 0.5  # adaptive: above this share of the lattice, evaluate the whole grid
 _EDGE_STEPS = 60  # a cap: the edge root finder stops each vertex at F's rounding level
-
-
-def _kuhn_tets():
-    """The six tetrahedra (cube corner ids, in path order) along the (0,0,0)-(1,1,1) diagonal."""
-    tets = []
-    for perm in itertools.permutations(range(3)):
-        c, path = 0, [0]
-        for axis in perm:
-            c |= 1 << axis
-            path.append(c)
-        tets.append(path)
-    return np.array(tets, dtype=np.int64)
-
-
-def _tables():
-    """For each tet and 4-bit inside mask: up to 2 triangles as (3 edges of (corner a, corner b))."""
-    tets = _kuhn_tets()
-    tri = np.zeros((6, 16, 2, 3, 2), dtype=np.int64)
-    count = np.zeros((6, 16), dtype=np.int64)
-    for t, tv in enumerate(tets):
-        X = _CORNER[tv].astype(np.float64)
-        for case in range(1, 15):
-            inside = [j for j in range(4) if case >> j & 1]
-            outside = [j for j in range(4) if not case >> j & 1]
-            if len(inside) == 1:
-                quads = [[(inside[0], o) for o in outside]]
-            elif len(inside) == 3:
-                quads = [[(i, outside[0]) for i in inside]]
-            else:
-                (i0, i1), (o0, o1) = inside, outside
-                ring = [(i0, o0), (i0, o1), (i1, o1), (i1, o0)]
-                quads = [[ring[0], ring[1], ring[2]], [ring[0], ring[2], ring[3]]]
-            f = np.array([1.0 if case >> j & 1 else -1.0 for j in range(4)])
-            g = np.linalg.solve(X[1:] - X[0], f[1:] - f[0])  # gradient of the linear interpolant
-            for k, q in enumerate(quads):
-                mids = np.array([(X[a] + X[b]) / 2 for a, b in q])
-                n = np.cross(mids[1] - mids[0], mids[2] - mids[0])
-                if n @ g > 0:  # normals must point outward, down the gradient
-                    q = [q[0], q[2], q[1]]
-                for e, (a, b) in enumerate(q):
-                    tri[t, case, k, e] = sorted((tv[a], tv[b]))
-            count[t, case] = len(quads)
-    return tets, tri, count
-
-
-_TETS, _TRI, _NTRI = _tables()
 
 
 @dataclass
@@ -114,8 +72,14 @@ class Polygonization:
     octree_cells : int
         Cells tested at all levels.
     error : dict
-        :func:`~.implicit_error.surface_error` of the output, relative to its bounding-box
-        diagonal (``max``, ``mean``) and in scene units (``max_abs``, ``mean_abs``).
+        :func:`~.distance.mesh_distance` of the output: the distance of its faces from the
+        surface, relative to its bounding-box diagonal (``max``, ``mean``) and in scene units
+        (``max_abs``, ``mean_abs``); empty when not measured.
+    vertex_error : dict
+        :func:`~.error.surface_error` at the vertices (first-order residual, ~1e-16 with edge
+        roots), the same keys.
+    measure_time_s : float
+        Time the distance measurement took (not in ``time_s``).
     """
 
     positions: np.ndarray
@@ -128,10 +92,13 @@ class Polygonization:
     error: dict = dc_field(default_factory=dict)
     field_evaluations: int = 0
     time_s: float = 0.0
+    vertex_error: dict = dc_field(default_factory=dict)
+    measure_time_s: float = 0.0
+    method: str = "cubes"
 
 
 def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newton_steps=1,
-               edge_steps=None, max_cells=20_000_000):
+               edge_steps=None, max_cells=20_000_000, method="cubes", measure=True):
     """Polygonize ``field.values(x) = field.threshold`` into a closed, oriented triangle mesh.
 
     Parameters
@@ -143,8 +110,9 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         Edge of the finest cells, in the field's units. Default: a function of the smallest
         feature (1/8 of the smallest element radius), at most 256 cells along the bounds.
     target_error : float, optional
-        Instead of ``cell_size``: halve the cell from the default until the maximum surface
-        error relative to the bounding-box diagonal is at most this (up to 8 halvings).
+        Instead of ``cell_size``: halve the cell from the default until the measured maximum
+        distance of the mesh from the surface, relative to the bounding-box diagonal, is at
+        most this (up to 8 halvings).
     adaptive : bool
         Octree with interval culling (default) or every cell of the uniform grid.
     newton_steps : int
@@ -157,6 +125,12 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         0. Each vertex stops at the rounding level of ``F``, typically after 4 iterations.
     max_cells : int
         Refuse (ValueError) a level with more cells than this.
+    method : {'cubes', 'tetrahedra'}
+        Marching cubes with ambiguous faces decided by the field at their centres
+        (:mod:`.cubes`, default) or the six Kuhn tetrahedra per cube.
+    measure : bool
+        Measure the distance of the faces from the surface (``error``; always with
+        ``target_error``).
 
     Returns
     -------
@@ -188,25 +162,28 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         edge_steps = _EDGE_STEPS if newton_steps else 0
     if edge_steps < 0:
         raise ValueError("edge_steps must be >= 0")
+    if method not in ("cubes", "tetrahedra"):
+        raise ValueError(f"method must be 'cubes' or 'tetrahedra' (got {method!r})")
+    opts = (adaptive, newton_steps, edge_steps, max_cells, method, measure or target_error)
     if cell_size is None:
         cell_size = min(field.feature_size() / 8.0, extent / 256.0) if field.feature_size() > 0 \
             else extent / 256.0
         cell_size = max(cell_size, extent / 256.0)
         if target_error is None:
-            return _run(field, lo, hi, cell_size, adaptive, newton_steps, edge_steps, max_cells, start)
+            return _run(field, lo, hi, cell_size, *opts, start)
     else:
         cell_size = float(cell_size)
         if not (math.isfinite(cell_size) and cell_size > 0):
             raise ValueError(f"cell size must be a finite number > 0 (got {cell_size})")
         if target_error is None:
-            return _run(field, lo, hi, cell_size, adaptive, newton_steps, edge_steps, max_cells, start)
+            return _run(field, lo, hi, cell_size, *opts, start)
     target_error = float(target_error)
     if not (math.isfinite(target_error) and target_error > 0):
         raise ValueError(f"target error must be a finite number > 0 (got {target_error})")
     result = None
     for _ in range(9):
         try:
-            result = _run(field, lo, hi, cell_size, adaptive, newton_steps, edge_steps, max_cells, start)
+            result = _run(field, lo, hi, cell_size, *opts, start)
         except ValueError:
             if result is None:
                 raise
@@ -217,7 +194,7 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
     return result
 
 
-def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, start):
+def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method, measure, start):
     T = field.threshold
     n = np.ceil((hi - lo) / h).astype(np.int64) + 2  # cells per axis, one of margin each side
     if n.max() > _MAX_AXIS:
@@ -285,7 +262,12 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, start)
         n_leaf = int(np.prod(n))
         tested += n_leaf
 
-    V, faces, edge = _extract(cells, vals, corner_ids, origin, h, T, dims)
+    if method == "cubes":
+        V, faces, edge, spent = extract_cubes(cells, vals, corner_ids, origin, h, T,
+                                              lambda P: field.values(P) > T)
+        evaluations += spent
+    else:
+        V, faces, edge = extract_tetrahedra(cells, vals, corner_ids, origin, h, T)
     if not len(faces):
         raise ValueError("the surface is empty at this resolution: the field never crosses the "
                          "threshold on the grid (elements cancel out, the threshold is at or above "
@@ -310,13 +292,18 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, start)
         evaluations += spent
     gn = np.linalg.norm(G, axis=1, keepdims=True)
     normals = -G / np.where(gn > 0, gn, 1.0)
-    err = surface_error(_Known(T, F, G), V)
+    vertex_err = surface_error(_Known(T, F, G), V)
     nf = len(faces)
+    elapsed = time.perf_counter() - start
+    err, measured = {}, time.perf_counter()
+    if measure:
+        err = mesh_distance(field, V, faces, h, diagonal=vertex_err["diagonal"])
     return Polygonization(
         positions=V, offsets=np.arange(0, 3 * nf + 1, 3, dtype=np.int64),
         corners=faces.ravel(), normals=normals, cell_size=float(h), cells=int(n_leaf),
         octree_cells=int(tested), error=err, field_evaluations=int(evaluations),
-        time_s=time.perf_counter() - start)
+        time_s=elapsed, vertex_error=vertex_err, measure_time_s=time.perf_counter() - measured,
+        method=method)
 
 
 def _octree(field, n, origin, h, T, max_cells):
@@ -398,41 +385,6 @@ class _Known:
 
     def values_and_gradients(self, P):
         return self._F, self._G
-
-
-def _extract(cells, vals, corner_ids, origin, h, T, dims):
-    """Marching tetrahedra on ``cells`` (M, 3) with corner values ``vals`` (M, 8)."""
-    inside = vals > T
-    mixed = inside.any(axis=1) & ~inside.all(axis=1)
-    cells, vals, inside, corner_ids = cells[mixed], vals[mixed], inside[mixed], corner_ids[mixed]
-    keys, owner, ends = [], [], []
-    for t in range(6):
-        tv = _TETS[t]
-        case = (inside[:, tv] * (1 << np.arange(4))).sum(axis=1)
-        for k in range(2):
-            sel = np.flatnonzero(_NTRI[t, case] > k)
-            if not len(sel):
-                continue
-            e = _TRI[t, case[sel], k]  # (m, 3, 2) cube corners of each triangle edge
-            a, b = e[..., 0], e[..., 1]
-            base = corner_ids[sel[:, None], a]
-            keys.append(base * 8 + (b - a))  # edge = (lattice point, direction bits)
-            owner.append(np.repeat(sel, 3).reshape(-1, 3))
-            ends.append(e)
-    if not keys:
-        return np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), None
-    keys = np.concatenate(keys)
-    owner = np.concatenate(owner)
-    ends = np.concatenate(ends)
-    uniq, first, faces = np.unique(keys.ravel(), return_index=True, return_inverse=True)
-    cell = owner.ravel()[first]
-    a, b = ends.reshape(-1, 2)[first].T
-    fa, fb = vals[cell, a], vals[cell, b]
-    t = np.clip((T - fa) / (fb - fa), 0.0, 1.0)  # fa != fb: one is inside, one is not
-    pa = origin + (cells[cell] + _CORNER[a]) * h
-    pb = origin + (cells[cell] + _CORNER[b]) * h
-    V = pa + t[:, None] * (pb - pa)
-    return V, faces.reshape(-1, 3).astype(np.int64), (pa, pb, fa > T, fa, fb, t)
 
 
 def _bisect(field, T, pa, pb, a_inside, steps=30):
