@@ -101,3 +101,13 @@ def test_distance_is_first_order_exact_off_a_plane_of_vertices():
     V = np.array([[1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0]])
     d = mesh_distance(f, V, np.array([[0, 1, 2]]), reach=1.0)
     assert d["max_abs"] == pytest.approx(1 - 1 / math.sqrt(3), rel=1e-9)  # at the centroid
+
+
+@pytest.mark.parametrize("centers", [[[0, 0, 0], [2.04, 0, 0]],
+                                     [[x, y, 0] for x in (0, 2.0) for y in (0, 2.0)]],
+                         ids=["thin neck", "square of 4"])
+def test_target_error_is_met_by_the_measured_distance(centers):
+    f = metaball_field(centers, radius=1.5, stiffness=2.0, threshold=0.6)
+    p = polygonize(f, target_error=5e-4)
+    assert p.error["max"] <= 5e-4
+    assert p.cells > 0 and p.time_s > 0
