@@ -79,9 +79,8 @@ def reference(field, h):
     return inv.components, inv.euler
 
 
-def blender_mesh(spec, cell):
-    """Blender's own metaball mesh of the scene at resolution ``cell`` (positions, offsets,
-    corners)."""
+def blender_object(spec, cell):
+    """A fresh scene holding the metaball object of ``spec`` at resolution ``cell``."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     mb = bpy.data.metaballs.new("Catalogue")
     mb.threshold, mb.resolution = 0.6, cell
@@ -95,9 +94,21 @@ def blender_mesh(spec, cell):
         el.co, el.radius, el.stiffness, el.use_negative = c, float(r), float(s), bool(ng)
     obj = bpy.data.objects.new("Catalogue", mb)
     bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def evaluate(obj):
+    """Blender's metaball mesh of ``obj``: ``(seconds, (positions, offsets, corners))``, timed as
+    its depsgraph evaluation (and the mesh handed out), not the read-back."""
+    import time
+
+    obj.data.update_tag()
+    start = time.perf_counter()
     dg = bpy.context.evaluated_depsgraph_get()
+    dg.update()
     ev = obj.evaluated_get(dg)
     mesh = ev.to_mesh()
+    elapsed = time.perf_counter() - start
     n = len(mesh.vertices)
     V = np.empty(3 * n, np.float32)
     mesh.vertices.foreach_get("co", V)
@@ -106,8 +117,13 @@ def blender_mesh(spec, cell):
     corners = np.empty(len(mesh.loops), np.int32)
     mesh.loops.foreach_get("vertex_index", corners)
     ev.to_mesh_clear()
-    return (V.reshape(n, 3).astype(np.float64), np.append(starts, len(corners)).astype(np.int64),
-            corners.astype(np.int64))
+    return elapsed, (V.reshape(n, 3).astype(np.float64),
+                     np.append(starts, len(corners)).astype(np.int64), corners.astype(np.int64))
+
+
+def blender_mesh(spec, cell):
+    """Blender's own metaball mesh of the scene at resolution ``cell``."""
+    return evaluate(blender_object(spec, cell))[1]
 
 
 def _inv(mesh):
