@@ -535,7 +535,31 @@ class _NumpyBVH(_Engine):
         tmax = np.maximum(t0, t1).min(axis=1)
         return (tmax >= np.maximum(tmin, 0.0)) & (tmin <= tfar), tmin
 
+    def _push_children(self, inner, ray, node, stack, sp, o, inv, tfar):
+        """Push the children of the inner nodes ``node[inner]`` that the rays' boxes meet (the
+        farther first, so that the nearer one is popped next)."""
+        if not len(inner):
+            return
+        r = ray[inner]
+        left = 2 * node[inner] + 1
+        hl, tl = self._box_hit(left, o[r], inv[r], tfar[r])
+        hr, tr = self._box_hit(left + 1, o[r], inv[r], tfar[r])
+        near_left = tl <= tr
+        first = np.where(near_left, left + 1, left)
+        second = np.where(near_left, left, left + 1)
+        hf = np.where(near_left, hr, hl)
+        hs = np.where(near_left, hl, hr)
+        spi = sp[inner]
+        stack[inner[hf], spi[hf]] = first[hf]
+        spi = spi + hf
+        stack[inner[hs], spi[hs]] = second[hs]
+        sp[inner] = spi + hs
+
     def _leaf_hit(self, leaf, o, d, tfar):
+        return np.isfinite(self._leaf_t(leaf, o, d, tfar)[0]).any(axis=1)
+
+    def _leaf_t(self, leaf, o, d, tfar):
+        """((k, LEAF) distances, inf where missed; (k, LEAF) triangles) of the rays in their leaves."""
         tri = self.leaf_tri[leaf - self.first_leaf]  # (k, LEAF)
         e1, e2 = self.E1[tri], self.E2[tri]
         dd = d[:, None, :]
@@ -551,7 +575,7 @@ class _NumpyBVH(_Engine):
         ok = (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & (t <= tfar[:, None])
         # det > 0 <=> the ray meets the triangle's front (d . normal < 0)
         ok &= (det > 0) if not self.back_faces else (det != 0)
-        return ok.any(axis=1)
+        return np.where(ok, t, np.inf), tri
 
     def trace(self, origins, directions, tfar):
         k = len(origins)
@@ -591,23 +615,7 @@ class _NumpyBVH(_Engine):
                 h = self._leaf_hit(node[li], o[r], d[r], tf[r])
                 hit[r[h]] = True
                 done[li[h]] = True
-            inner = np.flatnonzero(~leaf)
-            if len(inner):
-                r = ray[inner]
-                left = 2 * node[inner] + 1
-                hl, tl = self._box_hit(left, o[r], inv[r], tf[r])
-                hr, tr = self._box_hit(left + 1, o[r], inv[r], tf[r])
-                # push the farther child first so the nearer one is popped next
-                near_left = tl <= tr
-                first = np.where(near_left, left + 1, left)
-                second = np.where(near_left, left, left + 1)
-                hf = np.where(near_left, hr, hl)
-                hs = np.where(near_left, hl, hr)
-                spi = sp[inner]
-                stack[inner[hf], spi[hf]] = first[hf]
-                spi = spi + hf
-                stack[inner[hs], spi[hs]] = second[hs]
-                sp[inner] = spi + hs
+            self._push_children(np.flatnonzero(~leaf), ray, node, stack, sp, o, inv, tf)
             keep = ~done & (sp > 0)
             if not keep.all():
                 ray, stack, sp = ray[keep], stack[keep], sp[keep]

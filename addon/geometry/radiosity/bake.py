@@ -1,0 +1,312 @@
+"""The radiosity bake: patches, form factors, lights, the shooting solve, and a final gather.
+
+``radiosity_steps`` runs the phases as a generator (yielding the fraction done, so a UI can
+show progress and stop it), returning a :class:`Radiosity`:
+
+1. *patches*: receiver and reflector triangles split to the patch size; occluders are single
+   patches that absorb (ρ = 0) but still emit;
+2. *form factors*: ``samples`` cosine-weighted rays from every patch, their first hits
+   (:mod:`.formfactors`); a ray meeting the back of an emitter sees its emission (Cycles'
+   emission is two-sided, so is ours), any other back face is black (back sides are not solved);
+3. *lights*: the direct irradiance of Blender's lights at the rays' origins (:mod:`.lights`);
+4. *solve*: :func:`.solve.gather` to the tolerance, at most ``max_iterations`` sweeps;
+5. *gather* (at the output points: vertices or texels): ``samples`` rays from each point,
+   ``L = E + ρ (mean of the radiance met + E_lights / π)``, so the output is not piecewise
+   constant; its standard error is the spread of the radiance met over ``sqrt(samples)``.
+
+Everything runs on the scene mapped to the unit box (as the AO bake), in float64 except the
+rays (float32, the engines').
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..occlusion.closest import closest_hit
+from ..occlusion.raycast import ENGINES, make_engine
+from .formfactors import cast_rays, form_factor_steps
+from .lights import irradiance
+from .patches import split_patches
+from .solve import gather
+
+__all__ = ["RadiositySettings", "Radiosity", "radiosity", "radiosity_steps", "BakeCancelled"]
+
+
+class BakeCancelled(Exception):
+    """The progress callback asked to stop (nothing was written)."""
+
+
+@dataclass
+class RadiositySettings:
+    """Options of the bake.
+
+    patch_size : float
+        Largest patch edge in scene units (0: the triangles as they are).
+    samples : int
+        Rays per patch for the form factors, and per output point for the gather.
+    tolerance : float
+        Stop when unshot / emitted power is below this.
+    max_iterations : int
+        Sweeps at most.
+    bounces : int
+        0: no limit; else at most this many sweeps (the gather adds the last reflection, so the
+        output carries light reflected up to ``bounces + 1`` times: Cycles' bounce count).
+    gather : bool
+        Final gather at the output points (else their patches' radiance, interpolated).
+    light_samples : int
+        Points per area light.
+    seed : int
+    engine : str
+    threads : int
+        0: one per core.
+    """
+
+    patch_size: float = 0.0
+    samples: int = 64
+    tolerance: float = 1e-4
+    max_iterations: int = 1000
+    bounces: int = 0
+    gather: bool = True
+    light_samples: int = 16
+    seed: int = 0
+    engine: str = "auto"
+    threads: int = 0
+
+    def validate(self):
+        checks = ((np.isfinite(self.patch_size) and self.patch_size >= 0, "patch size must be >= 0", self.patch_size),
+                  (int(self.samples) >= 1, "samples must be >= 1", self.samples),
+                  (self.tolerance >= 0, "tolerance must be >= 0", self.tolerance),
+                  (int(self.max_iterations) >= 1, "max iterations must be >= 1", self.max_iterations),
+                  (int(self.bounces) >= 0, "bounces must be >= 0 (0: no limit)", self.bounces),
+                  (int(self.light_samples) >= 1, "light samples must be >= 1", self.light_samples),
+                  (self.engine in ENGINES, f"ray engine must be one of {', '.join(ENGINES)}", self.engine))
+        for ok, message, value in checks:
+            if not ok:
+                raise ValueError(f"{message} (got {value!r})")
+        return self
+
+
+@dataclass
+class Radiosity:
+    """The result.
+
+    patch_radiance, patch_stderr : (p, 3) float64
+        Outgoing radiance (scene-linear RGB) of every patch and its standard error.
+    radiance, stderr : (k, 3) float64
+        At the output points (empty when none were given).
+    patches : :class:`.patches.Patches`
+    solution : :class:`.solve.Solution`
+    rays : int
+    engine : str
+    phases : dict of float, seconds per phase
+    """
+
+    patch_radiance: np.ndarray
+    patch_stderr: np.ndarray
+    radiance: np.ndarray
+    stderr: np.ndarray
+    patches: object
+    solution: object
+    rays: int
+    engine: str
+    settings: RadiositySettings
+    phases: dict = field(default_factory=dict)
+    time_s: float = 0.0
+
+    def summary(self):
+        s = self.solution
+        err = self.stderr if len(self.stderr) else self.patch_stderr
+        return {"patches": len(self.patches), "rays": int(self.rays), "iterations": int(s.iterations),
+                "residual": float(s.residual), "energy_balance": s.energy_balance,
+                "emitted": float(s.emitted.sum()), "absorbed": float(s.absorbed.sum()),
+                "escaped": float(s.escaped.sum()), "lost_on_backs": float(s.lost.sum()),
+                "radiance_mean": float(self.radiance.mean()) if len(self.radiance) else float(
+                    self.patch_radiance.mean()),
+                "stderr_mean": float(err.mean()) if len(err) else 0.0,
+                "stderr_max": float(err.max()) if len(err) else 0.0,
+                "engine": self.engine, "phases_s": {k: round(v, 4) for k, v in self.phases.items()},
+                "time_s": self.time_s}
+
+
+def radiosity(*args, progress=None, **kwargs):
+    """:func:`radiosity_steps` run to the end; ``progress(fraction) -> False`` cancels."""
+    steps = radiosity_steps(*args, **kwargs)
+    while True:
+        try:
+            f = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        if progress is not None and progress(f) is False:
+            steps.close()
+            raise BakeCancelled("radiosity bake cancelled")
+
+
+def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=(), points=None):
+    """Generator: yields the fraction done, returns a :class:`Radiosity`.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        World-space vertices of every triangle of the scene.
+    T : (m, 3) int64
+    rho : (m, 3) float64
+        Diffuse reflectance (linear RGB in [0, 1)) per triangle.
+    emission : (m, 3) float64
+        Emitted radiance per triangle (colour x strength).
+    settings : RadiositySettings
+    reflects : (m,) bool, optional
+        Triangles solved as patches (receivers and reflectors); the others are occluders (one
+        patch each, ρ = 0). Default: all.
+    lights : sequence of :class:`.lights.Light`
+    points : tuple (P, N, rho_p, emission_p), optional
+        Output points ((k, 3) world positions, unit normals, reflectance, emitted radiance) for
+        the final gather.
+    """
+    settings = (settings or RadiositySettings()).validate()
+    start = time.perf_counter()
+    phases = {}
+    V = np.asarray(V, dtype=np.float64).reshape(-1, 3)
+    T = np.asarray(T, dtype=np.int64).reshape(-1, 3)
+    rho = np.broadcast_to(np.asarray(rho, dtype=np.float64), (len(T), 3))
+    emission = np.broadcast_to(np.asarray(emission, dtype=np.float64), (len(T), 3))
+    if not len(T) or not np.isfinite(V).all():
+        raise ValueError("the scene has no triangles or non-finite coordinates")
+    if (rho < 0).any() or (rho >= 1).any():
+        raise ValueError("reflectance must lie in [0, 1): a base colour of 1 reflects everything and never converges")
+    if (emission < 0).any():
+        raise ValueError("emission must be >= 0")
+    reflects = np.ones(len(T), bool) if reflects is None else np.asarray(reflects, bool)
+    lo, hi = V.min(axis=0), V.max(axis=0)
+    centre, scale = (lo + hi) / 2, 1.0 / max(float((hi - lo).max()), 1e-300)
+    U = (V - centre) * scale
+
+    # 1. patches: the reflecting triangles split, the occluders whole
+    t0 = time.perf_counter()
+    refl = np.flatnonzero(reflects)
+    occl = np.flatnonzero(~reflects)
+    a = split_patches(U, T[refl], settings.patch_size * scale)
+    b = split_patches(U, T[occl], 0.0)
+    patches = type(a)(*(np.concatenate([x, y]) for x, y in zip(
+        (a.corners, refl[a.triangle], a.bary, a.area, a.normal),
+        (b.corners, occl[b.triangle], b.bary, b.area, b.normal))))
+    p = len(patches)
+    p_rho = rho[patches.triangle].copy()
+    p_rho[len(a):] = 0.0
+    p_emit = emission[patches.triangle]
+    soup = patches.corners.reshape(-1, 3)
+    engine = make_engine(soup, np.arange(3 * p).reshape(p, 3), settings.engine, back_faces=True,
+                         threads=settings.threads)
+    # origins off their patch by 1e-4 of its size (at least 1e-7 of the scene box)
+    offset = np.maximum(1e-4 * np.sqrt(patches.area), 1e-7)
+    phases["patches"] = time.perf_counter() - t0
+    yield 0.02
+
+    # 2. form factors
+    t0 = time.perf_counter()
+    m = int(settings.samples)
+    links = yield from _scaled(form_factor_steps(engine, patches, m, settings.seed, offset), 0.02, 0.65)
+    rays = links.rays
+    phases["form_factors"] = time.perf_counter() - t0
+
+    # 3. direct terms: the emitters' backs seen by the rays (Cycles' emission is two-sided), lights
+    t0 = time.perf_counter()
+    area_w = patches.area / scale**2
+    direct = np.zeros((p, 3))
+    if len(links.back_src) and p_emit.any():
+        w = links.back_weight[:, None] * p_emit[links.back_dst]
+        direct += np.stack([np.bincount(links.back_src, w[:, c], minlength=p) for c in range(3)], axis=1)
+    if len(lights):
+        visible = _visibility(engine, centre, scale)
+        Ppts = patches.centroid / scale + centre
+        E_l = irradiance(lights, Ppts + patches.normal * (1e-5 / scale), patches.normal, visible,
+                         settings.light_samples, settings.seed)
+        direct += E_l / math.pi
+        rays += p * len(lights) * settings.light_samples
+    phases["lights"] = time.perf_counter() - t0
+    yield 0.66
+
+    # 4. solve: gathering sweeps
+    t0 = time.perf_counter()
+    limit = int(settings.max_iterations) if not settings.bounces else min(int(settings.max_iterations),
+                                                                          int(settings.bounces))
+    solution = gather(links, area_w, p_rho, p_emit, direct, tolerance=settings.tolerance, max_iterations=limit)
+    B, B_err = solution.radiance, solution.stderr
+    phases["solve"] = time.perf_counter() - t0
+    yield 0.75
+
+    # 5. gather at the output points
+    t0 = time.perf_counter()
+    radiance = stderr = np.zeros((0, 3))
+    if points is not None:
+        P, N, rho_p, emit_p = (np.asarray(x, dtype=np.float64) for x in points)
+        N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+        if settings.gather:
+            radiance, stderr, g_rays = yield from _gather(engine, (P - centre) * scale, N, rho_p, emit_p, B,
+                                                          p_emit, m, settings.seed, 0.75, 0.97)
+            rays += g_rays
+        else:
+            radiance, stderr = _nearest_patch(engine, (P - centre) * scale, N, B, B_err)
+        if len(lights):
+            visible = _visibility(engine, centre, scale)
+            lift = N * (1e-5 / scale)
+            E_l = irradiance(lights, P + lift, N, visible, settings.light_samples, settings.seed + 1)
+            radiance = radiance + rho_p * E_l / math.pi
+            rays += len(P) * len(lights) * settings.light_samples
+    phases["gather"] = time.perf_counter() - t0
+    yield 1.0
+    return Radiosity(B, B_err, radiance, stderr, patches, solution, rays, engine.name, settings, phases,
+                     time.perf_counter() - start)
+
+
+def _scaled(steps, lo, hi):
+    """Run a sub-generator, yielding its fractions mapped to [lo, hi]; return its value."""
+    while True:
+        try:
+            f = next(steps)
+        except StopIteration as stop:
+            return stop.value
+        yield lo + (hi - lo) * f
+
+
+def _visibility(engine, centre, scale):
+    """Shadow rays in world units on the unit-box engine."""
+    def visible(P, D, dist):
+        if not len(P):
+            return np.zeros(0, bool)
+        o = (P - centre) * scale + D * 1e-6
+        t = np.minimum(dist * scale - 2e-6, 1e30)
+        return ~engine.occluded(o, D, np.maximum(t, 0))
+    return visible
+
+
+def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi):
+    """Final gather: ``m`` rays per point; returns (radiance, stderr, rays)."""
+    k = len(P)
+    L = np.zeros((k, 3))
+    err = np.zeros((k, 3))
+    per = max(1, (1 << 19) // m)
+    for c, a in enumerate(range(0, k, per)):
+        z = min(k, a + per)
+        prim, front, _d = cast_rays(engine, P[a:z], N[a:z], m, seed, 1e-5, (2, c))
+        met = prim >= 0
+        seen = np.where((met & front)[..., None], B[np.where(met, prim, 0)], 0.0)
+        back = met & ~front  # the back of an emitter shows its emission (two-sided, as Cycles)
+        seen = np.where(back[..., None], p_emit[np.where(met, prim, 0)], seen)
+        mean = seen.mean(axis=1)
+        L[a:z] = emit_p[a:z] + rho_p[a:z] * mean
+        sd = seen.std(axis=1, ddof=1) if m > 1 else np.zeros_like(mean)
+        err[a:z] = rho_p[a:z] * sd / math.sqrt(m)
+        yield lo + (hi - lo) * z / k
+    return L, err, k * m
+
+
+def _nearest_patch(engine, P, N, B, B_err):
+    """The radiance of the patch just under each point (a short ray back along the normal)."""
+    o = P + N * 1e-5
+    prim, _t = closest_hit(engine, o, -N, np.full(len(P), 1e-3))
+    prim = np.where(prim >= 0, prim, 0)
+    return B[prim], B_err[prim]

@@ -1,0 +1,168 @@
+"""Form factors by ray casting: cosine-weighted rays from every patch, counted per patch they meet.
+
+For a ray leaving a uniformly chosen point of patch ``i`` in a cosine-weighted direction, the
+probability that the first surface it meets is the front of patch ``j`` is the form factor
+``F_ij = (1/A_i) ∫_i ∫_j V cos θ_i cos θ_j / (π r²) dA_j dA_i``. So ``c_ij / N`` over ``N`` rays is
+an unbiased estimate, and the misses and the back faces met are the rest of the row: every
+row sums to 1 exactly (:class:`Links`). The rays are the occlusion engine's
+(:mod:`addon.geometry.occlusion.sampler`: Owen-scrambled Sobol directions about the normal,
+turned at random per patch) and :func:`addon.geometry.occlusion.closest.closest_hit` says
+which patch each meets.
+"""
+
+from __future__ import annotations
+
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..occlusion.closest import closest_hit
+from ..occlusion.sampler import _directions
+
+__all__ = ["Links", "cast_rays", "form_factors", "form_factor_steps", "patch_points"]
+
+BATCH = 1 << 17  # rays per batch (each batch has its own random stream: thread-order free)
+
+
+@dataclass
+class Links:
+    """The estimated form factors, as a sparse list of ``(src, dst)`` links.
+
+    Attributes
+    ----------
+    src, dst : (k,) int64
+        Links from patch ``src`` to the patch ``dst`` its rays met (front side), each pair once.
+    weight : (k,) float64
+        ``c / N``: the estimate of ``F_src,dst``.
+    count : (k,) int64
+        ``c``: rays of the link (for the Poisson variance of what travels along it).
+    miss, back : (p,) float64
+        Fraction of each patch's rays that met nothing / a back face.
+    back_src, back_dst, back_weight : (b,) arrays
+        The back faces met, as links (for two-sided emitters).
+    rays : int
+    """
+
+    src: np.ndarray
+    dst: np.ndarray
+    weight: np.ndarray
+    count: np.ndarray
+    miss: np.ndarray
+    back: np.ndarray
+    rays: int
+    samples: int
+    back_src: np.ndarray = None
+    back_dst: np.ndarray = None
+    back_weight: np.ndarray = None
+
+    def row_sums(self, n):
+        """(n,) float64: the sum of every row of F, misses and back faces included (1)."""
+        return np.bincount(self.src, self.weight, minlength=n) + self.miss + self.back
+
+
+def patch_points(rng, corners, m):
+    """(p, m, 3) float64 uniform points on each triangle (stratified along the first coordinate,
+    in random order: the directions are stratified by their index, and a point's place must not
+    depend on its direction's)."""
+    p = len(corners)
+    u = rng.permuted((np.arange(m) + rng.random((p, m))) / m, axis=1)
+    v = rng.random((p, m))
+    s = np.sqrt(u)
+    b1, b2 = s * (1 - v), s * v  # uniform on the triangle (Osada et al. 2002)
+    A, B, C = corners[:, 0, None], corners[:, 1, None], corners[:, 2, None]
+    return A + b1[..., None] * (B - A) + b2[..., None] * (C - A)
+
+
+def cast_rays(engine, points, normals, m, seed, offset, tag=0):
+    """``m`` cosine-weighted rays from each point about its normal; the patch each meets.
+
+    Parameters
+    ----------
+    engine : an occlusion engine over the patches (triangle id = patch id)
+    points : (n, m, 3) or (n, 3) float64
+        Ray origins (one per ray, or one per point shared by its ``m`` rays).
+    normals : (n, 3) float64
+        Unit normals (the hemisphere's axis).
+    m : int
+    seed : int
+    tag : int or tuple of int
+        The random stream of batch ``b`` is ``(seed, *tag, b)``.
+    offset : (n,) or float
+        How far along the normal the origins are moved off their surface.
+
+    Returns
+    -------
+    prim : (n, m) int64
+        Patch met (-1: nothing).
+    front : (n, m) bool
+        Whether its front face was met.
+    d : (n, m, 3) float32
+        The directions.
+    """
+    n = len(normals)
+    prim = np.full((n, m), -1, dtype=np.int64)
+    front = np.zeros((n, m), dtype=bool)
+    dirs = np.empty((n, m, 3), dtype=np.float32)
+    per = max(1, BATCH // m)
+    off = np.broadcast_to(np.asarray(offset, dtype=np.float64), (n,))
+
+    def batch(b):
+        a, z = b * per, min(n, (b + 1) * per)
+        rng = np.random.default_rng([seed, *np.atleast_1d(tag).tolist(), b])
+        d = _directions(rng, normals[a:z].astype(np.float32), m, "sobol").T.reshape(z - a, m, 3)
+        P = points[a:z] if points.ndim == 3 else np.broadcast_to(points[a:z, None], (z - a, m, 3))
+        o = P + (off[a:z, None] * normals[a:z])[:, None, :]
+        hit, _t = closest_hit(engine, o.reshape(-1, 3), d.reshape(-1, 3))
+        hit = hit.reshape(z - a, m)
+        prim[a:z] = hit
+        dirs[a:z] = d
+        met = hit >= 0
+        face = np.einsum("ijk,ijk->ij", engine.normal[np.where(met, hit, 0)], d)
+        front[a:z] = met & (face < 0)
+
+    jobs = range((n + per - 1) // per)
+    if engine.parallel and engine.threads > 1 and len(jobs) > 1:
+        with ThreadPoolExecutor(max_workers=engine.threads, thread_name_prefix="advgfx-radiosity") as pool:
+            list(pool.map(batch, jobs))
+    else:
+        for b in jobs:
+            batch(b)
+    return prim, front, dirs
+
+
+def form_factors(engine, patches, samples, seed=0, offset=1e-5, side=1.0, tag=0):
+    """:class:`Links` of ``samples`` rays from every patch (``side=-1``: from its back)."""
+    steps = form_factor_steps(engine, patches, samples, seed, offset, side, tag)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as stop:
+            return stop.value
+
+
+def form_factor_steps(engine, patches, samples, seed=0, offset=1e-5, side=1.0, tag=0, rows=None):
+    """Generator form of :func:`form_factors` over the patches ``rows`` (default: all): yields
+    the fraction done after every ~``4 BATCH`` rays, returns the :class:`Links`."""
+    p, m = len(patches), int(samples)
+    rows = np.arange(p) if rows is None else np.asarray(rows, dtype=np.int64)
+    off = np.broadcast_to(np.asarray(offset, dtype=np.float64), (p,))
+    keys, bkeys, miss, back = [], [], np.zeros(p), np.zeros(p)
+    per = max(1, 4 * BATCH // m)
+    for c, a in enumerate(range(0, len(rows), per)):
+        r = rows[a:a + per]
+        rng = np.random.default_rng([seed, tag, 1 << 30, c])
+        points = patch_points(rng, patches.corners[r], m)
+        prim, front, _d = cast_rays(engine, points, patches.normal[r] * side, m, seed, off[r], (tag, c))
+        met = prim >= 0
+        src = np.repeat(r, m).reshape(len(r), m)
+        keys.append(src[front] * p + prim[front])
+        onback = met & ~front
+        bkeys.append(src[onback] * p + prim[onback])
+        miss[r] = (~met).sum(axis=1) / m
+        back[r] = (met & ~front).sum(axis=1) / m
+        yield min(1.0, (a + len(r)) / max(1, len(rows)))
+    key, count = np.unique(np.concatenate(keys) if keys else np.zeros(0, np.int64), return_counts=True)
+    bkey, bcount = np.unique(np.concatenate(bkeys) if bkeys else np.zeros(0, np.int64), return_counts=True)
+    return Links(src=key // p, dst=key % p, weight=count / m, count=count, miss=miss, back=back,
+                 rays=len(rows) * m, samples=m, back_src=bkey // p, back_dst=bkey % p, back_weight=bcount / m)
