@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..occlusion.ao import BakeCancelled, drive
 from ..occlusion.closest import closest_hit
 from ..occlusion.raycast import ENGINES, make_engine
 from .formfactors import cast_rays, form_factor_steps
@@ -34,10 +35,6 @@ from .patches import split_patches
 from .solve import gather
 
 __all__ = ["RadiositySettings", "Radiosity", "radiosity", "radiosity_steps", "BakeCancelled"]
-
-
-class BakeCancelled(Exception):
-    """The progress callback asked to stop (nothing was written)."""
 
 
 @dataclass
@@ -133,16 +130,9 @@ class Radiosity:
 
 
 def radiosity(*args, progress=None, **kwargs):
-    """:func:`radiosity_steps` run to the end; ``progress(fraction) -> False`` cancels."""
-    steps = radiosity_steps(*args, **kwargs)
-    while True:
-        try:
-            f = next(steps)
-        except StopIteration as stop:
-            return stop.value
-        if progress is not None and progress(f) is False:
-            steps.close()
-            raise BakeCancelled("radiosity bake cancelled")
+    """:func:`radiosity_steps` run to the end; ``progress(fraction) -> False`` cancels
+    (:class:`BakeCancelled`)."""
+    return drive(radiosity_steps(*args, **kwargs), progress)
 
 
 def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=(), points=None):
