@@ -36,3 +36,19 @@ def run_on_objects(operator, objects, run, summary):
             continue
         operator.report({"INFO"}, summary(report))
     return {"CANCELLED"} if failed == len(objects) else {"FINISHED"}
+
+
+def start_modal(operator, context):
+    """Run ``operator`` modally on a 50 ms timer with a progress bar (see :func:`stop_modal`)."""
+    wm = context.window_manager
+    wm.progress_begin(0, 100)
+    operator._timer = wm.event_timer_add(0.05, window=context.window)
+    wm.modal_handler_add(operator)
+    return {"RUNNING_MODAL"}
+
+
+def stop_modal(operator, context):
+    """Remove the timer and the progress bar of :func:`start_modal`."""
+    wm = context.window_manager
+    wm.event_timer_remove(operator._timer)
+    wm.progress_end()

@@ -27,7 +27,7 @@ from ..addon.geometry.mesh.arrays import Attribute
 from ..addon.geometry.occlusion.ao import IMAGE_SIZES, AOSettings, drive
 from ..addon.geometry.occlusion.surface import fan_triangles
 from ..addon.geometry.occlusion.targets import ao_image, texel_ambient_occlusion, vertex_ambient_occlusion
-from ._common import poll_selected_meshes, selected_meshes
+from ._common import poll_selected_meshes, selected_meshes, start_modal, stop_modal
 
 OP = "bake_ao"
 OCCLUDERS = (("SELF", "Self", "Only the object itself"),
@@ -416,16 +416,10 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
         if not self._jobs_list:
             return {"CANCELLED"}
         self._current = 0
-        wm = context.window_manager
-        wm.progress_begin(0, 100)
-        self._timer = wm.event_timer_add(0.05, window=context.window)
-        wm.modal_handler_add(self)
-        return {"RUNNING_MODAL"}
+        return start_modal(self, context)
 
     def _stop(self, context):
-        wm = context.window_manager
-        wm.event_timer_remove(self._timer)
-        wm.progress_end()
+        stop_modal(self, context)
 
     def modal(self, context, event):
         if event.type == "ESC":

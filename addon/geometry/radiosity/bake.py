@@ -8,7 +8,10 @@ show progress and stop it), returning a :class:`Radiosity`:
 2. *form factors*: ``samples`` cosine-weighted rays from every patch, their first hits
    (:mod:`.formfactors`); a ray meeting the back of an emitter sees its emission (Cycles'
    emission is two-sided, so is ours), any other back face is black (back sides are not solved);
-3. *lights*: the direct irradiance of Blender's lights at the rays' origins (:mod:`.lights`);
+3. *direct light*: emitters covering under a quarter of the area are light-sampled
+   (:mod:`.emitters`: shadow rays to points on them, as Cycles does for its mesh lights), at
+   every patch and output point; larger ones (a furnace) are met by the rays; Blender's lights
+   by shadow rays (:mod:`.lights`);
 4. *solve*: :func:`.solve.gather` to the tolerance, at most ``max_iterations`` sweeps;
 5. *gather* (at the output points: vertices or texels): ``samples`` rays from each point,
    ``L = E + ρ (mean of the radiance met + E_lights / π)``, so the output is not piecewise
@@ -29,7 +32,8 @@ import numpy as np
 from ..occlusion.ao import BakeCancelled, drive
 from ..occlusion.closest import closest_hit
 from ..occlusion.raycast import ENGINES, make_engine
-from .formfactors import cast_rays, form_factor_steps
+from .emitters import EmitterSampler
+from .formfactors import cast_rays, form_factor_steps, patch_points
 from .lights import irradiance
 from .patches import split_patches
 from .solve import gather
@@ -135,7 +139,7 @@ def radiosity(*args, progress=None, **kwargs):
     return drive(radiosity_steps(*args, **kwargs), progress)
 
 
-def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=(), points=None):
+def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=(), points=None, reflectance=None):
     """Generator: yields the fraction done, returns a :class:`Radiosity`.
 
     Parameters
@@ -155,6 +159,9 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     points : tuple (P, N, rho_p, emission_p), optional
         Output points ((k, 3) world positions, unit normals, reflectance, emitted radiance) for
         the final gather.
+    reflectance : callable(triangle (q,), bary (q, 3)) -> (q, 3), optional
+        The reflectance at a point of a triangle (textures), read at every patch's centroid;
+        default ``rho`` of the patch's triangle.
     """
     settings = (settings or RadiositySettings()).validate()
     start = time.perf_counter()
@@ -184,7 +191,8 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
         (a.corners, refl[a.triangle], a.bary, a.area, a.normal),
         (b.corners, occl[b.triangle], b.bary, b.area, b.normal))))
     p = len(patches)
-    p_rho = rho[patches.triangle].copy()
+    p_rho = (rho[patches.triangle] if reflectance is None else
+             np.clip(reflectance(patches.triangle, patches.bary), 0.0, 0.999)).copy()
     p_rho[len(a):] = 0.0
     p_emit = emission[patches.triangle]
     soup = patches.corners.reshape(-1, 3)
@@ -202,13 +210,23 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     rays = links.rays
     phases["form_factors"] = time.perf_counter() - t0
 
-    # 3. direct terms: the emitters' backs seen by the rays (Cycles' emission is two-sided), lights
+    # 3. direct terms: light sampling of small emitters, else the emitters' backs seen by the
+    # rays (Cycles' emission is two-sided); Blender's lights
     t0 = time.perf_counter()
     area_w = patches.area / scale**2
     direct = np.zeros((p, 3))
-    if len(links.back_src) and p_emit.any():
+    direct_var = np.zeros((p, 3))
+    sampler = EmitterSampler(patches, p_emit) if EmitterSampler.worth_it(patches, p_emit) else None
+    rng = np.random.default_rng([settings.seed, 3])
+    if sampler is not None:
+        on_patch = patch_points(rng, patches.corners, 1)[:, 0]
+        direct, direct_var = sampler.incident(engine, on_patch + patches.normal * offset[:, None], patches.normal,
+                                              m, rng)
+        rays += p * m
+    elif len(links.back_src) and p_emit.any():
         w = links.back_weight[:, None] * p_emit[links.back_dst]
         direct += np.stack([np.bincount(links.back_src, w[:, c], minlength=p) for c in range(3)], axis=1)
+    seen_emit = p_emit if sampler is None else np.zeros_like(p_emit)
     if len(lights):
         visible = _visibility(engine, centre, scale)
         Ppts = patches.centroid / scale + centre
@@ -223,8 +241,10 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     t0 = time.perf_counter()
     limit = int(settings.max_iterations) if not settings.bounces else min(int(settings.max_iterations),
                                                                           int(settings.bounces))
-    solution = gather(links, area_w, p_rho, p_emit, direct, tolerance=settings.tolerance, max_iterations=limit)
-    B, B_err = solution.radiance, solution.stderr
+    solution = gather(links, area_w, p_rho, p_emit, direct, tolerance=settings.tolerance, max_iterations=limit,
+                      seen_emission=seen_emit)
+    B = solution.radiance
+    B_err = np.sqrt(solution.stderr**2 + p_rho**2 * direct_var)
     phases["solve"] = time.perf_counter() - t0
     yield 0.75
 
@@ -235,9 +255,15 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
         P, N, rho_p, emit_p = (np.asarray(x, dtype=np.float64) for x in points)
         N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
         if settings.gather:
-            radiance, stderr, g_rays = yield from _gather(engine, (P - centre) * scale, N, rho_p, emit_p, B,
-                                                          p_emit, m, settings.seed, 0.75, 0.97)
+            Pu = (P - centre) * scale
+            radiance, stderr, g_rays = yield from _gather(engine, Pu, N, rho_p, emit_p, B - p_emit + seen_emit,
+                                                          seen_emit, m, settings.seed, 0.75, 0.97)
             rays += g_rays
+            if sampler is not None:
+                d, dv = sampler.incident(engine, Pu + N * 1e-5, N, m, np.random.default_rng([settings.seed, 4]))
+                radiance = radiance + rho_p * d
+                stderr = np.sqrt(stderr**2 + rho_p**2 * dv)
+                rays += len(P) * m
         else:
             radiance, stderr = _nearest_patch(engine, (P - centre) * scale, N, B, B_err)
         if len(lights):
@@ -274,7 +300,8 @@ def _visibility(engine, centre, scale):
 
 
 def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi):
-    """Final gather: ``m`` rays per point; returns (radiance, stderr, rays)."""
+    """Final gather: ``m`` rays per point seeing ``B`` on fronts and ``p_emit`` on backs; returns
+    (radiance, stderr, rays)."""
     k = len(P)
     L = np.zeros((k, 3))
     err = np.zeros((k, 3))

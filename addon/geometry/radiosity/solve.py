@@ -69,7 +69,8 @@ def _gather_links(links, B, p, square=False):
     return np.stack([np.bincount(links.src, w[:, c], minlength=p) for c in range(3)], axis=1)
 
 
-def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iterations=1000, progress=None):
+def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iterations=1000, progress=None,
+           seen_emission=None):
     """Sweep ``B = E + ρ (F B + D)`` until the residual is below ``tolerance``.
 
     Parameters
@@ -85,6 +86,10 @@ def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iteratio
     tolerance : float
     max_iterations : int
     progress : callable(fraction), optional
+    seen_emission : (p, 3) float64, optional
+        The emission the links' rays see (default ``emission``; 0 where the emitters' light
+        reaches the patches through ``direct`` instead, by light sampling): the sweeps gather
+        ``F (B - E + seen_emission)``.
 
     Returns
     -------
@@ -97,7 +102,10 @@ def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iteratio
     E = np.asarray(emission, dtype=np.float64)
     D = np.zeros((p, 3)) if direct is None else np.asarray(direct, dtype=np.float64)
     w = math.pi * np.asarray(area, dtype=np.float64)[:, None]
-    emitted = (w * (E + D)).sum(axis=0)  # the light that enters the system, in W
+    seen = E if seen_emission is None else np.asarray(seen_emission, dtype=np.float64)
+    # the light that enters the system, in W: what leaves the emitters along the links, and the
+    # direct light (with light sampling, the emitters' power that reaches a patch directly)
+    emitted = (w * (seen + D)).sum(axis=0)
     scale = emitted.sum()
     B = E + rho * D
     H = D.copy()
@@ -105,7 +113,7 @@ def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iteratio
     residual = float((w * rho * D).sum() / scale) if scale > 0 else 0.0
     it = 0
     while it < max_iterations and scale > 0 and (residual > tolerance or it == 0):
-        H = _gather_links(links, B, p) + D
+        H = _gather_links(links, B - E + seen, p) + D
         new = E + rho * H
         residual = float((w * np.abs(new - B)).sum() / scale)
         B = new
@@ -114,11 +122,12 @@ def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iteratio
         if progress is not None and len(history) > 1 and history[-2] > residual > 0 and tolerance > 0:
             left = math.log(tolerance / residual) / math.log(residual / history[-2])
             progress(min(1.0, it / (it + max(0.0, left))))
-    second = _gather_links(links, B, p, square=True)
+    second = _gather_links(links, B - E + seen, p, square=True)
     N = max(links.samples, 2)
     spread = np.maximum(second - (H - D) ** 2, 0.0) * N / (N - 1)
     stderr = rho * np.sqrt(spread / N)
     absorbed = (w * (1 - rho) * H).sum(axis=0)
-    escaped = (w * B * links.miss[:, None]).sum(axis=0)
-    lost = (w * B * links.back[:, None]).sum(axis=0)
+    out = w * (B - E + seen)  # what leaves along the links
+    escaped = (out * links.miss[:, None]).sum(axis=0)
+    lost = (out * links.back[:, None]).sum(axis=0)
     return Solution(B, H, stderr, emitted, absorbed, escaped, lost, it, residual, history)

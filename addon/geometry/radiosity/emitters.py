@@ -1,0 +1,73 @@
+"""Light sampling of emissive patches (next-event estimation) for the gathers.
+
+A small emitter (a ceiling lamp) is met by few of a point's cosine-weighted rays (~3% for the
+Cornell box's lamp), so the gathered direct light is noisy. Instead each point sends shadow
+rays to points chosen on the emitters, an emitter ``e`` with probability ∝ its power
+``A_e |E_e|``, a point uniformly on it: the incident radiance ``(1/π) ∫ E cos θ cos θ' / r² dA``
+(emission two-sided, as Cycles': ``|cos θ'|``) is estimated by the mean of
+``E_e cos θ cos θ' A_e / (π r² P_e)`` over the samples, unbiased, with its own spread. The
+gathers then see the emitters' reflected light only (no light counted twice).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = ["EmitterSampler"]
+
+SMALL = 0.25  # light sampling when the emitters cover less than this share of the area
+
+
+class EmitterSampler:
+    """Power-proportional sampling of the emissive patches (unit-box coordinates)."""
+
+    def __init__(self, patches, emission):
+        self.index = np.flatnonzero(emission.any(axis=1))
+        weight = patches.area[self.index] * emission[self.index].sum(axis=1)
+        self.cdf = np.cumsum(weight) / weight.sum() if len(weight) else np.zeros(0)
+        self.prob = weight / weight.sum() if len(weight) else np.zeros(0)
+        self.corners = patches.corners[self.index]
+        self.normal = patches.normal[self.index]
+        self.area = patches.area[self.index]
+        self.emission = emission[self.index]
+
+    def __len__(self):
+        return len(self.index)
+
+    @classmethod
+    def worth_it(cls, patches, emission):
+        """Whether the emitters are small enough for light sampling to pay (else the rays see them)."""
+        lit = patches.area[emission.any(axis=1)].sum()
+        return 0 < lit < SMALL * patches.area.sum()
+
+    def incident(self, engine, P, N, k, rng):
+        """(mean, variance of the mean) (n, 3) of the emitters' incident radiance at ``P`` (n, 3)
+        with normals ``N``, from ``k`` shadow rays each; the rays' count is ``n k``."""
+        n = len(P)
+        total = np.zeros((n, 3))
+        square = np.zeros((n, 3))
+        for _ in range(k):
+            e = np.minimum(np.searchsorted(self.cdf, rng.random(n) * self.cdf[-1]), len(self.cdf) - 1)
+            u, v = rng.random(n), rng.random(n)
+            s = np.sqrt(u)
+            C = self.corners[e]
+            Q = C[:, 0] + (s * (1 - v))[:, None] * (C[:, 1] - C[:, 0]) + (s * v)[:, None] * (C[:, 2] - C[:, 0])
+            D = Q - P
+            r = np.linalg.norm(D, axis=1)
+            D = D / np.maximum(r, 1e-300)[:, None]
+            cos = np.einsum("ij,ij->i", N, D)
+            cos_e = np.abs(np.einsum("ij,ij->i", self.normal[e], D))
+            f = np.where(cos > 0, cos * cos_e / np.maximum(r, 1e-300) ** 2, 0.0) * self.area[e] / (math.pi * self.prob[e])
+            ok = f > 0
+            o = P[ok] + N[ok] * 1e-5
+            Dk = Q[ok] - o
+            dist = np.linalg.norm(Dk, axis=1)
+            ok[ok] = ~engine.occluded(o, Dk / np.maximum(dist, 1e-300)[:, None], dist * (1 - 1e-4))
+            x = np.where(ok, f, 0.0)[:, None] * self.emission[e]
+            total += x
+            square += x * x
+        mean = total / k
+        var = np.maximum(square / k - mean**2, 0.0) / max(k - 1, 1)
+        return mean, var

@@ -1,0 +1,317 @@
+"""``advgfx.bake_radiosity``: global illumination (radiosity with colour bleeding) of the selected meshes.
+
+The selected meshes are the receivers; every other visible mesh of the scene takes part as a
+reflector (solved, not written) or an occluder (absorbs, still emits), as chosen. Light comes
+from emissive materials (Principled BSDF Emission, Emission shader) and the scene's point,
+spot, sun and area lights; the world is black. The outgoing radiance (scene-linear RGB, what
+Cycles bakes as Combined for a diffuse surface) goes to the colour attribute ``radiosity``
+(point domain, active and rendered) with ``radiosity_stderr``, or with target IMAGE to a float
+image ``<object>_radiosity`` through the UV map (islands dilated as the AO bake's), saved as
+OpenEXR next to the .blend (packed when never saved). In the UI the bake is modal with a
+progress bar; Esc cancels and writes nothing (everything is computed first).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import uuid
+
+import bpy
+import numpy as np
+
+from ..addon import bridge, bridge_shading, reports
+from ..addon.geometry.mesh.arrays import Attribute
+from ..addon.geometry.occlusion.ao import drive
+from ..addon.geometry.occlusion.texels import dilate
+from ..addon.geometry.radiosity.bake import RadiositySettings
+from ..addon.geometry.radiosity.scene import Surface, SurfaceMaterial, scene_steps
+from ._common import poll_selected_meshes, selected_meshes, start_modal, stop_modal
+
+OP = "bake_radiosity"
+RUN_KEY = "_advgfx_radiosity_run"  # CLI: which solve an object was baked in
+TARGETS = (("VERTEX", "Vertex", "Colour attributes radiosity and radiosity_stderr"),
+           ("IMAGE", "Image", "A float image through the active UV map, saved as OpenEXR"))
+OTHERS = (("REFLECTORS", "Reflectors", "The other visible meshes reflect and emit light"),
+          ("OCCLUDERS", "Occluders", "The other visible meshes only block (and emit) light"),
+          ("NONE", "None", "Only the selected meshes"))
+
+
+def _surface(obj, role, depsgraph, evaluated):
+    arrays = bridge.read_object(obj, evaluated=evaluated, depsgraph=depsgraph).validate()
+    if arrays.n_faces == 0 or not np.isfinite(arrays.positions).all():
+        return None
+    M = np.array(obj.matrix_world, dtype=np.float64)
+    if abs(np.linalg.det(M[:3, :3])) < 1e-300:
+        raise ValueError(f"'{obj.name}': its transform is degenerate (zero scale on some axis)")
+    mats = bridge_shading.read_materials(obj)
+    uv_name = next((m.uv_name for m in mats if m.uv_name), None) or arrays.active_uv
+    uv = arrays.attributes[uv_name].values if uv_name in arrays.attributes else None
+    mi = arrays.attributes.get("material_index")
+    sharp = arrays.attributes.get("sharp_face")
+    return Surface(V=arrays.positions @ M[:3, :3].T + M[:3, 3], offsets=arrays.offsets, corners=arrays.corners,
+                   material_index=mi.values.astype(np.int64) if mi is not None else np.zeros(arrays.n_faces,
+                                                                                              np.int64),
+                   materials=[SurfaceMaterial(m.rho, m.emission, m.texture) for m in mats], uv=uv, role=role,
+                   name=obj.name, sharp_faces=None if sharp is None else sharp.values.astype(bool)), (
+        arrays.n_verts, len(arrays.edges), arrays.n_faces), [m.name for m in mats if not m.supported]
+
+
+class _Job:
+    """The whole scene's bake (one solve for all receivers): steps, then ``write()``."""
+
+    def __init__(self, receivers, settings, others="REFLECTORS", target="VERTEX", image_size=512, margin=8,
+                 image_dir=None, scene=None):
+        scene = scene or bpy.context.scene
+        depsgraph = bpy.context.evaluated_depsgraph_get()
+        self.receivers, self.target, self.margin, self.image_dir = [], target, int(margin), image_dir
+        self.counts, self.unsupported, surfaces = {}, set(), []
+        image = target == "IMAGE"
+        for obj in receivers:
+            got = _surface(obj, "RECEIVER", depsgraph, evaluated=image)
+            if got is None:
+                raise ValueError(f"mesh '{obj.name}' has no faces: radiosity needs surfaces")
+            surfaces.append(got[0])
+            self.receivers.append(obj)
+            self.counts[obj.name] = got[1]
+            self.unsupported.update(got[2])
+        if others != "NONE":
+            role = "REFLECTOR" if others == "REFLECTORS" else "OCCLUDER"
+            for obj in scene.objects:
+                if obj.type == "MESH" and obj.visible_get() and obj not in receivers:
+                    got = _surface(obj, role, depsgraph, evaluated=True)
+                    if got is not None:
+                        surfaces.append(got[0])
+                        self.unsupported.update(got[2])
+        if target == "IMAGE" and not 1 <= int(image_size) <= 16384:
+            raise ValueError(f"image size must be 1 to 16384 texels (got {image_size})")
+        self.settings = settings.validate()
+        self.steps = scene_steps(surfaces, self.settings, bridge_shading.read_lights(scene), target, int(image_size))
+        self.result = None
+
+    def write(self):
+        """Store every receiver's output; returns one report per receiver."""
+        result, outputs = self.result
+        out = []
+        for obj, (L, err, texels) in zip(self.receivers, outputs):
+            extra = self._write_vertex(obj, L, err) if texels is None else self._write_image(obj, L, err, texels)
+            report = reports.base_report(OP, obj.name, self.counts[obj.name], result.time_s)
+            report.update(result.summary())
+            report.update({"target": self.target.lower(), "samples": self.settings.samples,
+                           "patch_size": self.settings.patch_size, "tolerance": self.settings.tolerance,
+                           "receivers": len(self.receivers), "unsupported_materials": sorted(self.unsupported),
+                           "object_stderr_mean": float(err.mean()), "object_radiance_mean": float(L.mean())})
+            report.update(extra)
+            reports.store(obj, report)
+            out.append(report)
+        return out
+
+    @staticmethod
+    def _write_vertex(obj, L, err):
+        rgba = lambda X: np.concatenate([X, np.ones((len(X), 1))], axis=1)  # noqa: E731
+        bridge.set_attributes(obj.data, {"radiosity": Attribute("POINT", "FLOAT_COLOR", rgba(L)),
+                                         "radiosity_stderr": Attribute("POINT", "FLOAT_COLOR", rgba(err))},
+                              colors=("radiosity", "radiosity_stderr"), active_color="radiosity")
+        return {}
+
+    def _write_image(self, obj, L, err, texels):
+        covered = texels.mask()
+        values, filled = dilate(texels.image(np.concatenate([L, err], axis=1)), covered, self.margin)
+        extra = {"texels": int(covered.sum()), "texels_margin": int((filled & ~covered).sum()),
+                 "image_size": texels.size}
+        for suffix, cols in (("radiosity", slice(0, 3)), ("radiosity_stderr", slice(3, 6))):
+            pixels = np.ones(values.shape[:2] + (4,), dtype=np.float32)
+            pixels[..., :3] = np.where(filled[..., None], values[..., cols], 0.0)
+            img = bridge.write_image(f"{obj.name}_{suffix}", pixels, float_buffer=True,
+                                     colorspace="Linear Rec.709")
+            folder = self.image_dir or (os.path.dirname(bpy.path.abspath("//")) if bpy.data.filepath else None)
+            if folder:
+                path = os.path.join(folder, bpy.path.clean_name(img.name) + ".exr")
+                img.filepath_raw, img.file_format = path, "OPEN_EXR"
+                img.save()
+            else:
+                img.pack()
+                path = None
+            extra[f"{suffix}_image"] = img.name
+            extra[f"{suffix}_path"] = path
+        return extra
+
+
+def settings_from(samples=64, patch_size=0.0, tolerance=1e-4, max_iterations=1000, bounces=0, seed=0,
+                  engine="auto"):
+    return RadiositySettings(patch_size=float(patch_size), samples=int(samples), tolerance=float(tolerance),
+                             max_iterations=int(max_iterations), bounces=int(bounces), seed=int(seed),
+                             engine=engine).validate()
+
+
+def bake_radiosity_reports(receivers, settings=None, others="REFLECTORS", target="VERTEX", image_size=512,
+                           margin=8, image_dir=None, progress=None):
+    """Bake the scene once for all ``receivers`` (compute first, write last); one report each.
+
+    ``progress(fraction) -> False`` stops the bake (BakeCancelled; nothing is written).
+    """
+    job = _Job(receivers, settings or RadiositySettings(), others, target, image_size, margin, image_dir)
+    job.result = drive(job.steps, progress)
+    return job.write()
+
+
+def summary(report):
+    return (f"{report['object']}: radiance mean {report['object_radiance_mean']:.4g} (stderr "
+            f"{report['object_stderr_mean']:.2g}), {report['patches']:,} patches, {report['rays']:,} rays, "
+            f"{report['iterations']} iterations, residual {report['residual']:.1e}, energy balance "
+            f"{report['energy_balance']:.1e} ({report['engine']}), {reports.format_time(report['time_s'])}")
+
+
+class ADVGFX_OT_bake_radiosity(bpy.types.Operator):
+    """Bake global illumination (radiosity with colour bleeding) of the selected meshes into the
+    colour attribute radiosity or an image through the UV map (Esc cancels)"""
+
+    bl_idname = "advgfx.bake_radiosity"
+    bl_label = "Bake Radiosity"
+    bl_options = {"REGISTER", "UNDO"}
+
+    target: bpy.props.EnumProperty(name="Target", items=TARGETS, default="VERTEX")
+    patch_size: bpy.props.FloatProperty(name="Patch Size", default=0.0, min=0.0, subtype="DISTANCE",
+                                        description="Largest patch edge (0: the faces as they are)")
+    samples: bpy.props.IntProperty(name="Samples", default=64, min=1, soft_max=4096,
+                                   description="Rays per patch (form factors) and per vertex or texel (gather)")
+    tolerance: bpy.props.FloatProperty(name="Tolerance", default=1e-4, min=0.0, precision=6,
+                                       description="Stop when the unshot power is below this share of the emitted")
+    max_iterations: bpy.props.IntProperty(name="Max Iterations", default=1000, min=1)
+    bounces: bpy.props.IntProperty(name="Bounces", default=0, min=0,
+                                   description="Indirect bounces at most (0: until the tolerance)")
+    others: bpy.props.EnumProperty(name="Other Meshes", items=OTHERS, default="REFLECTORS")
+    image_size: bpy.props.IntProperty(name="Image Size", default=512, soft_min=16, soft_max=8192)
+    margin: bpy.props.IntProperty(name="Margin", default=8, min=0, soft_max=64, subtype="PIXEL")
+    seed: bpy.props.IntProperty(name="Seed", default=0, min=0)
+
+    poll = classmethod(poll_selected_meshes)
+
+    def _job(self, context):
+        settings = settings_from(self.samples, self.patch_size, self.tolerance, self.max_iterations, self.bounces,
+                                 self.seed)
+        return _Job(selected_meshes(context), settings, self.others, self.target, self.image_size, self.margin)
+
+    def _finish(self):
+        try:
+            for report in self._job_obj.write():
+                self.report({"INFO"}, summary(report))
+        except (ValueError, RuntimeError) as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        return {"FINISHED"}
+
+    def execute(self, context):
+        try:
+            self._job_obj = self._job(context)
+            self._job_obj.result = drive(self._job_obj.steps)
+        except ValueError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        return self._finish()
+
+    def invoke(self, context, event):
+        if bpy.app.background or context.window is None:
+            return self.execute(context)
+        try:
+            self._job_obj = self._job(context)
+        except ValueError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        return start_modal(self, context)
+
+    def _stop(self, context):
+        stop_modal(self, context)
+
+    def modal(self, context, event):
+        if event.type == "ESC":
+            self._job_obj.steps.close()
+            self._stop(context)
+            self.report({"WARNING"}, "Radiosity bake cancelled: nothing was changed")
+            return {"CANCELLED"}
+        if event.type != "TIMER":
+            return {"PASS_THROUGH"}
+        try:
+            fraction = next(self._job_obj.steps)
+        except StopIteration as stop:
+            self._job_obj.result = stop.value
+            self._stop(context)
+            return self._finish()
+        except ValueError as err:
+            self._stop(context)
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
+        context.window_manager.progress_update(int(100 * fraction))
+        return {"RUNNING_MODAL"}
+
+
+PANEL = {
+    "label": "Radiosity",
+    "order": 45,
+    "operators": (("advgfx.bake_radiosity", "Bake Radiosity", "LIGHT_SUN"),),
+    "report_op": OP,
+    "report_fields": (("patches", "Patches"), ("rays", "Rays"), ("iterations", "Iterations"),
+                      ("residual", "Residual"), ("energy_balance", "Energy balance"),
+                      ("stderr_mean", "Std. error mean"), ("engine", "Engine")),
+}
+
+
+def cli_family():
+    def add_arguments(parser):
+        parser.add_argument("--target", choices=("vertex", "image"), default="vertex")
+        parser.add_argument("--patch-size", type=float, default=0.0, help="largest patch edge (0: the faces)")
+        parser.add_argument("--samples", type=int, default=64, help="rays per patch and per output point")
+        parser.add_argument("--tolerance", type=float, default=1e-4, help="residual (unshot / emitted) to stop at")
+        parser.add_argument("--max-iterations", type=int, default=1000)
+        parser.add_argument("--bounces", type=int, default=0, help="indirect bounces at most (0: no limit)")
+        parser.add_argument("--image-size", type=int, default=512, help="image target: texels per side")
+        parser.add_argument("--margin", type=int, default=8, help="image target: island margin in texels")
+        parser.add_argument("--others", choices=("reflectors", "occluders", "none"), default="reflectors",
+                            help="what the meshes not baked (with --object) are")
+        parser.add_argument("--seed", type=int, default=0)
+        parser.add_argument("--engine", choices=("auto", "embree", "bvhtree", "numpy"), default="auto")
+
+    done = {}
+
+    def run(obj, args):
+        # one solve per input file for every mesh the CLI bakes; each object writes its share
+        # (the objects of a solve carry its id: a new input's objects never match an old one)
+        key = obj.get(RUN_KEY)
+        if key not in done:
+            names = [args.object] if args.object else None
+            receivers = [o for o in bpy.context.scene.objects if o.type == "MESH"
+                         and (names is None or o.name in names)]
+            marks = []
+
+            def progress(fraction):
+                if int(fraction * 10) > len(marks):
+                    marks.append(None)
+                    print(f"bake-radiosity: {int(fraction * 100)}%", file=sys.stderr, flush=True)
+                return True
+
+            from pathlib import Path
+
+            folder = str(Path(args.output or args.inputs[0]).resolve().parent)
+            settings = settings_from(args.samples, args.patch_size, args.tolerance, args.max_iterations,
+                                     args.bounces, args.seed, args.engine)
+            done.clear()
+            key = uuid.uuid4().hex
+            done[key] = {r["object"]: r for r in bake_radiosity_reports(
+                receivers, settings, args.others.upper(), args.target.upper(), args.image_size, args.margin,
+                folder, progress)}
+            for o in receivers:
+                o[RUN_KEY] = key
+        report = done[key][obj.name]
+        del obj[RUN_KEY]
+        return report
+
+    return ("bake-radiosity", "bake global illumination (radiosity) into the colour attribute radiosity or an image",
+            add_arguments, run)
+
+
+def demo(objects):
+    return []
+
+
+classes = (ADVGFX_OT_bake_radiosity,)
+register, unregister = bpy.utils.register_classes_factory(classes)

@@ -1,0 +1,226 @@
+"""Radiosity vs Cycles' Combined bake on a Cornell box (vertex colours), in one run.
+
+    python scripts/bench_radiosity.py [--quick] [--grid 12] [--reference-samples 4096]
+
+The box (1 m, open front): white floor, ceiling and back wall, red left and green right
+walls (Principled BSDF, Specular IOR Level 0: diffuse), the middle third of the ceiling emissive
+(strength 10, a second material on those faces), each wall a grid of quads (``--grid``). The
+reference is Cycles' own bake at high samples (adaptive sampling off, clamps 0, 64 bounces);
+error = mean over vertices and channels of |value - reference|. Cycles is baked at fewer samples
+and ours at several sample counts and patch sizes; the ratio is Cycles' time at our error
+(log-log interpolation) over ours.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "scripts"))
+
+WHITE, RED, GREEN = (0.73, 0.73, 0.73), (0.63, 0.065, 0.05), (0.14, 0.45, 0.091)
+
+
+def _material(bpy, name, colour, emission=None):
+    mat = bpy.data.materials.new(name)
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    p = mat.node_tree.nodes["Principled BSDF"]
+    p.inputs["Base Color"].default_value = colour + (1.0,)
+    p.inputs["Specular IOR Level"].default_value = 0.0
+    p.inputs["Roughness"].default_value = 1.0
+    if emission is not None:
+        p.inputs["Emission Color"].default_value = (1.0, 1.0, 1.0, 1.0)
+        p.inputs["Emission Strength"].default_value = emission
+    return mat
+
+
+def _grid(bpy, name, origin, u, v, n, mat, lamp=None):
+    o, u, v = (np.asarray(x, dtype=np.float64) for x in (origin, u, v))
+    s = np.linspace(0, 1, n + 1)
+    V = (o + s[:, None, None] * u + s[None, :, None] * v).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    a = (i * (n + 1) + j).ravel()
+    faces = np.stack([a, a + n + 1, a + n + 2, a + 1], axis=1)
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(V.tolist(), [], faces.tolist())
+    mesh.materials.append(mat)
+    if lamp is not None:  # the middle third of the grid emits: material 1
+        mesh.materials.append(lamp)
+        mid = ((i >= n // 3) & (i < n - n // 3) & (j >= n // 3) & (j < n - n // 3)).ravel()
+        mesh.polygons.foreach_set("material_index", mid.astype(np.int32))
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def cornell_box(bpy, n=12, strength=10.0):
+    """The box's wall objects (normals inwards); the middle third of the ceiling is the lamp
+    (its own material on those faces of the ceiling mesh: flush, as in the real box)."""
+    white, red, green = _material(bpy, "white", WHITE), _material(bpy, "red", RED), _material(bpy, "green", GREEN)
+    lamp = _material(bpy, "lamp", WHITE, strength)
+    x, y, z = np.eye(3)
+    return [_grid(bpy, "floor", (0, 0, 0), x, y, n, white),
+            _grid(bpy, "ceiling", (0, 0, 1), y, x, n, white, lamp),
+            _grid(bpy, "back", (0, 1, 0), x, z, n, white),
+            _grid(bpy, "left", (0, 0, 0), y, z, n, red),
+            _grid(bpy, "right", (1, 0, 0), z, y, n, green)]
+
+
+def _world_black(bpy):
+    scene = bpy.context.scene
+    if scene.world is None:
+        scene.world = bpy.data.worlds.new("World")
+    world = scene.world
+    if world.node_tree is None:
+        world.use_nodes = True
+    world.node_tree.nodes["Background"].inputs["Strength"].default_value = 0.0
+
+
+def cycles_bake(bpy, objects, samples, bounces=64):
+    """Cycles' Combined bake into each object's colour attribute ``cycles``; (seconds, values)."""
+    import addon_utils
+
+    addon_utils.enable("cycles")
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    c = scene.cycles
+    c.device, c.samples, c.use_adaptive_sampling, c.use_denoising = "CPU", samples, False, False
+    c.max_bounces = c.diffuse_bounces = bounces
+    c.sample_clamp_direct = c.sample_clamp_indirect = 0.0
+    c.use_light_tree = True
+    bpy.ops.object.select_all(action="DESELECT")
+    for o in objects:
+        if "cycles" not in o.data.color_attributes:
+            o.data.color_attributes.new("cycles", "FLOAT_COLOR", "POINT")
+        o.data.color_attributes.active_color_name = "cycles"
+        o.select_set(True)
+    bpy.context.view_layer.objects.active = objects[0]
+    t = time.perf_counter()
+    bpy.ops.object.bake(type="COMBINED", target="VERTEX_COLORS")
+    dt = time.perf_counter() - t
+    return dt, _colours(objects, "cycles")
+
+
+def _colours(objects, name):
+    out = []
+    for o in objects:
+        attr = o.data.color_attributes[name]
+        buf = np.empty(4 * len(attr.data), dtype=np.float32)
+        attr.data.foreach_get("color", buf)
+        out.append(buf.reshape(-1, 4)[:, :3].astype(np.float64))
+    return np.concatenate(out)
+
+
+def ours(bpy, pkg, objects, samples, patch_size):
+    import importlib
+
+    radiosity = importlib.import_module(pkg + ".operators.radiosity")
+    settings = radiosity.settings_from(samples=samples, patch_size=patch_size, tolerance=1e-4)
+    t = time.perf_counter()
+    reports = radiosity.bake_radiosity_reports(objects, settings)
+    dt = time.perf_counter() - t
+    return dt, _colours(objects, "radiosity"), _colours(objects, "radiosity_stderr"), reports[0]
+
+
+def picture(bpy, objects, attribute, path, size=(480, 480)):
+    """A Workbench render of the box from its open front showing ``attribute`` (flat light)."""
+    scene = bpy.context.scene
+    for o in objects:
+        o.data.color_attributes.active_color_name = attribute
+        o.data.color_attributes.render_color_index = o.data.color_attributes.active_color_index
+    cam = bpy.data.objects.get("bench_camera")
+    if cam is None:
+        cam = bpy.data.objects.new("bench_camera", bpy.data.cameras.new("bench_camera"))
+        scene.collection.objects.link(cam)
+    cam.location = (0.5, -1.35, 0.5)
+    cam.rotation_euler = (np.pi / 2, 0, 0)
+    cam.data.lens = 30
+    scene.camera = cam
+    scene.render.engine = "BLENDER_WORKBENCH"
+    scene.display.shading.light = "FLAT"
+    scene.display.shading.color_type = "VERTEX"
+    scene.view_settings.view_transform = "Standard"
+    scene.render.resolution_x, scene.render.resolution_y = size
+    scene.render.resolution_percentage = 100
+    scene.render.image_settings.file_format = "PNG"
+    scene.render.filepath = str(path)
+    bpy.ops.render.render(write_still=True)
+
+
+def at_error(rows, error):
+    """Time at ``error`` by log-log interpolation along the rows (sorted by time); None outside."""
+    rows = sorted(rows, key=lambda r: r["time"])
+    for a, b in zip(rows, rows[1:]):
+        if (a["error"] - error) * (b["error"] - error) <= 0 and a["error"] != b["error"]:
+            f = np.log(error / a["error"]) / np.log(b["error"] / a["error"])
+            return float(np.exp(np.log(a["time"]) + f * np.log(b["time"] / a["time"])))
+    return None
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--grid", type=int, default=12)
+    parser.add_argument("--reference-samples", type=int, default=4096)
+    parser.add_argument("--picture", default=str(ROOT / "docs" / "radiosity_cornell.png"))
+    args = parser.parse_args()
+    import bpy
+    import _loader
+
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    pkg = _loader.load_package().__name__
+    walls = cornell_box(bpy, args.grid)
+    _world_black(bpy)
+    objects = walls
+    ref_samples = 256 if args.quick else args.reference_samples
+    t_ref, ref = cycles_bake(bpy, objects, ref_samples)
+    for o in objects:  # keep the reference for the picture
+        attr = o.data.color_attributes["cycles"]
+        buf = np.empty(4 * len(attr.data), dtype=np.float32)
+        attr.data.foreach_get("color", buf)
+        o.data.color_attributes.new("cycles_reference", "FLOAT_COLOR", "POINT").data.foreach_set("color", buf)
+    print(f"reference: Cycles {ref_samples} samples, {t_ref:.1f} s, mean {ref.mean():.4f}", file=sys.stderr)
+    rows = []
+    for s in ((16, 64) if args.quick else (16, 64, 256, 1024)):
+        dt, values = cycles_bake(bpy, objects, s)
+        rows.append(dict(method="cycles", samples=s, patch=None, time=dt, error=float(np.abs(values - ref).mean()),
+                         stderr=None))
+    cycles_rows = list(rows)
+    for patch in (0.0, 0.04):
+        for s in ((16, 64) if args.quick else (16, 64, 256, 1024)):
+            dt, values, err, rep = ours(bpy, pkg, objects, s, patch)
+            rows.append(dict(method="ours", samples=s, patch=patch, time=dt, error=float(np.abs(values - ref).mean()),
+                             stderr=float(err.mean()), patches=rep["patches"], rays=rep["rays"],
+                             iterations=rep["iterations"], residual=rep["residual"],
+                             energy_balance=rep["energy_balance"], phases=rep["phases_s"]))
+    # pictures: the finest of ours, and the reference, side by side in two files
+    ours(bpy, pkg, objects, 1024 if not args.quick else 64, 0.0)
+    picture(bpy, objects, "radiosity", args.picture)
+    picture(bpy, objects, "cycles_reference", args.picture.replace(".png", "_cycles.png"))
+    print(f"| method | samples | patch size | patches | time (s) | error (mean abs) | reported stderr (mean) |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for r in rows:
+        print(f"| {r['method']} | {r['samples']} | {r['patch'] if r['patch'] is not None else '-'} | "
+              f"{r.get('patches', '-')} | {r['time']:.3f} | {r['error']:.4f} | "
+              f"{r['stderr'] if r['stderr'] is not None else float('nan'):.4f} |")
+    print("\n| ours | time (s) | error | Cycles time at that error (s) | Cycles / ours |")
+    print("|---|---:|---:|---:|---:|")
+    for r in rows:
+        if r["method"] != "ours":
+            continue
+        tc = at_error(cycles_rows, r["error"])
+        ratio = f"{tc / r['time']:.1f}x" if tc else "-"
+        print(f"| {r['samples']} rays, patch {r['patch']} | {r['time']:.3f} | {r['error']:.4f} | "
+              f"{tc if tc else 'out of range'} | {ratio} |")
+    print(json.dumps({"reference_time": t_ref, "reference_samples": ref_samples, "rows": rows}), file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,156 @@
+"""``advgfx.bake_radiosity`` in background Blender: against Cycles on a Cornell box, lights,
+textured reflectance, the image target, cancelling, the CLI."""
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.bpy
+
+ROOT = Path(__file__).resolve().parents[2]
+CLI = ROOT / "scripts" / "advgfx.py"
+sys.path.insert(0, str(ROOT / "scripts"))
+
+
+def _colours(objects, name):
+    from bench_radiosity import _colours as read
+
+    return read(objects, name)
+
+
+def _box(bpy, n=6):
+    from bench_radiosity import _world_black, cornell_box
+
+    walls = cornell_box(bpy, n)
+    _world_black(bpy)
+    return walls
+
+
+def _mod(blender):
+    import importlib
+
+    return importlib.import_module(blender.__name__ + ".operators.radiosity")
+
+
+def test_cornell_box_agrees_with_cycles(blender):
+    import bpy
+
+    from bench_radiosity import cycles_bake
+
+    walls = _box(bpy, 6)
+    _, ref = cycles_bake(bpy, walls, 64)
+    bpy.ops.object.select_all(action="DESELECT")
+    for w in walls:
+        w.select_set(True)
+    bpy.context.view_layer.objects.active = walls[0]
+    assert bpy.ops.advgfx.bake_radiosity(samples=128) == {"FINISHED"}
+    ours, err = _colours(walls, "radiosity"), _colours(walls, "radiosity_stderr")
+    report = blender.addon.reports.get(walls[0], "bake_radiosity")
+    for key in ("patches", "rays", "iterations", "residual", "energy_balance", "stderr_mean", "time_s", "phases_s"):
+        assert key in report
+    assert report["residual"] <= 1e-4 and abs(report["energy_balance"]) < 0.02
+    # wall by wall, the means agree to Cycles' 64-sample noise and our error (~1-2%)
+    k = 0
+    for w in walls:
+        n = len(w.data.vertices)
+        a, b = ours[k:k + n].mean(axis=0), ref[k:k + n].mean(axis=0)
+        assert np.all(np.abs(a - b) <= 0.04 * b + 3 * err[k:k + n].mean(axis=0) / math.sqrt(n) + 1e-3), (w.name, a, b)
+        k += n
+    assert np.abs(ours - ref).mean() < 0.05 * ref.mean() + 2 * err.mean()
+
+
+def test_point_light_over_a_plane(blender):
+    import bpy
+
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=5, y_subdivisions=5, size=2)
+    plane = bpy.context.object
+    mat = bpy.data.materials.new("grey")
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"].default_value = (0.5, 0.5, 0.5, 1)
+    plane.data.materials.append(mat)
+    light = bpy.data.objects.new("lamp", bpy.data.lights.new("lamp", "POINT"))
+    light.data.energy, light.data.shadow_soft_size = 100.0, 0.0
+    light.location = (0, 0, 1)
+    bpy.context.scene.collection.objects.link(light)
+    reports = _mod(blender).bake_radiosity_reports([plane])
+    V = np.array([v.co for v in plane.data.vertices])
+    r2 = (V**2).sum(axis=1) - V[:, 2] ** 2 + 1
+    exact = 0.5 * 100 / (4 * math.pi) / r2**1.5 / math.pi  # rho E / pi, E = I cos / r^2
+    got = _colours([plane], "radiosity")
+    assert np.allclose(got, exact[:, None], rtol=5e-4)  # the gather point is 1e-4 inside the faces
+    assert reports[0]["patches"] == 2 * len(plane.data.polygons)
+
+
+def test_texture_reflectance_equals_its_constant(blender):
+    import bpy
+
+    walls = _box(bpy, 3)
+    mod = _mod(blender)
+    settings = mod.settings_from(samples=16, seed=4)
+    mod.bake_radiosity_reports(walls, settings)
+    plain = _colours(walls, "radiosity")
+    img = bpy.data.images.new("flat", 4, 4, float_buffer=True)
+    img.pixels.foreach_set(np.tile(np.array([0.73, 0.73, 0.73, 1.0], np.float32), 16))
+    nodes = bpy.data.materials["white"].node_tree.nodes
+    tex = nodes.new("ShaderNodeTexImage")
+    tex.image = img
+    bpy.data.materials["white"].node_tree.links.new(tex.outputs["Color"], nodes["Principled BSDF"].inputs["Base Color"])
+    for w in walls:  # a UV map to read it through
+        w.data.uv_layers.new(name="UVMap")
+    mod.bake_radiosity_reports(walls, settings)
+    assert np.allclose(_colours(walls, "radiosity"), plain, rtol=1e-5, atol=1e-6)
+
+
+def test_image_target_and_cancel(blender):
+    import bpy
+
+    from advanced_graphics_toolkit.addon.geometry.occlusion.ao import BakeCancelled
+
+    bpy.ops.mesh.primitive_plane_add(size=2)
+    floor = bpy.context.object
+    bpy.ops.mesh.primitive_plane_add(size=0.5, location=(0, 0, 1), rotation=(math.pi, 0, 0))
+    lamp = bpy.context.object
+    mat = bpy.data.materials.new("lamp")
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    mat.node_tree.nodes["Principled BSDF"].inputs["Emission Strength"].default_value = 5.0
+    mat.node_tree.nodes["Principled BSDF"].inputs["Emission Color"].default_value = (1, 1, 1, 1)
+    lamp.data.materials.append(mat)
+    mod = _mod(blender)
+    with pytest.raises(BakeCancelled):
+        mod.bake_radiosity_reports([floor], mod.settings_from(samples=8), progress=lambda f: f < 0.5)
+    assert "radiosity" not in floor.data.color_attributes
+    assert floor.name + "_radiosity" not in bpy.data.images
+    rep = mod.bake_radiosity_reports([floor], mod.settings_from(samples=16), target="IMAGE", image_size=32)[0]
+    img = bpy.data.images[floor.name + "_radiosity"]
+    assert rep["texels"] > 900 and img.is_float and tuple(img.size) == (32, 32)
+    px = np.empty(32 * 32 * 4, np.float32)
+    img.pixels.foreach_get(px)
+    centre = px.reshape(32, 32, 4)[16, 16, :3]
+    assert 0.05 < centre.mean() < 5
+
+
+def test_cli_bake_radiosity(tmp_path, blender):
+    import bpy
+
+    _box(bpy, 3)
+    src = tmp_path / "box.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+    out = tmp_path / "baked.blend"
+    proc = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "16",
+                           "--patch-size", "0.2", "-o", str(out)], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    lines = [json.loads(s) for s in proc.stdout.strip().splitlines()]
+    assert sorted(r["object"] for r in lines) == ["back", "ceiling", "floor", "left", "right"]
+    for key in ("patches", "rays", "iterations", "residual", "energy_balance", "stderr_mean", "time_s"):
+        assert key in lines[0]
+    assert lines[0]["patch_size"] == 0.2 and out.is_file()
+    bad = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "0"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and "samples" in bad.stderr
