@@ -193,8 +193,8 @@ def main():
         rows.append(dict(method="cycles", samples=s, patch=None, time=dt, error=float(np.abs(values - ref).mean()),
                          stderr=None))
     cycles_rows = list(rows)
-    for patch in (0.0, 0.04):
-        for s in ((16, 64) if args.quick else (16, 64, 256, 1024)):
+    for patch, counts in ((0.0, (16, 64, 256, 1024)), (0.04, (16, 64, 256))):
+        for s in ((16, 64) if args.quick else counts):
             dt, values, err, rep = ours(bpy, pkg, objects, s, patch)
             rows.append(dict(method="ours", samples=s, patch=patch, time=dt, error=float(np.abs(values - ref).mean()),
                              stderr=float(err.mean()), patches=rep["patches"], rays=rep["rays"],

@@ -42,32 +42,35 @@ class EmitterSampler:
         lit = patches.area[emission.any(axis=1)].sum()
         return 0 < lit < SMALL * patches.area.sum()
 
-    def incident(self, engine, P, N, k, rng):
+    def incident(self, engine, P, N, k, rng, block=1 << 19):
         """(mean, variance of the mean) (n, 3) of the emitters' incident radiance at ``P`` (n, 3)
-        with normals ``N``, from ``k`` shadow rays each; the rays' count is ``n k``."""
+        with normals ``N``, from ``k`` shadow rays each (made and traced ``block`` at a time)."""
         n = len(P)
-        total = np.zeros((n, 3))
-        square = np.zeros((n, 3))
-        for _ in range(k):
-            e = np.minimum(np.searchsorted(self.cdf, rng.random(n) * self.cdf[-1]), len(self.cdf) - 1)
-            u, v = rng.random(n), rng.random(n)
-            s = np.sqrt(u)
-            C = self.corners[e]
-            Q = C[:, 0] + (s * (1 - v))[:, None] * (C[:, 1] - C[:, 0]) + (s * v)[:, None] * (C[:, 2] - C[:, 0])
-            D = Q - P
-            r = np.linalg.norm(D, axis=1)
-            D = D / np.maximum(r, 1e-300)[:, None]
-            cos = np.einsum("ij,ij->i", N, D)
-            cos_e = np.abs(np.einsum("ij,ij->i", self.normal[e], D))
-            f = np.where(cos > 0, cos * cos_e / np.maximum(r, 1e-300) ** 2, 0.0) * self.area[e] / (math.pi * self.prob[e])
-            ok = f > 0
-            o = P[ok] + N[ok] * 1e-5
-            Dk = Q[ok] - o
-            dist = np.linalg.norm(Dk, axis=1)
-            ok[ok] = ~engine.occluded(o, Dk / np.maximum(dist, 1e-300)[:, None], dist * (1 - 1e-4))
-            x = np.where(ok, f, 0.0)[:, None] * self.emission[e]
-            total += x
-            square += x * x
-        mean = total / k
-        var = np.maximum(square / k - mean**2, 0.0) / max(k - 1, 1)
+        mean = np.zeros((n, 3))
+        var = np.zeros((n, 3))
+        per = max(1, block // k)
+        for a in range(0, n, per):
+            z = min(n, a + per)
+            mean[a:z], var[a:z] = self._block(engine, P[a:z], N[a:z], k, rng)
+        return mean, var
+
+    def _block(self, engine, P, N, k, rng):
+        n = len(P)
+        e = np.minimum(np.searchsorted(self.cdf, rng.random((n, k)) * self.cdf[-1]), len(self.cdf) - 1)
+        s, v = np.sqrt(rng.random((n, k)))[..., None], rng.random((n, k))[..., None]
+        C = self.corners[e]  # (n, k, 3, 3)
+        Q = C[..., 0, :] + s * (1 - v) * (C[..., 1, :] - C[..., 0, :]) + s * v * (C[..., 2, :] - C[..., 0, :])
+        o = P + N * 1e-5
+        D = Q - o[:, None, :]
+        r = np.sqrt(np.einsum("ijk,ijk->ij", D, D))
+        D /= np.maximum(r, 1e-300)[..., None]
+        cos = np.einsum("ik,ijk->ij", N, D)
+        cos_e = np.abs(np.einsum("ijk,ijk->ij", self.normal[e], D))
+        f = np.where(cos > 0, cos * cos_e / np.maximum(r, 1e-300) ** 2, 0.0) * self.area[e] / (math.pi * self.prob[e])
+        ok = f > 0
+        rows = np.broadcast_to(o[:, None, :], D.shape)
+        ok[ok] = ~engine.occluded(rows[ok], D[ok], r[ok] * (1 - 1e-4))
+        x = np.where(ok, f, 0.0)[..., None] * self.emission[e]  # (n, k, 3)
+        mean = x.mean(axis=1)
+        var = x.var(axis=1, ddof=1) / k if k > 1 else np.zeros_like(mean)
         return mean, var

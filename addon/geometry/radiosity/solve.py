@@ -65,8 +65,12 @@ class Solution:
 
 
 def _gather_links(links, B, p, square=False):
-    w = links.weight[:, None] * (B[links.dst] ** 2 if square else B[links.dst])
-    return np.stack([np.bincount(links.src, w[:, c], minlength=p) for c in range(3)], axis=1)
+    """(p, 3): ``Σ_j F_ij B_j`` (or ``B_j²``) along the links, one contiguous channel at a time."""
+    out = np.empty((p, 3))
+    for c in range(3):
+        b = np.ascontiguousarray(B[:, c])[links.dst]
+        out[:, c] = np.bincount(links.src, links.weight * (b * b if square else b), minlength=p)
+    return out
 
 
 def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iterations=1000, progress=None,
