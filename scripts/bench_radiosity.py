@@ -170,12 +170,23 @@ def main():
     parser.add_argument("--grid", type=int, default=12)
     parser.add_argument("--reference-samples", type=int, default=4096)
     parser.add_argument("--picture", default=str(ROOT / "docs" / "radiosity_cornell.png"))
+    parser.add_argument("--scale", type=int, default=0,
+                        help="only time ours on a box of this many wall quads (e.g. 100000), per phase")
     args = parser.parse_args()
     import bpy
     import _loader
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
     pkg = _loader.load_package().__name__
+    if args.scale:
+        grid = int(round((args.scale / 5) ** 0.5 / 3)) * 3
+        walls = cornell_box(bpy, grid)
+        for s in (16, 64):
+            dt, values, err, rep = ours(bpy, pkg, walls, s, 0.0)
+            print(f"{sum(len(w.data.polygons) for w in walls):,} faces, {rep['patches']:,} patches, {s} rays: "
+                  f"{dt:.1f} s (bake {rep['time_s']:.1f} s: {rep['phases_s']}), {rep['rays']:,} rays, "
+                  f"{rep['iterations']} iterations, stderr mean {rep['stderr_mean']:.4f}")
+        return
     walls = cornell_box(bpy, args.grid)
     _world_black(bpy)
     objects = walls
