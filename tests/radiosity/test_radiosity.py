@@ -87,7 +87,8 @@ def test_closed_box_row_sums_are_one():
 def test_furnace(rho):
     V, T, _ = inward_box(2)
     P = split_patches(V, T, 0.3)
-    pts = (P.centroid[::7], P.normal[::7], np.full((len(P.centroid[::7]), 3), rho), np.full((len(P.centroid[::7]), 3), 1.5))
+    k = len(P.centroid[::7])
+    pts = (P.centroid[::7], P.normal[::7], np.full((k, 3), rho), np.full((k, 3), 1.5))
     res = radiosity(V, T, rho, 1.5, RadiositySettings(patch_size=0.3, samples=16, tolerance=1e-7,
                                                       max_iterations=2000), points=pts)
     exact = 1.5 / (1 - rho)
@@ -122,3 +123,4 @@ def test_energy_balance_of_a_closed_coloured_box():
         bal.append(abs(s["energy_balance"] - s["residual"]))
     # emitted = absorbed to the residual, up to the links' Monte Carlo reciprocity error
     assert bal[1] < 0.01 and bal[1] < bal[0] + 1e-3, bal
+
