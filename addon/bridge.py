@@ -13,9 +13,10 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from .geometry.mesh.arrays import Attribute, MeshArrays
+from .geometry.mesh.arrays import FLAGS, Attribute, MeshArrays, ShapeKey
 
 __all__ = ["read_mesh", "read_object", "write_mesh", "set_attributes", "replace_object_mesh", "new_object",
+           "write_shape_keys",
            "read_triangles", "write_image", "read_vertex_groups", "write_vertex_groups"]
 
 # data_type -> (property name, numpy dtype of the foreach buffer, components per element)
@@ -77,6 +78,7 @@ def read_mesh(mesh, name=None):
         attributes[attr.name] = Attribute(attr.domain, attr.data_type,
                                           _read_attribute(attr, sizes[attr.domain]))
     colors = mesh.color_attributes
+    shape_keys, key_settings = _read_shape_keys(mesh, n)
     return MeshArrays(
         positions=positions, offsets=offsets, corners=corners, edges=edges,
         attributes=attributes,
@@ -85,7 +87,62 @@ def read_mesh(mesh, name=None):
         color_attributes=[c.name for c in colors],
         active_color=colors.active_color_name or None,
         name=name or mesh.name,
+        shape_keys=shape_keys, key_settings=key_settings,
+        flags={flag: _get(_flag_collection(mesh, flag), flag.split("_")[0], bool, sizes[FLAGS[flag]])
+               for flag in FLAGS},
     )
+
+
+def _flag_collection(mesh, flag):
+    return {"POINT": mesh.vertices, "EDGE": mesh.edges, "FACE": mesh.polygons}[FLAGS[flag]]
+
+
+# -- shape keys -------------------------------------------------------------------------------
+_KEY_BLOCK_SETTINGS = ("value", "slider_min", "slider_max", "vertex_group", "interpolation", "mute",
+                       "lock_shape")
+_KEY_SETTINGS = ("use_relative", "eval_time")
+
+
+def _read_shape_keys(mesh, n):
+    """(list of ShapeKey, key settings) of ``mesh`` (empty without shape keys)."""
+    key = mesh.shape_keys
+    if key is None:
+        return [], {}
+    blocks = []
+    for block in key.key_blocks:
+        settings = {s: getattr(block, s) for s in _KEY_BLOCK_SETTINGS if hasattr(block, s)}
+        settings["relative_key"] = block.relative_key.name
+        co = _get(block.data, "co", np.float32, 3 * n).reshape(n, 3).astype(np.float64)
+        blocks.append(ShapeKey(block.name, co, settings))
+    return blocks, {s: getattr(key, s) for s in _KEY_SETTINGS}
+
+
+def write_shape_keys(obj, arrays: MeshArrays, like=None):
+    """Give ``obj``'s mesh (which has none) the key blocks of ``arrays``, in order, with their
+    names, positions and settings; the key's animation (drivers on the values) is copied from
+    ``like`` (the key the blocks came from) when given."""
+    if not arrays.shape_keys:
+        return
+    if obj.data.shape_keys is not None:
+        raise ValueError(f"mesh '{obj.data.name}' already has shape keys")
+    blocks = [obj.shape_key_add(name=k.name, from_mix=False) for k in arrays.shape_keys]
+    for block, k in zip(blocks, arrays.shape_keys):
+        block.name = k.name  # shape_key_add makes names unique; the originals are
+        _set(block.data, "co", k.positions, np.float32)
+        for setting, value in k.settings.items():
+            if setting == "relative_key":
+                block.relative_key = obj.data.shape_keys.key_blocks.get(value) or blocks[0]
+            elif hasattr(block, setting):
+                setattr(block, setting, value)
+    key = obj.data.shape_keys
+    for setting, value in arrays.key_settings.items():
+        setattr(key, setting, value)
+    source = getattr(like, "animation_data", None)
+    if source is not None:
+        target = key.animation_data_create()
+        target.action = source.action
+        for fcurve in source.drivers:
+            target.drivers.from_existing(src_driver=fcurve)
 
 
 def read_object(obj, evaluated=False, depsgraph=None):
@@ -142,6 +199,9 @@ def write_mesh(arrays: MeshArrays, name=None, attributes=None, corner_edge=None)
         names = arrays.attributes.keys() if attributes is None else attributes
         for attr_name in names:
             _write_attribute(mesh, arrays, attr_name)
+        for flag, values in arrays.flags.items():
+            if values.any():  # Blender stores no attribute for an all-False flag
+                _set(_flag_collection(mesh, flag), flag.split("_")[0], values, bool)
         if arrays.active_uv and arrays.active_uv in mesh.uv_layers:
             mesh.uv_layers.active = mesh.uv_layers[arrays.active_uv]
         if arrays.active_color and arrays.active_color in mesh.color_attributes:
@@ -207,19 +267,28 @@ def set_attributes(mesh, attributes, colors=(), active_color=None):
     mesh.update()
 
 
-def replace_object_mesh(obj, arrays: MeshArrays, attributes=None):
-    """Give ``obj`` a new mesh built from ``arrays``, keeping its materials.
+def replace_object_mesh(obj, arrays: MeshArrays, attributes=None, vertex_groups=None):
+    """Replace ``obj``'s mesh with a new one built from ``arrays``, for every object using it
+    (linked duplicates stay linked), keeping its name and materials.
 
-    The new mesh is complete before the object is touched; the old mesh is removed if nothing
-    else uses it.
+    The new mesh is complete before any object is touched; then the vertex groups
+    (``vertex_groups``: the arguments of :func:`write_vertex_groups` after ``obj``, written
+    before the keys, which their fast path would drop) and the shape keys of ``arrays`` (with
+    the old key's drivers) are added and the old mesh is removed.
     """
     old = obj.data
-    mesh = write_mesh(arrays, name=old.name, attributes=attributes)
+    name = old.name
+    mesh = write_mesh(arrays, name=name, attributes=attributes)
     for material in old.materials:
         mesh.materials.append(material)
-    obj.data = mesh
+    old.user_remap(mesh)
+    if vertex_groups is not None:
+        write_vertex_groups(obj, *vertex_groups)
+    write_shape_keys(obj, arrays, like=old.shape_keys)
+    mesh = obj.data
     if old.users == 0:
         bpy.data.meshes.remove(old)
+        mesh.name = name
     return mesh
 
 

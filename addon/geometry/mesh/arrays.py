@@ -17,9 +17,12 @@ import numpy as np
 from .topology import Topology
 from .validate import finite_positions
 
-__all__ = ["Attribute", "MeshArrays", "DOMAINS"]
+__all__ = ["Attribute", "MeshArrays", "ShapeKey", "DOMAINS", "FLAGS"]
 
 DOMAINS = ("POINT", "EDGE", "FACE", "CORNER")
+# Edit Mode state kept with the mesh: name -> domain (one bool per element)
+FLAGS = {"select_vert": "POINT", "hide_vert": "POINT", "select_edge": "EDGE", "hide_edge": "EDGE",
+         "select_face": "FACE", "hide_face": "FACE"}
 
 
 @dataclass
@@ -43,6 +46,28 @@ class Attribute:
 
 
 @dataclass
+class ShapeKey:
+    """One shape key block: its positions and its settings, carried as they are.
+
+    Parameters
+    ----------
+    name : str
+    positions : (n, 3) float64
+        Absolute positions of the key (as Blender stores them, not offsets).
+    settings : dict
+        Blender's block settings (``value``, ``slider_min``, ``slider_max``, ``vertex_group``,
+        ``relative_key`` by name, ``interpolation``, ``mute``, ...).
+    """
+
+    name: str
+    positions: np.ndarray
+    settings: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
+
+
+@dataclass
 class MeshArrays:
     """A polygon mesh as arrays.
 
@@ -60,6 +85,11 @@ class MeshArrays:
         Names of the attributes that are UV maps; ``active_uv`` the active one.
     color_attributes : list of str
         Names of the colour attributes; ``active_color`` the active one.
+    shape_keys : list of ShapeKey
+        The key blocks in order, the first one the reference (Basis); ``key_settings`` holds
+        the settings of the key itself (``use_relative``, ``eval_time``).
+    flags : dict of str -> (m,) bool
+        Edit Mode selection and hidden state (names and domains in :data:`FLAGS`).
     """
 
     positions: np.ndarray
@@ -72,6 +102,9 @@ class MeshArrays:
     color_attributes: list = field(default_factory=list)
     active_color: str | None = None
     name: str = "mesh"
+    shape_keys: list = field(default_factory=list)
+    key_settings: dict = field(default_factory=dict)
+    flags: dict = field(default_factory=dict)
 
     def __post_init__(self):
         self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
@@ -109,6 +142,15 @@ class MeshArrays:
             if len(attr.values) != self.domain_size(attr.domain):
                 raise ValueError(f"attribute '{name}' has {len(attr.values)} values for "
                                  f"{self.domain_size(attr.domain)} {attr.domain.lower()} elements")
+        for key in self.shape_keys:
+            if key.positions.shape != self.positions.shape:
+                raise ValueError(f"shape key '{key.name}' has {len(key.positions)} points for "
+                                 f"{self.n_verts} vertices")
+            if not np.isfinite(key.positions).all():
+                raise ValueError(f"mesh '{self.name}': shape key '{key.name}' has NaN or infinite coordinates")
+        for flag, values in self.flags.items():
+            if len(values) != self.domain_size(FLAGS[flag]):
+                raise ValueError(f"{flag} has {len(values)} values for {self.domain_size(FLAGS[flag])} elements")
         return self
 
     def corner_edge_in_mesh_order(self):

@@ -12,6 +12,12 @@ One topology step serves every attribute (see :mod:`.refine`):
 - vertex groups (:func:`refine_vertex_groups`) go through the same operator as positions, and
   a child vertex belongs to a group when a parent member has a nonzero weight in its stencil;
 - face attributes (``material_index``, ``sharp_face``, any other) are inherited by child faces;
+- shape keys (every key block's positions) go through the same operator as the positions,
+  limit step included, so relative keys stay relative and the Basis stays the basis; their
+  settings are carried as they are;
+- Edit Mode selection and hidden state (:data:`~..mesh.arrays.FLAGS`): child faces inherit
+  their parent's, and a vertex or edge is selected when it lies on a selected child face and
+  hidden when every face around it is hidden (:func:`refine_flags`);
 - what can't be interpolated (integer or boolean point/corner data, edge data, whose child edges
   need scheme-specific parentage) is left out and named in ``dropped``.
 """
@@ -20,11 +26,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh.arrays import Attribute, MeshArrays
+from ..mesh.arrays import Attribute, MeshArrays, ShapeKey
 from .refine import corner_topology
 
 
-__all__ = ["refine_mesh", "refine_vertex_groups", "FLOAT_TYPES"]
+__all__ = ["refine_mesh", "refine_vertex_groups", "refine_shape_keys", "refine_flags", "FLOAT_TYPES"]
 
 FLOAT_TYPES = {"FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR", "BYTE_COLOR"}
 
@@ -61,6 +67,7 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
         the number of those vertices; attributes without any are left out.
     """
     positions = ref.apply(arrays.positions, limit=limit)
+    shape_keys = refine_shape_keys(ref, arrays.shape_keys, limit=limit)
     attributes, dropped, split = {}, [], {}
     parent = ref.face_parent
     has_parent = parent >= 0
@@ -108,8 +115,75 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
         color_attributes=[c for c in arrays.color_attributes if c in attributes],
         active_color=arrays.active_color if arrays.active_color in attributes else None,
         name=name or arrays.name,
+        shape_keys=shape_keys, key_settings=dict(arrays.key_settings),
     )
+    refined.flags = refine_flags(refined, ref.face_parent, arrays.flags)
     return refined, sorted(dropped), split
+
+
+def refine_shape_keys(ref, keys, limit=None):
+    """Key blocks through ``ref``: every key's (n, 3) positions side by side as columns of one
+    ``ref.apply`` (so a key refines exactly as the positions would, limit step included).
+
+    Parameters
+    ----------
+    ref : Refinement
+    keys : list of ShapeKey
+    limit : bool, optional
+        As for the positions (see :meth:`.refine.Refinement.apply`).
+
+    Returns
+    -------
+    list of ShapeKey with (n', 3) positions and the same names and settings.
+    """
+    if not keys:
+        return []
+    columns = np.concatenate([k.positions for k in keys], axis=1)
+    out = ref.apply(columns, limit=limit)
+    return [ShapeKey(k.name, out[:, 3 * i:3 * i + 3], dict(k.settings)) for i, k in enumerate(keys)]
+
+
+def refine_flags(refined, face_parent, flags):
+    """Selection and hidden state of a refined mesh from its parent faces' (see module notes).
+
+    Parameters
+    ----------
+    refined : MeshArrays
+        The refined mesh.
+    face_parent : (F',) int64
+        Parent face of every refined face (-1: none).
+    flags : dict of str -> bool array
+        The parent mesh's flags (:data:`~..mesh.arrays.FLAGS`); missing ones count as False.
+
+    Returns
+    -------
+    dict with all six flags of the refined mesh (empty when ``flags`` is).
+    """
+    if not flags:
+        return {}
+    parent = np.asarray(face_parent, dtype=np.int64)
+    has_parent = parent >= 0
+
+    def inherited(name):
+        out = np.zeros(len(parent), dtype=bool)
+        values = flags.get(name)
+        if values is not None:
+            out[has_parent] = np.asarray(values, dtype=bool)[parent[has_parent]]
+        return out
+
+    hide_face = inherited("hide_face")
+    select_face = inherited("select_face") & ~hide_face
+    face_of_corner = np.repeat(np.arange(refined.n_faces), np.diff(refined.offsets))
+    corner_edge = refined.corner_edge_in_mesh_order()
+    out = {"select_face": select_face, "hide_face": hide_face}
+    for kind, index, size in (("vert", refined.corners, refined.n_verts),
+                              ("edge", corner_edge, len(refined.edges))):
+        faces = np.bincount(index, minlength=size)
+        visible = np.bincount(index, weights=~hide_face[face_of_corner], minlength=size)
+        selected = np.bincount(index, weights=select_face[face_of_corner], minlength=size)
+        out[f"hide_{kind}"] = (faces > 0) & (visible == 0)
+        out[f"select_{kind}"] = selected > 0
+    return out
 
 
 def refine_vertex_groups(ref, weights, membership):
