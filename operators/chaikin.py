@@ -9,6 +9,7 @@ import numpy as np
 
 from ..addon import bridge, reports
 from ..addon.geometry.subdivision.polylines import chaikin_limit_error, chaikin_polylines_operator, refine_loose_chains
+from ._common import run_on_selected
 
 OP = "chaikin"
 TYPES = ("CURVE", "CURVES", "MESH")
@@ -137,8 +138,6 @@ class ADVGFX_OT_chaikin(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        from ._common import run_on_selected
-
         settings = ChaikinSettings(self.iterations, self.ratio, self.keep_endpoints)
         return run_on_selected(self, context, lambda obj: chaikin_report(obj, settings), summary, TYPES)
 

@@ -215,7 +215,8 @@ class ADVGFX_OT_voronoi_fracture(bpy.types.Operator):
                 self.interior_material, self.split_islands, self.recursion, self.repair,
                 radius=self.radius, falloff=self.falloff)
 
-        return run_on_objects(self, selected_meshes(context), run, summary)
+        # the mesh is only read; every object is fractured where it stands, linked or not
+        return run_on_objects(self, selected_meshes(context), run, summary, writes=False, shared=False)
 
 
 PANEL = {
@@ -246,6 +247,8 @@ def cli_family():
         return fracture_report(obj, args.cells, args.seed,
                                "OBJECT" if args.source_object else "RANDOM", args.source_object,
                                args.margin, INTERIOR, args.split_islands, args.recursion, args.repair)
+
+    run.each_options = lambda args: {"writes": False, "shared": False}
 
     return "fracture", "Voronoi fracture into closed shards that add up to the whole", add_arguments, run
 

@@ -58,7 +58,9 @@ class ADVGFX_OT_check_invariants(bpy.types.Operator):
     poll = classmethod(poll_selected_meshes)
 
     def execute(self, context):
-        return run_on_selected(self, context, lambda obj: invariants_report(obj, self.use_modifiers), summary)
+        # read only; with modifiers, linked duplicates differ by their own modifier stacks
+        return run_on_selected(self, context, lambda obj: invariants_report(obj, self.use_modifiers), summary,
+                               writes=False, shared=not self.use_modifiers)
 
 
 PANEL = {
@@ -82,6 +84,8 @@ def cli_family():
 
     def run(obj, args):
         return invariants_report(obj, evaluated=args.modifiers)
+
+    run.each_options = lambda args: {"writes": False, "shared": not args.modifiers}
 
     return "invariants", "Euler characteristic, genus, boundaries, Gauss-Bonnet", add_arguments, run
 

@@ -164,7 +164,8 @@ class ADVGFX_OT_polygonize(bpy.types.Operator):
             return polygonize_report(obj, self.force, self.resolution or None, self.target_error or None,
                                      self.adaptive, self.newton_steps, radius=self.point_radius)
 
-        return run_on_objects(self, objects, run, summary)
+        # the source is only read; every object gives its own mesh where it stands
+        return run_on_objects(self, objects, run, summary, writes=False, shared=False)
 
 
 PANEL = {
@@ -202,6 +203,8 @@ def cli_family():
             return report
         return polygonize_report(obj, args.force, args.resolution, args.target_error,
                                  not args.uniform, args.newton_steps)
+
+    run.each_options = lambda args: {"writes": False, "shared": False}
 
     return "metaballs", "metaballs -> closed meshes with surface error figures", add_arguments, run
 

@@ -13,6 +13,7 @@ import numpy as np
 from .. import node_groups
 from ..addon import reports
 from ..node_groups import _build, _compat
+from ._common import object_mode
 
 OP = "add_node_group"
 
@@ -178,7 +179,8 @@ class ADVGFX_OT_add_node_group(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            done = add_node_group_report(self.group, list(context.selected_objects), context, self.attribute)
+            with object_mode():  # the heat map reads the mesh's attributes
+                done = add_node_group_report(self.group, list(context.selected_objects), context, self.attribute)
         except ValueError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}

@@ -27,7 +27,8 @@ from ..addon.geometry.mesh.arrays import Attribute
 from ..addon.geometry.occlusion.ao import IMAGE_SIZES, AOSettings, drive
 from ..addon.geometry.occlusion.surface import fan_triangles
 from ..addon.geometry.occlusion.targets import ao_image, texel_ambient_occlusion, vertex_ambient_occlusion
-from ._common import poll_selected_meshes, selected_meshes
+from ._common import (check_editable, data_groups, poll_selected_meshes, run_on_objects, selected_meshes,
+                      shared_report, sharing_note)
 
 OP = "bake_ao"
 OCCLUDERS = (("SELF", "Self", "Only the object itself"),
@@ -267,7 +268,7 @@ class _Job:
 
 
 def bake_ao_report(obj, settings=None, occluders="SCENE", collection=None, selected=(), progress=None,
-                   target="VERTEX", image=None):
+                   target="VERTEX", image=None, several=False):
     """Bake AO on ``obj`` (compute first, write last) and return the report dict.
 
     ``target`` VERTEX writes attributes; IMAGE bakes through the active UV map with ``image``
@@ -283,7 +284,7 @@ def bake_ao_report(obj, settings=None, occluders="SCENE", collection=None, selec
     """
     settings = settings or AOSettings()
     with reports.stopwatch() as elapsed:
-        job = _Job(obj, settings, occluders, collection, selected, target, image)
+        job = _Job(obj, settings, occluders, collection, selected, target, image, several)
         job.result = drive(job.steps, progress)
         extra = job.write()
     return job.report(elapsed(), extra)
@@ -361,15 +362,21 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
         layout.prop(self, "seed")
 
     def _jobs(self, context):
+        """One job per mesh data block (linked duplicates share one bake, by the active object
+        if it is one of them: the AO of its placement), library data refused."""
         jobs, selected = [], selected_meshes(context)
         settings = self._settings()
         image = self._image() if self.target == "IMAGE" else None
-        for obj in selected:
+        for obj, others in data_groups(selected, context.view_layer.objects.active):
             try:
-                jobs.append(_Job(obj, settings, self.occluders, self.collection, selected, self.target, image,
-                                 several=len(selected) > 1))
+                check_editable(obj)
+                job = _Job(obj, settings, self.occluders, self.collection, selected, self.target, image,
+                           several=len(selected) > 1)
             except ValueError as err:
                 self.report({"ERROR"}, f"{obj.name}: {err}")
+                continue
+            job.others = [o for o in others if o in selected], others
+            jobs.append(job)
         return jobs
 
     def _finish(self):
@@ -381,32 +388,51 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
                 self.report({"ERROR"}, f"{job.obj.name}: {err}")
                 continue
             report = job.report(job.result.time_s, extra)
-            self.report({"INFO"}, summary(report))
+            shown, others = job.others
+            if others:
+                report.update(shared_with=[o.name for o in others], data=job.obj.data.name)
+            self.report({"INFO"}, summary(report) + sharing_note(report))
+            for obj in shown:
+                copy = shared_report(report, obj, job.obj, others)
+                reports.store(obj, copy)
+                self.report({"INFO"}, summary(copy) + sharing_note(copy))
             done += 1
         return {"FINISHED"} if done else {"CANCELLED"}
 
     def execute(self, context):
+        """Object by object (out of Edit Mode, once per shared mesh: see :mod:`._common`),
+        with a progress bar in the UI."""
         try:
-            self._jobs_list = self._jobs(context)
+            settings, image = self._settings(), self._image() if self.target == "IMAGE" else None
         except ValueError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
+        objects = selected_meshes(context)
         wm = context.window_manager
         use_bar = not bpy.app.background and wm is not None
+        done = []
+
+        def run(obj):
+            progress = None
+            if use_bar:
+                def progress(f, i=len(done)):
+                    wm.progress_update(int((i + f) * 100 / len(objects)))
+                    return True
+            done.append(obj)
+            return bake_ao_report(obj, settings, self.occluders, self.collection, objects, progress,
+                                  self.target, image, several=len(objects) > 1)
+
         if use_bar:
             wm.progress_begin(0, 100)
         try:
-            for i, job in enumerate(self._jobs_list):
-                share = 100 / len(self._jobs_list)
-                job.result = drive(job.steps, (lambda f: wm.progress_update(int((i + f) * share)))
-                                    if use_bar else None)
+            return run_on_objects(self, objects, run, summary, active=context.view_layer.objects.active)
         finally:
             if use_bar:
                 wm.progress_end()
-        return self._finish()
 
     def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
+        # the modal bake reads now and writes later: in Edit Mode it runs at once instead
+        if bpy.app.background or context.window is None or context.mode != "OBJECT":
             return self.execute(context)
         try:
             self._jobs_list = self._jobs(context)

@@ -45,7 +45,8 @@ class BadInput(Exception):
 # run(obj, args) -> report dict. A family that changes the mesh does so only after its
 # computation succeeded (compute first, write last). A scene-level family sets
 # run.scene_outputs (e.g. (".png",)): run(scene, args) is then called once per input file and
-# writes -o itself.
+# writes -o itself. Objects go through operators._common.each_report (out of Edit Mode, once per
+# shared data block, library data refused) with run.each_options(args) (default: {}).
 
 def _families():
     """(name, help, add_arguments, run, object types) of every family with a subcommand.
@@ -93,6 +94,7 @@ def _check_paths(args):
 
 def _write(path, objects, bpy):
     from advanced_graphics_toolkit.addon import bridge, meshio
+    from advanced_graphics_toolkit.operators._common import object_mode
 
     ext = Path(path).suffix.lower()
     if ext == ".blend":
@@ -102,7 +104,8 @@ def _write(path, objects, bpy):
     not_meshes = [o.name for o in objects if o.type != "MESH"]
     if not_meshes:
         raise BadInput(f"{path}: {', '.join(not_meshes)} are not meshes; write a .blend instead")
-    meshes = [(o.name, bridge.read_object(o), [list(r) for r in o.matrix_world]) for o in objects]
+    with object_mode():
+        meshes = [(o.name, bridge.read_object(o), [list(r) for r in o.matrix_world]) for o in objects]
     if ext == ".obj":
         meshio.write_obj(path, meshes)
     else:
@@ -110,6 +113,21 @@ def _write(path, objects, bpy):
             raise BadInput(f"{path}: PLY holds one mesh but {len(meshes)} objects were processed "
                            f"(pick one with --object or write .obj/.blend)")
         meshio.write_ply(path, meshes[0][1], meshes[0][2])
+
+
+def _run_objects(objects, args, json_out, input_name):
+    """One JSON line per object; the first refusal (ValueError) stops the file."""
+    from contextlib import closing
+
+    from advanced_graphics_toolkit.operators._common import each_report
+
+    options = getattr(args.run, "each_options", lambda _args: {})(args)
+    with closing(each_report(objects, lambda obj: args.run(obj, args), **options)) as runs:
+        for _obj, report, err in runs:
+            if err is not None:
+                raise err
+            report["input"] = input_name
+            print(json.dumps(report), file=json_out, flush=True)
 
 
 def _objects(bpy, path, name, types):
@@ -174,10 +192,7 @@ def main(argv=None):
                     print(json.dumps(report), file=json_out, flush=True)
                     continue
                 objects = _objects(bpy, raw, args.object, args.object_types)
-                for obj in objects:
-                    report = args.run(obj, args)
-                    report["input"] = str(path)
-                    print(json.dumps(report), file=json_out, flush=True)
+                _run_objects(objects, args, json_out, str(path))
             except (BadInput, ValueError) as err:
                 print(f"advgfx: {raw}: {err}", file=sys.stderr)
                 bad += 1

@@ -1,0 +1,229 @@
+"""Every operator family called from Edit Mode, as an artist does (issue #20): it sees the
+edit-mode state (unflushed edits included), writes where the user sees it, and leaves the user in
+Edit Mode with the selection kept (where the topology allows)."""
+
+import numpy as np
+import pytest
+
+import artist_scene as scene
+from artist_scene import MOVE
+
+pytestmark = pytest.mark.bpy
+
+CUBE = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], float)
+
+
+def _moved_cube(bpy):
+    obj = scene.cube(bpy)
+    before = scene.positions(obj.data)
+    scene.enter_edit_mode(bpy, obj)
+    return obj, before + MOVE
+
+
+def _report(obj, op):
+    from advanced_graphics_toolkit.addon import reports
+
+    return reports.get(obj, op)
+
+
+def test_subdivide_sees_the_edits_and_keeps_the_face_selection(blender):
+    import bpy
+
+    reference = scene.cube(bpy, "Reference", location=(10, 0, 0))
+    scene.only(bpy, reference)
+    assert bpy.ops.advgfx.subdivide(levels=1) == {"FINISHED"}
+    expected = scene.positions(reference.data) + MOVE
+    obj, _ = _moved_cube(bpy)
+    assert bpy.ops.advgfx.subdivide(levels=1) == {"FINISHED"}
+    assert obj.mode == "EDIT" and bpy.context.mode == "EDIT_MESH"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    np.testing.assert_allclose(scene.positions(obj.data), expected, atol=1e-6)
+    f = scene.flags(obj.data)
+    # face 0's four children are selected, with their 9 vertices and 12 edges; nothing is hidden
+    assert f["select_face"].sum() == 4 and f["select_vert"].sum() == 9 and f["select_edge"].sum() == 12
+    assert not any(f[k].any() for k in ("hide_vert", "hide_edge", "hide_face"))
+    assert _report(obj, "subdivide")["edit_mode"] is True
+
+
+def test_subdivide_keeps_hidden_faces_hidden(blender):
+    import bpy
+    import bmesh
+
+    obj, _ = _moved_cube(bpy)
+    bm = bmesh.from_edit_mesh(obj.data)
+    bm.faces.ensure_lookup_table()
+    bm.faces[1].hide_set(True)
+    bmesh.update_edit_mesh(obj.data)
+    assert bpy.ops.advgfx.subdivide(levels=1) == {"FINISHED"}
+    bpy.ops.object.mode_set(mode="OBJECT")
+    f = scene.flags(obj.data)
+    assert f["hide_face"].sum() == 4
+    assert f["hide_vert"].sum() == 1  # only the face point is inside hidden faces alone
+    assert not (f["hide_face"] & f["select_face"]).any()
+
+
+@pytest.mark.parametrize("op,kwargs,attribute", [
+    ("curvature", {}, "gaussian_curvature"),
+    ("bake_ao", {"samples": 4, "occluders": "SELF"}, "ao"),
+])
+def test_attribute_families_write_into_the_edited_mesh(blender, op, kwargs, attribute):
+    import bpy
+
+    obj, expected = _moved_cube(bpy)
+    selection = None
+    assert getattr(bpy.ops.advgfx, op)(**kwargs) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")  # what the user gets back when leaving Edit Mode
+    mesh = obj.data
+    np.testing.assert_allclose(scene.positions(mesh), expected, atol=1e-6)
+    assert len(scene.read(mesh.attributes[attribute].data, "value", 1)) == 8
+    selection = scene.flags(mesh)
+    assert selection["select_face"].tolist() == [True] + [False] * 5
+    report = _report(obj, "curvature" if op == "curvature" else "bake_ao")
+    assert report["edit_mode"] is True and report["V"] == 8
+
+
+def test_curvature_values_are_those_of_the_edited_shape(blender):
+    import bmesh
+    import bpy
+
+    obj, _ = _moved_cube(bpy)
+    bm = bmesh.from_edit_mesh(obj.data)
+    bm.verts.ensure_lookup_table()
+    bm.verts[0].co *= 2.0  # a spike: its angle deficit differs from the cube's pi/2
+    bmesh.update_edit_mesh(obj.data)
+    bpy.ops.advgfx.curvature()
+    bpy.ops.object.mode_set(mode="OBJECT")
+    deficit = scene.read(obj.data.attributes["angle_deficit"].data, "value", 1)
+    assert not np.allclose(deficit, np.pi / 2)
+    assert abs(deficit.sum() - 4 * np.pi) < 1e-5  # Gauss-Bonnet, genus 0
+
+
+def test_invariants_read_the_edited_mesh(blender):
+    import bmesh
+    import bpy
+
+    obj, _ = _moved_cube(bpy)
+    bm = bmesh.from_edit_mesh(obj.data)
+    bm.faces.ensure_lookup_table()
+    bm.faces.remove(bm.faces[0])  # an open box: one boundary loop
+    bmesh.update_edit_mesh(obj.data)
+    assert bpy.ops.advgfx.check_invariants() == {"FINISHED"}
+    report = _report(obj, "invariants")
+    assert report["F"] == 5 and report["boundary_loops"] == 1 and report["edit_mode"] is True
+    assert obj.mode == "EDIT"
+
+
+def test_fracture_cuts_the_edited_shape(blender):
+    import bpy
+
+    from advanced_graphics_toolkit.operators.fracture import voronoi
+
+    if not voronoi.have_manifold():
+        pytest.skip("manifold3d missing")
+    obj, expected = _moved_cube(bpy)
+    assert bpy.ops.advgfx.voronoi_fracture(count=5, seed=1) == {"FINISHED"}
+    shards = bpy.data.collections[f"{obj.name}_shards"].objects
+    corners = np.concatenate([scene.positions(s.data) + np.array(s.matrix_world.translation) for s in shards])
+    np.testing.assert_allclose(corners.min(0), expected.min(0), atol=1e-5)
+    np.testing.assert_allclose(corners.max(0), expected.max(0), atol=1e-5)
+    assert _report(obj, "fracture")["volume_error"] < 1e-9
+    # the original is hidden (it can't be edited): the user is back in Object Mode
+    assert not obj.visible_get() and bpy.context.mode == "OBJECT"
+
+
+def test_node_group_and_shader_from_edit_mode(blender):
+    import bpy
+
+    obj, expected = _moved_cube(bpy)
+    bpy.ops.advgfx.curvature()
+    assert bpy.ops.advgfx.add_node_group(group="HEAT_MAP") == {"FINISHED"}
+    assert any(m.type == "NODES" for m in obj.modifiers) and obj.mode == "EDIT"
+    assert bpy.ops.advgfx.assign_shader(shader="PHONG") == {"FINISHED"}
+    assert obj.advgfx_shader.shader == "PHONG" and obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    np.testing.assert_allclose(scene.positions(obj.data), expected, atol=1e-6)
+
+
+def test_several_objects_in_edit_mode_come_back_in_edit_mode(blender):
+    import bpy
+
+    a = scene.cube(bpy, "A")
+    b = scene.cube(bpy, "B", location=(3, 0, 0))
+    scene.only(bpy, b, a)
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert bpy.ops.advgfx.curvature() == {"FINISHED"}
+    assert a.mode == b.mode == "EDIT" and bpy.context.view_layer.objects.active == b
+    assert a.select_get() and b.select_get()
+
+
+def test_chaikin_on_a_curve_in_edit_mode(blender):
+    import bpy
+
+    from addon.geometry.subdivision.chaikin import chaikin
+
+    obj, P = scene.poly_curve(bpy)
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.curve.select_all(action="SELECT")
+    bpy.ops.transform.translate(value=MOVE)  # lives in the edit copy until Edit Mode ends
+    assert bpy.ops.advgfx.chaikin(iterations=2) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    (spline,) = obj.data.splines
+    co = scene.read(spline.points, "co", 4)[:, :3]
+    np.testing.assert_allclose(co, chaikin(P + MOVE, 2, False), atol=1e-5)
+
+
+def test_chaikin_on_curves_in_edit_mode(blender):
+    import bpy
+
+    from addon.geometry.subdivision.chaikin import chaikin
+
+    curves = bpy.data.hair_curves.new("Hair")
+    curves.add_curves([4])
+    P = np.random.default_rng(3).normal(size=(4, 3))
+    curves.position_data.foreach_set("vector", P.astype(np.float32).ravel())
+    obj = bpy.data.objects.new("Hair", curves)
+    bpy.context.scene.collection.objects.link(obj)
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    out = scene.read(curves.position_data, "vector", 3)
+    np.testing.assert_allclose(out, chaikin(P, 1), atol=1e-6)
+
+
+def test_polygonize_a_metaball_in_edit_mode(blender):
+    import bpy
+
+    mb = bpy.data.metaballs.new("Blob")
+    element = mb.elements.new()
+    element.radius, element.select = 1.0, True
+    obj = bpy.data.objects.new("Blob", mb)
+    bpy.context.scene.collection.objects.link(obj)
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.transform.translate(value=MOVE)  # moves the selected element, in Edit Mode
+    assert bpy.ops.advgfx.polygonize(resolution=0.2) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    out = bpy.data.objects[_report(obj, "polygonize")["output_object"]]
+    centre = scene.positions(out.data).mean(0)
+    np.testing.assert_allclose(centre, MOVE, atol=0.02)
+
+
+def test_cli_on_a_blend_saved_in_edit_mode(blender, tmp_path):
+    import bpy
+
+    from test_cli import run
+
+    obj, expected = _moved_cube(bpy)
+    path = tmp_path / "edited.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))  # saving flushes the edit
+    for command in (("curvature",), ("subdivide", "--levels", "1"), ("invariants",)):
+        code, lines, err = run(*command, path, "-o", tmp_path / "out.obj")
+        assert code == 0, err
+        assert lines[0]["V"] in (8, 26) and lines[0].get("edit_mode") is True
+

@@ -1,0 +1,128 @@
+"""Linked duplicates and library data through every operator family (issue #20): a shared data
+block is processed once and stays shared, the reports say who shares it, library data that
+cannot be edited is refused with the data untouched."""
+
+import numpy as np
+import pytest
+
+import artist_scene as scene
+
+pytestmark = pytest.mark.bpy
+
+
+def _report(obj, op):
+    from advanced_graphics_toolkit.addon import reports
+
+    return reports.get(obj, op)
+
+
+def _pair(bpy):
+    a = scene.cube(bpy, "A")
+    return a, scene.linked_duplicate(bpy, a)
+
+
+@pytest.mark.parametrize("op,kwargs,report_op,V", [
+    ("subdivide", {"levels": 1}, "subdivide", 26),
+    ("curvature", {}, "curvature", 8),
+    ("bake_ao", {"samples": 4, "occluders": "SELF"}, "bake_ao", 8),
+    ("check_invariants", {}, "invariants", 8),
+])
+def test_shared_mesh_is_processed_once_and_stays_shared(blender, op, kwargs, report_op, V):
+    import bpy
+
+    a, b = _pair(bpy)
+    assert getattr(bpy.ops.advgfx, op)(**kwargs) == {"FINISHED"}
+    assert a.data == b.data and a.data.users == 2 and a.data.name == "A"
+    assert len(a.data.vertices) == V
+    ra, rb = _report(a, report_op), _report(b, report_op)
+    assert ra["shared_with"] == ["A.001"] and rb["shared_with"] == ["A"]
+    assert ra["data"] == rb["data"] == "A" and rb["object"] == "A.001"
+    assert ra["time_s"] == rb["time_s"]  # one run, two reports
+
+
+def test_subdividing_one_of_two_users_keeps_the_link(blender):
+    import bpy
+
+    a, b = _pair(bpy)
+    scene.only(bpy, b)
+    bpy.ops.advgfx.subdivide(levels=1)
+    assert a.data == b.data and len(a.data.vertices) == 26
+    assert _report(b, "subdivide")["shared_with"] == ["A"]
+
+
+def test_invariants_with_modifiers_are_per_object(blender):
+    import bpy
+
+    a, b = _pair(bpy)
+    b.modifiers.new("Sub", "SUBSURF").levels = 1
+    bpy.ops.advgfx.check_invariants(use_modifiers=True)
+    assert _report(a, "invariants")["F"] == 6 and _report(b, "invariants")["F"] == 24
+    assert "shared_with" not in _report(b, "invariants")
+
+
+def test_chaikin_refines_a_shared_curve_once(blender):
+    import bpy
+
+    a, _ = scene.poly_curve(bpy)
+    curve = a.data
+    b = scene.linked_duplicate(bpy, a)
+    assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
+    assert a.data == b.data and len(curve.splines[0].points) == 10  # once: 5 -> 10, not 20
+    assert _report(b, "chaikin")["shared_with"] == ["Zig"]
+
+
+def test_fracture_fractures_every_linked_duplicate_where_it_stands(blender):
+    import bpy
+
+    from advanced_graphics_toolkit.operators.fracture import voronoi
+
+    if not voronoi.have_manifold():
+        pytest.skip("manifold3d missing")
+    a, b = _pair(bpy)
+    assert bpy.ops.advgfx.voronoi_fracture(count=3) == {"FINISHED"}
+    for obj in (a, b):
+        shards = bpy.data.collections[f"{obj.name}_shards"].objects
+        centre = np.mean([s.matrix_world.translation for s in shards], axis=0)
+        assert np.linalg.norm(centre - np.array(obj.location)) < 1.0
+    assert a.data == b.data and len(a.data.vertices) == 8
+
+
+@pytest.mark.parametrize("op,kwargs", [("subdivide", {}), ("curvature", {}),
+                                       ("bake_ao", {"samples": 4, "occluders": "SELF"}),
+                                       ("chaikin", {})])
+def test_library_data_is_refused_untouched(blender, tmp_path, op, kwargs):
+    import bpy
+
+    obj = scene.library_object(bpy, tmp_path)
+    before = scene.positions(obj.data)
+    names = sorted(a.name for a in obj.data.attributes)
+    with pytest.raises(RuntimeError, match="linked from .*library.blend"):
+        getattr(bpy.ops.advgfx, op)(**kwargs)
+    assert obj.data.library is not None and obj.data == bpy.data.objects["LibCube"].data
+    np.testing.assert_array_equal(scene.positions(obj.data), before)
+    assert sorted(a.name for a in obj.data.attributes) == names
+
+
+def test_library_data_can_be_read(blender, tmp_path):
+    import bpy
+
+    obj = scene.library_object(bpy, tmp_path)
+    assert bpy.ops.advgfx.check_invariants() == {"FINISHED"}
+    assert _report(obj, "invariants")["F"] == 5
+
+
+def test_cli_keeps_linked_duplicates_linked(blender, tmp_path):
+    import bpy
+
+    from test_cli import run
+
+    _pair(bpy)
+    path, out = tmp_path / "linked.blend", tmp_path / "out.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    code, lines, err = run("subdivide", path, "-o", out)
+    assert code == 0, err
+    assert [(r["object"], r["V"], r["shared_with"]) for r in lines] == [("A", 26, ["A.001"]),
+                                                                        ("A.001", 26, ["A"])]
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    a, b = bpy.data.objects["A"], bpy.data.objects["A.001"]
+    assert a.data == b.data and len(a.data.vertices) == 26
