@@ -70,6 +70,11 @@ def chaikin_report(obj, settings=ChaikinSettings()):
     if obj.type not in TYPES:
         raise ValueError(f"object '{obj.name}' is a {obj.type.lower()}: Chaikin works on curve, "
                          "curves and mesh objects")
+    keys = getattr(obj.data, "shape_keys", None)
+    if keys is not None:
+        # the cut points have no shape key values to carry: refuse rather than drop them
+        raise ValueError(f"{obj.type.lower()} '{obj.name}' has shape keys ({', '.join(keys.key_blocks.keys())}), "
+                         "which Chaikin cannot carry: apply or remove them first (Object Data > Shape Keys)")
     with reports.stopwatch() as elapsed:
         dropped = []
         if obj.type == "CURVE":

@@ -138,18 +138,18 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         refined, dropped, split = refine_mesh(arrays, ref, corner, limit=settings.limit,
                                               exclude=CREASES if settings.use_creases else (),
                                               split_fans=settings.scheme in SPLIT_FANS)
-        # vertex groups: the same operator as positions (names, order, locks, active kept)
+        # vertex groups: the same operator as positions (names, order, locks, active kept);
+        # shape keys went through it inside refine_mesh
         groups, weights, members = bridge.read_vertex_groups(obj)
+        vertex_groups = None
         if groups:
             active = obj.vertex_groups.active.name if obj.vertex_groups.active else None
             locks = [g.lock_weight for g in obj.vertex_groups]
-            weights, members = refine_vertex_groups(ref, weights, members)
+            vertex_groups = (groups, *refine_vertex_groups(ref, weights, members), active)
         figures = _error_figures(settings, arrays, refined, ref)
-        bridge.replace_object_mesh(obj, refined)
-        if groups:
-            bridge.write_vertex_groups(obj, groups, weights, members, active=active)
-            for group, lock in zip(obj.vertex_groups, locks):
-                group.lock_weight = lock
+        bridge.replace_object_mesh(obj, refined, vertex_groups=vertex_groups)
+        for group, lock in zip(obj.vertex_groups, locks if groups else ()):
+            group.lock_weight = lock
     report = reports.base_report(OP, obj.name, (refined.n_verts, len(refined.edges), refined.n_faces), elapsed())
     report.update({
         "scheme": settings.scheme, "levels": int(settings.levels), "boundary": settings.boundary,
@@ -160,23 +160,25 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         # once per island (Butterfly; see refine())
         "split_corner_vertices": split,
         "vertex_groups": len(groups),
+        "shape_keys": [k.name for k in refined.shape_keys],
     })
     reports.store(obj, report)
     return report
 
 
 def summary(r):
+    keys = f", {len(r['shape_keys'])} shape keys refined" if r.get("shape_keys") else ""
     err = (f", limit error {r['limit_error']:.1e}" if r["limit_error"] is not None else
            f", level change {r['level_change']:.1e}" if r["level_change"] is not None else "")
     split = "".join(f", {name}: islands touching at {k} vertices refined apart"
                     for name, k in r.get("split_corner_vertices", {}).items())
     return (f"{r['object']}: {SCHEMES[r['scheme']]} x{r['levels']}: {r['faces_in']} -> {r['F']} faces, "
-            f"euler {r['euler_in']} -> {r['euler']}{err}{split}, {reports.format_time(r['time_s'])}")
+            f"euler {r['euler_in']} -> {r['euler']}{err}{split}{keys}, {reports.format_time(r['time_s'])}")
 
 
 class ADVGFX_OT_subdivide(bpy.types.Operator):
     """Subdivide the selected meshes (Catmull-Clark, Doo-Sabin, Loop or Butterfly); creases, UVs,
-    colours, vertex groups and face attributes are carried through"""
+    colours, vertex groups, shape keys and face attributes are carried through"""
 
     bl_idname = "advgfx.subdivide"
     bl_label = "Subdivide"
