@@ -112,17 +112,30 @@ def settings_from(samples=64, tolerance=0.0, max_distance=0.0, seed=0, engine="a
                       seed=int(seed), engine=engine).validate()
 
 
-def prepare(obj, settings, occluders="SCENE", collection=None, selected=()):
-    """Validate ``obj`` and return the kernel's step generator (nothing is written)."""
+def prepare(obj, settings, occluders="SCENE", collection=None, selected=(), selected_only=False,
+            use_modifiers=False):
+    """Validate ``obj`` and return ``(steps, counts, only, arrays)``: the kernel's step generator,
+    and with ``selected_only`` the mask of the selected vertices it bakes (else None); nothing
+    is written. ``use_modifiers`` bakes the evaluated surface (modifiers, shape key mix, what
+    renders) into the mesh's vertices, which needs modifiers that keep the vertices."""
     arrays = bridge.read_object(obj).validate()
-    if arrays.n_faces == 0:
+    surface = bridge.read_object(obj, evaluated=True).validate() if use_modifiers else arrays
+    if surface.n_verts != arrays.n_verts:
+        raise ValueError(f"the modifiers of '{obj.name}' change its vertex count ({arrays.n_verts} -> "
+                         f"{surface.n_verts}), so its vertices cannot hold the AO of the evaluated mesh: "
+                         "apply them, bake without modifiers, or bake to an image (target IMAGE)")
+    if surface.n_faces == 0:
         raise ValueError(f"mesh '{obj.name}' has no faces: ambient occlusion needs surfaces")
+    only = arrays.flags["select_vert"] & ~arrays.flags["hide_vert"] if selected_only else None
+    if only is not None and not only.any():
+        raise ValueError(f"mesh '{obj.name}' has no selected vertices to bake (select some in Edit Mode, "
+                         "or bake the whole mesh)")
     others = _world_triangles(_occluder_objects(obj, occluders, collection, selected))
-    steps = vertex_ambient_occlusion(arrays.positions, arrays.offsets, arrays.corners, others,
+    steps = vertex_ambient_occlusion(surface.positions, surface.offsets, surface.corners, others,
                                      settings=settings, steps=True,
-                                     matrix=np.array(obj.matrix_world, dtype=np.float64))
+                                     matrix=np.array(obj.matrix_world, dtype=np.float64), only=only)
     counts = (arrays.n_verts, len(arrays.edges), arrays.n_faces)
-    return steps, counts
+    return steps, counts, only, arrays
 
 
 def prepare_image(obj, settings, image, occluders="SCENE", collection=None, selected=()):
@@ -212,15 +225,30 @@ def _wire_material(obj, img, uv_name):
             links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
 
 
-def write(obj, result):
-    """Store the result on ``obj``'s mesh: ``ao``, ``ao_stderr`` and the colour ``ao_color``."""
-    color = np.ones((len(result.ao), 4))
-    color[:, :3] = result.ao[:, None]
+def write(obj, result, only=None, previous=None):
+    """Store the result on ``obj``'s mesh: ``ao``, ``ao_stderr`` and the colour ``ao_color``.
+
+    With ``only`` (the vertices baked) the others keep their values of ``previous`` (the mesh's
+    MeshArrays before the bake) where it has float point attributes ``ao``/``ao_stderr``, else
+    get 0."""
+    ao, stderr = result.ao, result.stderr
+    if only is not None:
+        ao, stderr = (_merged(previous, name, only, values) for name, values in (("ao", ao), ("ao_stderr", stderr)))
+    color = np.ones((len(ao), 4))
+    color[:, :3] = ao[:, None]
     bridge.set_attributes(obj.data, {
-        "ao": Attribute("POINT", "FLOAT", result.ao),
-        "ao_stderr": Attribute("POINT", "FLOAT", result.stderr),
+        "ao": Attribute("POINT", "FLOAT", ao),
+        "ao_stderr": Attribute("POINT", "FLOAT", stderr),
         "ao_color": Attribute("POINT", "FLOAT_COLOR", color),
     }, colors=("ao_color",), active_color="ao_color")
+
+
+def _merged(previous, name, only, values):
+    old = previous.attributes.get(name) if previous is not None else None
+    out = (np.array(old.values, dtype=np.float64) if old is not None and old.domain == "POINT"
+           and old.data_type == "FLOAT" else np.zeros(len(only)))
+    out[only] = values
+    return out
 
 
 def make_report(obj, counts, result, time_s, occluders, target="VERTEX"):
@@ -239,11 +267,15 @@ class _Job:
     """One object's bake: the kernel's step generator, then ``finish(result) -> report``."""
 
     def __init__(self, obj, settings, occluders, collection=None, selected=(), target="VERTEX", image=None,
-                 several=False):
+                 several=False, selected_only=False, use_modifiers=False):
         self.obj, self.occluders, self.target, self.image = obj, occluders, target, image
-        self.several = several
+        self.several, self.only, self.use_modifiers = several, None, use_modifiers
+        if (selected_only or use_modifiers) and target != "VERTEX":
+            # the image target always bakes the evaluated mesh, every texel of it
+            raise ValueError("selected vertices only and modifiers apply to the VERTEX target")
         if target == "VERTEX":
-            self.steps, self.counts = prepare(obj, settings, occluders, collection, selected)
+            self.steps, self.counts, self.only, self.arrays = prepare(obj, settings, occluders, collection,
+                                                                      selected, selected_only, use_modifiers)
             self.texels = self.uv_name = None
         elif target == "IMAGE":
             self.texels, self.steps, self.counts, self.uv_name = prepare_image(
@@ -255,8 +287,12 @@ class _Job:
     def write(self):
         """Store the result; returns the target's extra report fields."""
         if self.target == "VERTEX":
-            write(self.obj, self.result)
-            return {}
+            write(self.obj, self.result, self.only, self.arrays)
+            extra = {"use_modifiers": self.use_modifiers}
+            if self.only is not None:
+                extra.update(scope=f"{int(self.only.sum())} selected vertices of {len(self.only)}",
+                             baked_vertices=int(self.only.sum()))
+            return extra
         return write_image(self.obj, self.texels, self.result, self.image or ImageSettings(), self.uv_name,
                            self.several)
 
@@ -268,7 +304,7 @@ class _Job:
 
 
 def bake_ao_report(obj, settings=None, occluders="SCENE", collection=None, selected=(), progress=None,
-                   target="VERTEX", image=None, several=False):
+                   target="VERTEX", image=None, several=False, selected_only=False, use_modifiers=False):
     """Bake AO on ``obj`` (compute first, write last) and return the report dict.
 
     ``target`` VERTEX writes attributes; IMAGE bakes through the active UV map with ``image``
@@ -284,7 +320,8 @@ def bake_ao_report(obj, settings=None, occluders="SCENE", collection=None, selec
     """
     settings = settings or AOSettings()
     with reports.stopwatch() as elapsed:
-        job = _Job(obj, settings, occluders, collection, selected, target, image, several)
+        job = _Job(obj, settings, occluders, collection, selected, target, image, several, selected_only,
+                   use_modifiers)
         job.result = drive(job.steps, progress)
         extra = job.write()
     return job.report(elapsed(), extra)
@@ -294,6 +331,8 @@ def summary(report):
     where = ""
     if report.get("target") == "image":
         where = (f" in {report['texels']:,} texels -> {report['image_path'] or 'image ' + report['image'] + ' (packed: save the .blend or set a path)'}")
+    elif report.get("baked_vertices") is not None:
+        where = f" on {report['scope']}"
     return (f"{report['object']}: AO mean {report['ao_mean']:.3f}, standard error mean "
             f"{report['stderr_mean']:.4f} / max {report['stderr_max']:.4f}, {report['rays']:,} rays "
             f"({report['engine']}){where}, {reports.format_time(report['time_s'])}")
@@ -339,6 +378,14 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
     use_material: bpy.props.BoolProperty(
         name="Add to Material", default=True,
         description="Add the image to the object's material as an image texture node")
+    selected_only: bpy.props.BoolProperty(
+        name="Selected Vertices Only", default=False,
+        description="Bake only the selected (visible) vertices; the others keep their previous AO "
+                    "(Vertex target; the whole mesh still occludes)")
+    use_modifiers: bpy.props.BoolProperty(
+        name="With Modifiers", default=False,
+        description="Bake the evaluated surface (modifiers, shape key mix) into the vertices; needs "
+                    "modifiers that keep the vertex count (Vertex target; the image target always does)")
 
     poll = classmethod(poll_selected_meshes)
 
@@ -354,6 +401,9 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
         layout.use_property_split = True
         for name in ("target", "samples", "tolerance", "max_distance", "occluders"):
             layout.prop(self, name)
+        if self.target == "VERTEX":
+            layout.prop(self, "selected_only")
+            layout.prop(self, "use_modifiers")
         if self.occluders == "COLLECTION":
             layout.prop_search(self, "collection", bpy.data, "collections")
         if self.target == "IMAGE":
@@ -371,7 +421,8 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
             try:
                 check_editable(obj)
                 job = _Job(obj, settings, self.occluders, self.collection, selected, self.target, image,
-                           several=len(selected) > 1)
+                           several=len(selected) > 1, selected_only=self.selected_only,
+                           use_modifiers=self.use_modifiers)
             except ValueError as err:
                 self.report({"ERROR"}, f"{obj.name}: {err}")
                 continue
@@ -420,7 +471,7 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
                     return True
             done.append(obj)
             return bake_ao_report(obj, settings, self.occluders, self.collection, objects, progress,
-                                  self.target, image, several=len(objects) > 1)
+                                  self.target, image, len(objects) > 1, self.selected_only, self.use_modifiers)
 
         if use_bar:
             wm.progress_begin(0, 100)
@@ -515,6 +566,8 @@ def cli_family():
                             help="what casts occlusion (default: every mesh of the file)")
         parser.add_argument("--seed", type=int, default=0)
         parser.add_argument("--engine", choices=("auto", "embree", "bvhtree", "numpy"), default="auto")
+        parser.add_argument("--modifiers", action="store_true",
+                            help="vertex target: bake the evaluated surface (modifiers, shape key mix)")
 
     def run(obj, args):
         settings = settings_from(args.samples, args.tolerance, args.max_distance, args.seed, args.engine)
@@ -537,7 +590,7 @@ def cli_family():
             image = ImageSettings(size=args.image_size, margin=args.margin, float_buffer=args.float,
                                   path=path).validate()
         return bake_ao_report(obj, settings, args.occluders.upper(), progress=progress,
-                              target=args.target.upper(), image=image)
+                              target=args.target.upper(), image=image, use_modifiers=args.modifiers)
 
     return ("bake-ao", "bake ambient occlusion per vertex (ao, ao_stderr, ao_color) or into a UV image",
             add_arguments, run)

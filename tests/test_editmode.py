@@ -227,3 +227,34 @@ def test_cli_on_a_blend_saved_in_edit_mode(blender, tmp_path):
         assert code == 0, err
         assert lines[0]["V"] in (8, 26) and lines[0].get("edit_mode") is True
 
+
+def test_ao_of_the_selected_vertices_only(blender):
+    import bpy
+
+    obj, _ = _moved_cube(bpy)
+    bpy.ops.advgfx.bake_ao(samples=4, occluders="SELF")  # the whole mesh first
+    bpy.ops.object.mode_set(mode="OBJECT")
+    first = scene.read(obj.data.attributes["ao"].data, "value", 1)
+    obj.data.attributes["ao"].data.foreach_set("value", np.full(8, 0.25, np.float32))
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert bpy.ops.advgfx.bake_ao(samples=4, occluders="SELF", selected_only=True, seed=0) == {"FINISHED"}
+    bpy.ops.object.mode_set(mode="OBJECT")
+    ao = scene.read(obj.data.attributes["ao"].data, "value", 1)
+    selected = scene.flags(obj.data)["select_vert"]
+    assert selected.sum() == 4
+    np.testing.assert_array_equal(ao[~selected], 0.25)  # kept
+    np.testing.assert_allclose(ao[selected], first[selected], atol=1e-6)  # same seed, same estimate
+    report = _report(obj, "bake_ao")
+    assert report["baked_vertices"] == 4 and report["scope"] == "4 selected vertices of 8"
+
+
+def test_ao_selected_only_without_a_selection_is_refused(blender):
+    import bpy
+
+    obj = scene.cube(bpy)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="DESELECT")
+    with pytest.raises(RuntimeError, match="no selected vertices"):
+        bpy.ops.advgfx.bake_ao(samples=4, selected_only=True)
+    assert obj.mode == "EDIT" and "ao" not in obj.data.attributes
+

@@ -14,7 +14,7 @@ from .surface import corner_normals, fan_triangles, normals_and_spacing
 
 
 def vertex_ambient_occlusion(V, offsets, corners, occluders=(), settings=None, progress=None, steps=False,
-                             matrix=None):
+                             matrix=None, only=None):
     """Per-vertex ambient occlusion of a polygon mesh, occluded by itself and ``occluders``.
 
     Parameters
@@ -32,6 +32,9 @@ def vertex_ambient_occlusion(V, offsets, corners, occluders=(), settings=None, p
     matrix : (4, 4) float64, optional
         Object-to-world transform of the mesh (``occluders`` are then in world space); normals
         go through its inverse transpose, so mirrored objects keep outward normals.
+    only : (n,) bool, optional
+        Bake these vertices only (the whole mesh still occludes them); the result then has one
+        entry per such vertex, in vertex order.
 
     Returns
     -------
@@ -61,7 +64,14 @@ def vertex_ambient_occlusion(V, offsets, corners, occluders=(), settings=None, p
         N, spacing = shading.result()
     if matrix is not None:
         N = N @ np.linalg.inv(M[:3, :3])  # rows times the inverse transpose
-    args = (V, N, allV, allT, settings, spacing)
+    P = V
+    if only is not None:
+        only = np.asarray(only, dtype=bool)
+        if only.shape != (len(V),):
+            raise ValueError(f"'only' must hold one flag per vertex ({len(V)}), got shape {only.shape}")
+        P, N = V[only], N[only]
+        spacing = None if spacing is None else np.broadcast_to(spacing, (len(V),))[only]
+    args = (P, N, allV, allT, settings, spacing)
     if steps:
         return ambient_occlusion_steps(*args, prepared=prepared)
     return ambient_occlusion(*args, progress=progress, prepared=prepared)
