@@ -258,3 +258,25 @@ def test_ao_selected_only_without_a_selection_is_refused(blender):
         bpy.ops.advgfx.bake_ao(samples=4, selected_only=True)
     assert obj.mode == "EDIT" and "ao" not in obj.data.attributes
 
+
+def test_render_shader_image_draws_the_edited_shape(blender, tmp_path):
+    import math
+
+    import bpy
+
+    import shader_oracle as oracle
+
+    oracle.init_gpu()
+    obj, _ = _moved_cube(bpy)
+    obj.advgfx_shader.shader = "PHONG"
+    camera = bpy.data.objects.new("Camera", bpy.data.cameras.new("Camera"))
+    bpy.context.scene.collection.objects.link(camera)
+    camera.location, camera.rotation_euler = (0, -8, 0), (math.radians(90), 0, 0)
+    bpy.context.scene.camera = camera
+    path = tmp_path / "edited.png"
+    assert bpy.ops.advgfx.render_shader_image(shader="ASSIGNED", width=32, height=32,
+                                              filepath=str(path)) == {"FINISHED"}
+    assert obj.mode == "EDIT" and path.exists()
+    pixels = np.array(bpy.data.images.load(str(path)).pixels[:]).reshape(32, 32, 4)
+    ys, xs = np.nonzero(np.abs(pixels - pixels[0, 0]).max(-1) > 0.02)  # the cube, not the background
+    assert xs.mean() > 16.5  # drawn where the edit moved it (+x: right of the centre)
