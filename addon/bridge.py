@@ -1,8 +1,10 @@
 """Blender mesh <-> :class:`~addon.geometry.mesh.arrays.MeshArrays`, by bulk transfer only.
 
-This is the one module that converts between Blender data and numpy: every read and write is a
-``foreach_get``/``foreach_set`` into a preallocated array of the property's exact C type
-(float32, int32, bool), never a Python loop over elements.
+This is the one entry point that converts between Blender data and numpy: every read and write
+is a ``foreach_get``/``foreach_set`` into a preallocated array of the property's exact C type
+(float32, int32, bool), never a Python loop over elements. Split by concern, it re-exports the
+curve and Curves functions of :mod:`.bridge_curves` and the shape keys of :mod:`.bridge_keys`
+(both on the attribute buffers of :mod:`.bridge_attributes`; metaballs: :mod:`.bridge_meta`).
 
 Blender stores positions and float attributes as float32; they arrive here as float64 (exact) and
 go back rounded to float32.
@@ -13,48 +15,14 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from .geometry.mesh.arrays import FLAGS, Attribute, MeshArrays, ShapeKey
+from .bridge_attributes import _LAYOUT, _get, _read_attribute, _set, _store
+from .bridge_curves import read_curves, read_splines, write_curves, write_splines
+from .bridge_keys import read_shape_keys, write_shape_keys
+from .geometry.mesh.arrays import FLAGS, Attribute, MeshArrays
 
 __all__ = ["read_mesh", "read_object", "write_mesh", "set_attributes", "replace_object_mesh", "new_object",
-           "write_shape_keys",
+           "read_shape_keys", "write_shape_keys", "read_splines", "write_splines", "read_curves", "write_curves",
            "read_triangles", "write_image", "read_vertex_groups", "write_vertex_groups"]
-
-# data_type -> (property name, numpy dtype of the foreach buffer, components per element)
-_LAYOUT = {
-    "FLOAT": ("value", np.float32, 1),
-    "INT": ("value", np.int32, 1),
-    "INT8": ("value", np.int32, 1),
-    "BOOLEAN": ("value", bool, 1),
-    "FLOAT_VECTOR": ("vector", np.float32, 3),
-    "FLOAT2": ("vector", np.float32, 2),
-    "FLOAT_COLOR": ("color", np.float32, 4),
-    # byte colours are stored as sRGB bytes: read them as such so the round trip is exact
-    "BYTE_COLOR": ("color_srgb", np.float32, 4),
-    "INT32_2D": ("value", np.int32, 2),
-    "INT16_2D": ("value", np.int32, 2),
-    "QUATERNION": ("value", np.float32, 4),
-    "FLOAT4X4": ("value", np.float32, 16),
-}
-_NUMPY_TYPE = {"INT8": np.int8, "INT16_2D": np.int16}
-
-
-def _get(collection, prop, dtype, count):
-    buf = np.empty(count, dtype=dtype)
-    if count:
-        collection.foreach_get(prop, buf)
-    return buf
-
-
-def _read_attribute(attr, size):
-    prop, dtype, k = _LAYOUT[attr.data_type]
-    values = _get(attr.data, prop, dtype, size * k)
-    values = values.reshape(size, k) if k > 1 else values
-    if attr.data_type == "FLOAT4X4":
-        values = values.reshape(size, 4, 4)
-    values = values.astype(_NUMPY_TYPE.get(attr.data_type, values.dtype), copy=False)
-    if values.dtype == np.float32:
-        values = values.astype(np.float64)
-    return values
 
 
 def read_mesh(mesh, name=None):
@@ -78,7 +46,7 @@ def read_mesh(mesh, name=None):
         attributes[attr.name] = Attribute(attr.domain, attr.data_type,
                                           _read_attribute(attr, sizes[attr.domain]))
     colors = mesh.color_attributes
-    shape_keys, key_settings = _read_shape_keys(mesh, n)
+    shape_keys, key_settings = read_shape_keys(mesh, n)
     return MeshArrays(
         positions=positions, offsets=offsets, corners=corners, edges=edges,
         attributes=attributes,
@@ -97,53 +65,6 @@ def _flag_collection(mesh, flag):
     return {"POINT": mesh.vertices, "EDGE": mesh.edges, "FACE": mesh.polygons}[FLAGS[flag]]
 
 
-# -- shape keys -------------------------------------------------------------------------------
-_KEY_BLOCK_SETTINGS = ("value", "slider_min", "slider_max", "vertex_group", "interpolation", "mute",
-                       "lock_shape")
-_KEY_SETTINGS = ("use_relative", "eval_time")
-
-
-def _read_shape_keys(mesh, n):
-    """(list of ShapeKey, key settings) of ``mesh`` (empty without shape keys)."""
-    key = mesh.shape_keys
-    if key is None:
-        return [], {}
-    blocks = []
-    for block in key.key_blocks:
-        settings = {s: getattr(block, s) for s in _KEY_BLOCK_SETTINGS if hasattr(block, s)}
-        settings["relative_key"] = block.relative_key.name
-        co = _get(block.data, "co", np.float32, 3 * n).reshape(n, 3).astype(np.float64)
-        blocks.append(ShapeKey(block.name, co, settings))
-    return blocks, {s: getattr(key, s) for s in _KEY_SETTINGS}
-
-
-def write_shape_keys(obj, arrays: MeshArrays, like=None):
-    """Give ``obj``'s mesh (which has none) the key blocks of ``arrays``, in order, with their
-    names, positions and settings; the key's animation (drivers on the values) is copied from
-    ``like`` (the key the blocks came from) when given."""
-    if not arrays.shape_keys:
-        return
-    if obj.data.shape_keys is not None:
-        raise ValueError(f"mesh '{obj.data.name}' already has shape keys")
-    blocks = [obj.shape_key_add(name=k.name, from_mix=False) for k in arrays.shape_keys]
-    for block, k in zip(blocks, arrays.shape_keys):
-        block.name = k.name  # shape_key_add makes names unique; the originals are
-        _set(block.data, "co", k.positions, np.float32)
-        for setting, value in k.settings.items():
-            if setting == "relative_key":
-                block.relative_key = obj.data.shape_keys.key_blocks.get(value) or blocks[0]
-            elif hasattr(block, setting):
-                setattr(block, setting, value)
-    key = obj.data.shape_keys
-    for setting, value in arrays.key_settings.items():
-        setattr(key, setting, value)
-    source = getattr(like, "animation_data", None)
-    if source is not None:
-        target = key.animation_data_create()
-        target.action = source.action
-        for fcurve in source.drivers:
-            target.drivers.from_existing(src_driver=fcurve)
-
 
 def read_object(obj, evaluated=False, depsgraph=None):
     """Read a mesh object's data; with ``evaluated=True`` the modifier-applied mesh."""
@@ -159,10 +80,6 @@ def read_object(obj, evaluated=False, depsgraph=None):
     finally:
         evaluated_obj.to_mesh_clear()
 
-
-def _set(collection, prop, values, dtype):
-    if len(values):
-        collection.foreach_set(prop, np.ascontiguousarray(values, dtype=dtype).ravel())
 
 
 def write_mesh(arrays: MeshArrays, name=None, attributes=None, corner_edge=None):
@@ -217,26 +134,6 @@ def _write_attribute(mesh, arrays, attr_name):
     attr = arrays.attributes[attr_name]
     kind = "UV" if attr_name in arrays.uv_maps else "COLOR" if attr_name in arrays.color_attributes else None
     _store(mesh, attr_name, attr, kind)
-
-
-def _store(mesh, name, attr, kind=None):
-    """Create (or retype) attribute ``name`` on ``mesh`` and fill it with ``attr.values``."""
-    if attr.data_type not in _LAYOUT:
-        raise ValueError(f"attribute '{name}' has unsupported type {attr.data_type}")
-    existing = mesh.attributes.get(name)
-    if existing is not None and (existing.data_type != attr.data_type or existing.domain != attr.domain):
-        mesh.attributes.remove(existing)
-        existing = None
-    if existing is not None:
-        target = existing
-    elif kind == "UV":
-        target = mesh.attributes[mesh.uv_layers.new(name=name, do_init=False).name]
-    elif kind == "COLOR":
-        target = mesh.color_attributes.new(name, attr.data_type, attr.domain)
-    else:
-        target = mesh.attributes.new(name, attr.data_type, attr.domain)
-    prop, dtype, _ = _LAYOUT[attr.data_type]
-    _set(target.data, prop, attr.values, dtype)
 
 
 def set_attributes(mesh, attributes, colors=(), active_color=None):
@@ -407,134 +304,6 @@ def write_image(name, pixels, float_buffer=False, colorspace="Non-Color"):
     image.update()
     return image
 
-
-# -- curves ---------------------------------------------------------------------------------
-_SPLINE_POINT_FLOATS = ("radius", "tilt", "weight_softbody")
-_SPLINE_SETTINGS = ("order_u", "resolution_u", "material_index", "use_smooth", "use_endpoint_u",
-                    "use_bezier_u", "tilt_interpolation", "radius_interpolation")
-
-
-def read_splines(curve):
-    """The splines of a ``bpy.types.Curve`` as dicts of arrays.
-
-    Each dict has ``type`` ('POLY', 'NURBS', 'BEZIER'), ``cyclic``, ``co`` ((k, 4) x, y, z, w
-    for poly/NURBS; (k, 3) for Bezier), the point floats ``radius``, ``tilt``,
-    ``weight_softbody`` ((k,) each) and ``settings`` (order, resolution, material index, ...).
-    """
-    out = []
-    for spline in curve.splines:
-        points = spline.bezier_points if spline.type == "BEZIER" else spline.points
-        k = len(points)
-        width = 3 if spline.type == "BEZIER" else 4
-        record = {"type": spline.type, "cyclic": bool(spline.use_cyclic_u),
-                  "co": _get(points, "co", np.float32, width * k).reshape(k, width).astype(np.float64),
-                  "settings": {s: getattr(spline, s) for s in _SPLINE_SETTINGS if hasattr(spline, s)}}
-        for name in _SPLINE_POINT_FLOATS:
-            if hasattr(points[0] if k else None, name):
-                record[name] = _get(points, name, np.float32, k).astype(np.float64)
-        out.append(record)
-    return out
-
-
-def write_splines(curve, splines):
-    """Replace the splines of ``curve`` with ``splines`` (records as :func:`read_splines` gives).
-
-    Bezier handles are set to AUTO so Blender recomputes them from the new points.
-    """
-    curve.splines.clear()
-    for record in splines:
-        spline = curve.splines.new(record["type"])
-        co = record["co"]
-        if record["type"] == "BEZIER":
-            points = spline.bezier_points
-            points.add(len(co) - 1)
-            for point in points:
-                point.handle_left_type = point.handle_right_type = "AUTO"
-        else:
-            points = spline.points
-            points.add(len(co) - 1)
-        _set(points, "co", co, np.float32)
-        for name in _SPLINE_POINT_FLOATS:
-            if name in record:
-                _set(points, name, record[name], np.float32)
-        spline.use_cyclic_u = record["cyclic"]
-        for setting, value in record["settings"].items():
-            try:
-                setattr(spline, setting, value)
-            except (AttributeError, TypeError, ValueError):
-                pass  # e.g. order above the new point count: Blender keeps its clamp
-    curve.update_tag()
-
-
-def read_curves(curves):
-    """A ``bpy.types.Curves`` (hair / new curves) as ``(positions (P, 3), offsets (m + 1,),
-    cyclic (m,) bool, point_attributes {name: Attribute})`` (float point attributes only,
-    without ``position``)."""
-    m, P = len(curves.curves), len(curves.points)
-    positions = _get(curves.position_data, "vector", np.float32, 3 * P).reshape(P, 3).astype(np.float64)
-    offsets = _get(curves.curve_offset_data, "value", np.int32, m + 1).astype(np.int64)
-    cyclic_attr = curves.attributes.get("cyclic")
-    cyclic = (_read_attribute(cyclic_attr, m).astype(bool) if cyclic_attr is not None
-              else np.zeros(m, dtype=bool))
-    attributes = {}
-    for attr in curves.attributes:
-        if attr.name.startswith(".") or attr.name == "position" or attr.domain != "POINT":
-            continue
-        if attr.data_type in _LAYOUT:
-            attributes[attr.name] = Attribute("POINT", attr.data_type, _read_attribute(attr, P))
-    return positions, offsets, cyclic, attributes
-
-
-def write_curves(curves, positions, offsets, attributes, owner=None):
-    """Resize every curve of ``curves`` to ``offsets`` and write positions and point attributes.
-
-    Point attributes not in ``attributes`` are removed (their old values would be misplaced);
-    returns their names. Blender 4.2 cannot resize curves (``Curves.resize_curves`` is 4.3+):
-    there the object ``owner`` gets a new Curves datablock with the same curve-domain
-    attributes, materials and surface (the old one is removed when nothing else uses it).
-    """
-    sizes = np.diff(np.asarray(offsets, dtype=np.int64))
-    if hasattr(curves, "resize_curves"):
-        curves.resize_curves(sizes.astype(np.int32).tolist())
-    else:
-        curves = _replace_curves(curves, sizes, owner)
-    _set(curves.position_data, "vector", positions, np.float32)
-    dropped = []
-    for attr in list(curves.attributes):
-        name = attr.name
-        if name.startswith(".") or name == "position" or attr.domain != "POINT" or name in attributes:
-            continue
-        dropped.append(name)
-        curves.attributes.remove(curves.attributes[name])
-    for name, attr in attributes.items():
-        _store(curves, name, attr)
-    curves.update_tag()
-    return dropped
-
-
-def _replace_curves(curves, sizes, owner):
-    """Blender 4.2: a copy of ``curves`` with curves of ``sizes`` points, put on ``owner``."""
-    if owner is None or owner.data != curves:
-        raise ValueError("this Blender cannot resize Curves data in place (4.3+ can); "
-                         "the Curves object is needed to replace its data")
-    m = len(curves.curves)
-    if len(sizes) != m:
-        raise ValueError(f"expected {m} curves, got {len(sizes)}")
-    new = bpy.data.hair_curves.new(curves.name)
-    new.add_curves(sizes.astype(np.int32).tolist())
-    for attr in curves.attributes:
-        if attr.domain != "CURVE" or attr.name.startswith(".") or attr.data_type not in _LAYOUT:
-            continue
-        _store(new, attr.name, Attribute("CURVE", attr.data_type, _read_attribute(attr, m)))
-    for material in curves.materials:
-        new.materials.append(material)
-    for prop in ("surface", "surface_uv_map"):
-        setattr(new, prop, getattr(curves, prop))
-    old = owner.data
-    owner.data = new
-    if old.users == 0:
-        bpy.data.hair_curves.remove(old)
-    return new
 
 
 # -- vertex groups --------------------------------------------------------------------------

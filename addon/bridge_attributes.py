@@ -1,0 +1,70 @@
+"""Attribute buffers shared by the bridge modules (:mod:`.bridge`, :mod:`.bridge_curves`,
+:mod:`.bridge_keys`): each property's exact C type, bulk ``foreach_get``/``foreach_set`` into
+preallocated arrays, and reading or storing one attribute. Not a public API.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+# data_type -> (property name, numpy dtype of the foreach buffer, components per element)
+_LAYOUT = {
+    "FLOAT": ("value", np.float32, 1),
+    "INT": ("value", np.int32, 1),
+    "INT8": ("value", np.int32, 1),
+    "BOOLEAN": ("value", bool, 1),
+    "FLOAT_VECTOR": ("vector", np.float32, 3),
+    "FLOAT2": ("vector", np.float32, 2),
+    "FLOAT_COLOR": ("color", np.float32, 4),
+    # byte colours are stored as sRGB bytes: read them as such so the round trip is exact
+    "BYTE_COLOR": ("color_srgb", np.float32, 4),
+    "INT32_2D": ("value", np.int32, 2),
+    "INT16_2D": ("value", np.int32, 2),
+    "QUATERNION": ("value", np.float32, 4),
+    "FLOAT4X4": ("value", np.float32, 16),
+}
+_NUMPY_TYPE = {"INT8": np.int8, "INT16_2D": np.int16}
+
+
+def _get(collection, prop, dtype, count):
+    buf = np.empty(count, dtype=dtype)
+    if count:
+        collection.foreach_get(prop, buf)
+    return buf
+
+
+def _read_attribute(attr, size):
+    prop, dtype, k = _LAYOUT[attr.data_type]
+    values = _get(attr.data, prop, dtype, size * k)
+    values = values.reshape(size, k) if k > 1 else values
+    if attr.data_type == "FLOAT4X4":
+        values = values.reshape(size, 4, 4)
+    values = values.astype(_NUMPY_TYPE.get(attr.data_type, values.dtype), copy=False)
+    if values.dtype == np.float32:
+        values = values.astype(np.float64)
+    return values
+
+
+def _set(collection, prop, values, dtype):
+    if len(values):
+        collection.foreach_set(prop, np.ascontiguousarray(values, dtype=dtype).ravel())
+
+
+def _store(mesh, name, attr, kind=None):
+    """Create (or retype) attribute ``name`` on ``mesh`` and fill it with ``attr.values``."""
+    if attr.data_type not in _LAYOUT:
+        raise ValueError(f"attribute '{name}' has unsupported type {attr.data_type}")
+    existing = mesh.attributes.get(name)
+    if existing is not None and (existing.data_type != attr.data_type or existing.domain != attr.domain):
+        mesh.attributes.remove(existing)
+        existing = None
+    if existing is not None:
+        target = existing
+    elif kind == "UV":
+        target = mesh.attributes[mesh.uv_layers.new(name=name, do_init=False).name]
+    elif kind == "COLOR":
+        target = mesh.color_attributes.new(name, attr.data_type, attr.domain)
+    else:
+        target = mesh.attributes.new(name, attr.data_type, attr.domain)
+    prop, dtype, _ = _LAYOUT[attr.data_type]
+    _set(target.data, prop, attr.values, dtype)
