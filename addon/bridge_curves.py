@@ -116,7 +116,8 @@ def write_curves(curves, positions, offsets, attributes, owner=None):
 
 
 def _replace_curves(curves, sizes, owner):
-    """Blender 4.2: a copy of ``curves`` with curves of ``sizes`` points, put on ``owner``."""
+    """Blender 4.2: a copy of ``curves`` with curves of ``sizes`` points, put on ``owner`` and
+    every other object using ``curves``."""
     if owner is None or owner.data != curves:
         raise ValueError("this Blender cannot resize Curves data in place (4.3+ can); "
                          "the Curves object is needed to replace its data")
@@ -134,7 +135,7 @@ def _replace_curves(curves, sizes, owner):
     for prop in ("surface", "surface_uv_map"):
         setattr(new, prop, getattr(curves, prop))
     old = owner.data
-    owner.data = new
+    old.user_remap(new)  # every user: linked duplicates stay linked
     if old.users == 0:
         bpy.data.hair_curves.remove(old)
     return new

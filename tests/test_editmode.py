@@ -191,7 +191,7 @@ def test_chaikin_on_curves_in_edit_mode(blender):
     assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
     assert obj.mode == "EDIT"
     bpy.ops.object.mode_set(mode="OBJECT")
-    out = scene.read(curves.position_data, "vector", 3)
+    out = scene.read(obj.data.position_data, "vector", 3)  # Blender 4.2 gives the object new data
     np.testing.assert_allclose(out, chaikin(P, 1), atol=1e-6)
 
 

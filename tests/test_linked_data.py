@@ -126,3 +126,18 @@ def test_cli_keeps_linked_duplicates_linked(blender, tmp_path):
     bpy.ops.wm.open_mainfile(filepath=str(out))
     a, b = bpy.data.objects["A"], bpy.data.objects["A.001"]
     assert a.data == b.data and len(a.data.vertices) == 26
+
+
+def test_chaikin_keeps_shared_curves_data_shared(blender):
+    import bpy
+
+    curves = bpy.data.hair_curves.new("Hair")
+    curves.add_curves([4])
+    curves.position_data.foreach_set("vector", np.random.default_rng(4).normal(size=12).astype(np.float32))
+    a = bpy.data.objects.new("Hair", curves)
+    bpy.context.scene.collection.objects.link(a)
+    b = scene.linked_duplicate(bpy, a)
+    assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
+    # Blender 4.2 replaces the Curves data (it cannot resize it): for both users
+    assert a.data == b.data and len(a.data.points) == 8
+    assert _report(a, "chaikin")["shared_with"] == ["Hair.001"]
