@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 import artist_scene as scene
+import objio
 from artist_scene import MOVE
 
 pytestmark = pytest.mark.bpy
@@ -222,10 +223,14 @@ def test_cli_on_a_blend_saved_in_edit_mode(blender, tmp_path):
     obj, expected = _moved_cube(bpy)
     path = tmp_path / "edited.blend"
     bpy.ops.wm.save_as_mainfile(filepath=str(path))  # saving flushes the edit
-    for command in (("curvature",), ("subdivide", "--levels", "1"), ("invariants",)):
-        code, lines, err = run(*command, path, "-o", tmp_path / "out.obj")
+    for command, V in ((("invariants",), 8), (("subdivide", "--levels", "1"), 26)):  # a reader, a writer
+        out = tmp_path / f"{command[0]}.obj"
+        code, lines, err = run(*command, path, "-o", out)
         assert code == 0, err
-        assert lines[0]["V"] in (8, 26) and lines[0].get("edit_mode") is True
+        assert lines[0]["V"] == V and lines[0]["edit_mode"] is True
+        written = objio.read_obj(out).V
+        # the edited shape, moved by MOVE (the subdivided cube's centre is the cube's)
+        np.testing.assert_allclose(written.mean(0), expected.mean(0), atol=1e-5)
 
 
 def test_ao_of_the_selected_vertices_only(blender):
