@@ -9,6 +9,7 @@ import numpy as np
 
 from ..addon import bridge, reports
 from ..addon.geometry.subdivision.polylines import chaikin_limit_error, chaikin_polylines_operator, refine_loose_chains
+from ._common import run_on_selected
 
 OP = "chaikin"
 TYPES = ("CURVE", "CURVES", "MESH")
@@ -69,6 +70,11 @@ def chaikin_report(obj, settings=ChaikinSettings()):
     if obj.type not in TYPES:
         raise ValueError(f"object '{obj.name}' is a {obj.type.lower()}: Chaikin works on curve, "
                          "curves and mesh objects")
+    keys = getattr(obj.data, "shape_keys", None)
+    if keys is not None:
+        # the cut points have no shape key values to carry: refuse rather than drop them
+        raise ValueError(f"{obj.type.lower()} '{obj.name}' has shape keys ({', '.join(keys.key_blocks.keys())}), "
+                         "which Chaikin cannot carry: apply or remove them first (Object Data > Shape Keys)")
     with reports.stopwatch() as elapsed:
         dropped = []
         if obj.type == "CURVE":
@@ -137,8 +143,6 @@ class ADVGFX_OT_chaikin(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        from ._common import run_on_selected
-
         settings = ChaikinSettings(self.iterations, self.ratio, self.keep_endpoints)
         return run_on_selected(self, context, lambda obj: chaikin_report(obj, settings), summary, TYPES)
 

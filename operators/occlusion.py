@@ -27,7 +27,8 @@ from ..addon.geometry.mesh.arrays import Attribute
 from ..addon.geometry.occlusion.ao import IMAGE_SIZES, AOSettings, drive
 from ..addon.geometry.occlusion.surface import fan_triangles
 from ..addon.geometry.occlusion.targets import ao_image, texel_ambient_occlusion, vertex_ambient_occlusion
-from ._common import poll_selected_meshes, selected_meshes, start_modal, stop_modal
+from ._common import (check_editable, data_groups, poll_selected_meshes, run_on_objects, selected_meshes,
+                      shared_report, sharing_note, start_modal, stop_modal)
 
 OP = "bake_ao"
 OCCLUDERS = (("SELF", "Self", "Only the object itself"),
@@ -111,17 +112,30 @@ def settings_from(samples=64, tolerance=0.0, max_distance=0.0, seed=0, engine="a
                       seed=int(seed), engine=engine).validate()
 
 
-def prepare(obj, settings, occluders="SCENE", collection=None, selected=()):
-    """Validate ``obj`` and return the kernel's step generator (nothing is written)."""
+def prepare(obj, settings, occluders="SCENE", collection=None, selected=(), selected_only=False,
+            use_modifiers=False):
+    """Validate ``obj`` and return ``(steps, counts, only, arrays)``: the kernel's step generator,
+    and with ``selected_only`` the mask of the selected vertices it bakes (else None); nothing
+    is written. ``use_modifiers`` bakes the evaluated surface (modifiers, shape key mix, what
+    renders) into the mesh's vertices, which needs modifiers that keep the vertices."""
     arrays = bridge.read_object(obj).validate()
-    if arrays.n_faces == 0:
+    surface = bridge.read_object(obj, evaluated=True).validate() if use_modifiers else arrays
+    if surface.n_verts != arrays.n_verts:
+        raise ValueError(f"the modifiers of '{obj.name}' change its vertex count ({arrays.n_verts} -> "
+                         f"{surface.n_verts}), so its vertices cannot hold the AO of the evaluated mesh: "
+                         "apply them, bake without modifiers, or bake to an image (target IMAGE)")
+    if surface.n_faces == 0:
         raise ValueError(f"mesh '{obj.name}' has no faces: ambient occlusion needs surfaces")
+    only = arrays.flags["select_vert"] & ~arrays.flags["hide_vert"] if selected_only else None
+    if only is not None and not only.any():
+        raise ValueError(f"mesh '{obj.name}' has no selected vertices to bake (select some in Edit Mode, "
+                         "or bake the whole mesh)")
     others = _world_triangles(_occluder_objects(obj, occluders, collection, selected))
-    steps = vertex_ambient_occlusion(arrays.positions, arrays.offsets, arrays.corners, others,
+    steps = vertex_ambient_occlusion(surface.positions, surface.offsets, surface.corners, others,
                                      settings=settings, steps=True,
-                                     matrix=np.array(obj.matrix_world, dtype=np.float64))
+                                     matrix=np.array(obj.matrix_world, dtype=np.float64), only=only)
     counts = (arrays.n_verts, len(arrays.edges), arrays.n_faces)
-    return steps, counts
+    return steps, counts, only, arrays
 
 
 def prepare_image(obj, settings, image, occluders="SCENE", collection=None, selected=()):
@@ -211,15 +225,30 @@ def _wire_material(obj, img, uv_name):
             links.new(tex.outputs["Color"], bsdf.inputs["Base Color"])
 
 
-def write(obj, result):
-    """Store the result on ``obj``'s mesh: ``ao``, ``ao_stderr`` and the colour ``ao_color``."""
-    color = np.ones((len(result.ao), 4))
-    color[:, :3] = result.ao[:, None]
+def write(obj, result, only=None, previous=None):
+    """Store the result on ``obj``'s mesh: ``ao``, ``ao_stderr`` and the colour ``ao_color``.
+
+    With ``only`` (the vertices baked) the others keep their values of ``previous`` (the mesh's
+    MeshArrays before the bake) where it has float point attributes ``ao``/``ao_stderr``, else
+    get 0."""
+    ao, stderr = result.ao, result.stderr
+    if only is not None:
+        ao, stderr = (_merged(previous, name, only, values) for name, values in (("ao", ao), ("ao_stderr", stderr)))
+    color = np.ones((len(ao), 4))
+    color[:, :3] = ao[:, None]
     bridge.set_attributes(obj.data, {
-        "ao": Attribute("POINT", "FLOAT", result.ao),
-        "ao_stderr": Attribute("POINT", "FLOAT", result.stderr),
+        "ao": Attribute("POINT", "FLOAT", ao),
+        "ao_stderr": Attribute("POINT", "FLOAT", stderr),
         "ao_color": Attribute("POINT", "FLOAT_COLOR", color),
     }, colors=("ao_color",), active_color="ao_color")
+
+
+def _merged(previous, name, only, values):
+    old = previous.attributes.get(name) if previous is not None else None
+    out = (np.array(old.values, dtype=np.float64) if old is not None and old.domain == "POINT"
+           and old.data_type == "FLOAT" else np.zeros(len(only)))
+    out[only] = values
+    return out
 
 
 def make_report(obj, counts, result, time_s, occluders, target="VERTEX"):
@@ -238,11 +267,15 @@ class _Job:
     """One object's bake: the kernel's step generator, then ``finish(result) -> report``."""
 
     def __init__(self, obj, settings, occluders, collection=None, selected=(), target="VERTEX", image=None,
-                 several=False):
+                 several=False, selected_only=False, use_modifiers=False):
         self.obj, self.occluders, self.target, self.image = obj, occluders, target, image
-        self.several = several
+        self.several, self.only, self.use_modifiers = several, None, use_modifiers
+        if (selected_only or use_modifiers) and target != "VERTEX":
+            # the image target always bakes the evaluated mesh, every texel of it
+            raise ValueError("selected vertices only and modifiers apply to the VERTEX target")
         if target == "VERTEX":
-            self.steps, self.counts = prepare(obj, settings, occluders, collection, selected)
+            self.steps, self.counts, self.only, self.arrays = prepare(obj, settings, occluders, collection,
+                                                                      selected, selected_only, use_modifiers)
             self.texels = self.uv_name = None
         elif target == "IMAGE":
             self.texels, self.steps, self.counts, self.uv_name = prepare_image(
@@ -254,8 +287,12 @@ class _Job:
     def write(self):
         """Store the result; returns the target's extra report fields."""
         if self.target == "VERTEX":
-            write(self.obj, self.result)
-            return {}
+            write(self.obj, self.result, self.only, self.arrays)
+            extra = {"use_modifiers": self.use_modifiers}
+            if self.only is not None:
+                extra.update(scope=f"{int(self.only.sum())} selected vertices of {len(self.only)}",
+                             baked_vertices=int(self.only.sum()))
+            return extra
         return write_image(self.obj, self.texels, self.result, self.image or ImageSettings(), self.uv_name,
                            self.several)
 
@@ -267,7 +304,7 @@ class _Job:
 
 
 def bake_ao_report(obj, settings=None, occluders="SCENE", collection=None, selected=(), progress=None,
-                   target="VERTEX", image=None):
+                   target="VERTEX", image=None, several=False, selected_only=False, use_modifiers=False):
     """Bake AO on ``obj`` (compute first, write last) and return the report dict.
 
     ``target`` VERTEX writes attributes; IMAGE bakes through the active UV map with ``image``
@@ -283,7 +320,8 @@ def bake_ao_report(obj, settings=None, occluders="SCENE", collection=None, selec
     """
     settings = settings or AOSettings()
     with reports.stopwatch() as elapsed:
-        job = _Job(obj, settings, occluders, collection, selected, target, image)
+        job = _Job(obj, settings, occluders, collection, selected, target, image, several, selected_only,
+                   use_modifiers)
         job.result = drive(job.steps, progress)
         extra = job.write()
     return job.report(elapsed(), extra)
@@ -293,6 +331,8 @@ def summary(report):
     where = ""
     if report.get("target") == "image":
         where = (f" in {report['texels']:,} texels -> {report['image_path'] or 'image ' + report['image'] + ' (packed: save the .blend or set a path)'}")
+    elif report.get("baked_vertices") is not None:
+        where = f" on {report['scope']}"
     return (f"{report['object']}: AO mean {report['ao_mean']:.3f}, standard error mean "
             f"{report['stderr_mean']:.4f} / max {report['stderr_max']:.4f}, {report['rays']:,} rays "
             f"({report['engine']}){where}, {reports.format_time(report['time_s'])}")
@@ -338,6 +378,14 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
     use_material: bpy.props.BoolProperty(
         name="Add to Material", default=True,
         description="Add the image to the object's material as an image texture node")
+    selected_only: bpy.props.BoolProperty(
+        name="Selected Vertices Only", default=False,
+        description="Bake only the selected (visible) vertices; the others keep their previous AO "
+                    "(Vertex target; the whole mesh still occludes)")
+    use_modifiers: bpy.props.BoolProperty(
+        name="With Modifiers", default=False,
+        description="Bake the evaluated surface (modifiers, shape key mix) into the vertices; needs "
+                    "modifiers that keep the vertex count (Vertex target; the image target always does)")
 
     poll = classmethod(poll_selected_meshes)
 
@@ -353,6 +401,9 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
         layout.use_property_split = True
         for name in ("target", "samples", "tolerance", "max_distance", "occluders"):
             layout.prop(self, name)
+        if self.target == "VERTEX":
+            layout.prop(self, "selected_only")
+            layout.prop(self, "use_modifiers")
         if self.occluders == "COLLECTION":
             layout.prop_search(self, "collection", bpy.data, "collections")
         if self.target == "IMAGE":
@@ -361,15 +412,22 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
         layout.prop(self, "seed")
 
     def _jobs(self, context):
+        """One job per mesh data block (linked duplicates share one bake, by the active object
+        if it is one of them: the AO of its placement), library data refused."""
         jobs, selected = [], selected_meshes(context)
         settings = self._settings()
         image = self._image() if self.target == "IMAGE" else None
-        for obj in selected:
+        for obj, others in data_groups(selected, context.view_layer.objects.active):
             try:
-                jobs.append(_Job(obj, settings, self.occluders, self.collection, selected, self.target, image,
-                                 several=len(selected) > 1))
+                check_editable(obj)
+                job = _Job(obj, settings, self.occluders, self.collection, selected, self.target, image,
+                           several=len(selected) > 1, selected_only=self.selected_only,
+                           use_modifiers=self.use_modifiers)
             except ValueError as err:
                 self.report({"ERROR"}, f"{obj.name}: {err}")
+                continue
+            job.others = [o for o in others if o in selected], others
+            jobs.append(job)
         return jobs
 
     def _finish(self):
@@ -381,32 +439,51 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
                 self.report({"ERROR"}, f"{job.obj.name}: {err}")
                 continue
             report = job.report(job.result.time_s, extra)
-            self.report({"INFO"}, summary(report))
+            shown, others = job.others
+            if others:
+                report.update(shared_with=[o.name for o in others], data=job.obj.data.name)
+            self.report({"INFO"}, summary(report) + sharing_note(report))
+            for obj in shown:
+                copy = shared_report(report, obj, job.obj, others)
+                reports.store(obj, copy)
+                self.report({"INFO"}, summary(copy) + sharing_note(copy))
             done += 1
         return {"FINISHED"} if done else {"CANCELLED"}
 
     def execute(self, context):
+        """Object by object (out of Edit Mode, once per shared mesh: see :mod:`._common`),
+        with a progress bar in the UI."""
         try:
-            self._jobs_list = self._jobs(context)
+            settings, image = self._settings(), self._image() if self.target == "IMAGE" else None
         except ValueError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
+        objects = selected_meshes(context)
         wm = context.window_manager
         use_bar = not bpy.app.background and wm is not None
+        done = []
+
+        def run(obj):
+            progress = None
+            if use_bar:
+                def progress(f, i=len(done)):
+                    wm.progress_update(int((i + f) * 100 / len(objects)))
+                    return True
+            done.append(obj)
+            return bake_ao_report(obj, settings, self.occluders, self.collection, objects, progress,
+                                  self.target, image, len(objects) > 1, self.selected_only, self.use_modifiers)
+
         if use_bar:
             wm.progress_begin(0, 100)
         try:
-            for i, job in enumerate(self._jobs_list):
-                share = 100 / len(self._jobs_list)
-                job.result = drive(job.steps, (lambda f: wm.progress_update(int((i + f) * share)))
-                                    if use_bar else None)
+            return run_on_objects(self, objects, run, summary, active=context.view_layer.objects.active)
         finally:
             if use_bar:
                 wm.progress_end()
-        return self._finish()
 
     def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
+        # the modal bake reads now and writes later: in Edit Mode it runs at once instead
+        if bpy.app.background or context.window is None or context.mode != "OBJECT":
             return self.execute(context)
         try:
             self._jobs_list = self._jobs(context)
@@ -483,6 +560,8 @@ def cli_family():
                             help="what casts occlusion (default: every mesh of the file)")
         parser.add_argument("--seed", type=int, default=0)
         parser.add_argument("--engine", choices=("auto", "embree", "bvhtree", "numpy"), default="auto")
+        parser.add_argument("--modifiers", action="store_true",
+                            help="vertex target: bake the evaluated surface (modifiers, shape key mix)")
 
     def run(obj, args):
         settings = settings_from(args.samples, args.tolerance, args.max_distance, args.seed, args.engine)
@@ -505,7 +584,7 @@ def cli_family():
             image = ImageSettings(size=args.image_size, margin=args.margin, float_buffer=args.float,
                                   path=path).validate()
         return bake_ao_report(obj, settings, args.occluders.upper(), progress=progress,
-                              target=args.target.upper(), image=image)
+                              target=args.target.upper(), image=image, use_modifiers=args.modifiers)
 
     return ("bake-ao", "bake ambient occlusion per vertex (ao, ao_stderr, ao_color) or into a UV image",
             add_arguments, run)
