@@ -40,6 +40,14 @@ class BadInput(Exception):
     """Bad input or usage: exit status 2."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises :class:`BadInput` instead of printing usage and exiting, so a bad
+    job in a batch is that job's failure, not the worker's."""
+
+    def error(self, message):
+        raise BadInput(f"{self.prog}: {message}")
+
+
 # -- families ------------------------------------------------------------------------------
 # Each operator family module defines cli_family() -> (name, help, add_arguments, run), with
 # run(obj, args) -> report dict. A family that changes the mesh does so only after its
@@ -58,7 +66,20 @@ def _families():
 
 
 # -- input / output --------------------------------------------------------------------------
+def _forget_caches():
+    """Drop the engine's caches (refinements, ray engines): each input starts cold, exactly as a
+    fresh process would, so a warm batch worker gives the same bytes as one CLI call."""
+    from advanced_graphics_toolkit.addon.geometry.occlusion import raycast
+    from advanced_graphics_toolkit.addon.geometry.subdivision import clear_cache
+
+    clear_cache()
+    raycast.clear_engine_cache()
+
+
 def _import(path, bpy):
+    """Replace the whole session with ``path``: a .blend is opened, a mesh file is imported into a
+    fresh factory scene; nothing of an earlier input survives."""
+    _forget_caches()
     ext = path.suffix.lower()
     if ext == ".blend":
         bpy.ops.wm.open_mainfile(filepath=str(path), load_ui=False, use_scripts=False)
@@ -97,6 +118,9 @@ def _write(path, objects, bpy):
     ext = Path(path).suffix.lower()
     if ext == ".blend":
         with meshio.atomic_path(path) as tmp:
+            # Blender renames a file it overwrites to <name>1 (a backup): remove the placeholder
+            # mkstemp made, or an empty ".tmp.blend1" is left beside the output
+            os.remove(tmp)
             bpy.ops.wm.save_as_mainfile(filepath=tmp, copy=True, compress=False)
         return
     not_meshes = [o.name for o in objects if o.type != "MESH"]
@@ -125,8 +149,10 @@ def _objects(bpy, path, name, types):
 
 
 def _parser(families):
-    parser = argparse.ArgumentParser(prog="advgfx.py", description=__doc__.split("\n\n")[0])
+    parser = _Parser(prog="advgfx.py", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("batch", help="run a manifest of jobs on a Dask cluster (scripts/batch.py)",
+                   add_help=False)
     for name, help_text, add_arguments, run, types in families:
         p = sub.add_parser(name, help=help_text)
         p.add_argument("inputs", nargs="+", metavar="INPUT", help="mesh files (.obj .ply .stl .blend)")
@@ -139,6 +165,62 @@ def _parser(families):
     return parser
 
 
+def process(args, raw, bpy):
+    """Run the parsed subcommand ``args`` on one input file in this process.
+
+    Returns the report dicts (one per processed object, or one for a scene-level family) and
+    writes ``args.output`` when given. Raises BadInput / ValueError on bad input (nothing is
+    written then), anything else on an internal error."""
+    path = Path(raw)
+    _import(path, bpy)
+    if args.scene_outputs:
+        report = args.run(bpy.context.scene, args)
+        report["input"] = str(path)
+        return [report]
+    reports = []
+    objects = _objects(bpy, raw, args.object, args.object_types)
+    for obj in objects:
+        report = args.run(obj, args)
+        report["input"] = str(path)
+        reports.append(report)
+    if args.output:
+        _write(args.output, objects, bpy)
+    return reports
+
+
+_PARSER = None
+
+
+def run_job(op, op_args, input, output=None):
+    """One (subcommand, arguments, input, output) in this process, as ``advgfx.py op *op_args
+    input [-o output]`` would run it; bpy must be importable (it is imported here).
+
+    Returns ``(reports, status, reason)``: the JSON dicts the CLI prints, ``"ok"``,
+    ``"bad-input"`` (exit 2 of the CLI; ``reason`` says why) or ``"error"`` (exit 1; ``reason``
+    is the last line of the trace, the whole trace goes to stderr). The batch workers call this
+    in a warm interpreter; :func:`process` gives each job a fresh scene."""
+    global _PARSER
+    import bpy
+
+    if _PARSER is None:
+        _loader.load_package()
+        _PARSER = _parser(_families())
+    argv = [op, *map(str, op_args), str(input)] + (["-o", str(output)] if output else [])
+    try:
+        if op == "batch":
+            raise BadInput("a batch job cannot itself be a batch")
+        args = _PARSER.parse_args(argv)
+        _check_paths(args)
+        return process(args, args.inputs[0], bpy), "ok", None
+    except (BadInput, ValueError) as err:
+        return [], "bad-input", f"{input}: {err}"
+    except SystemExit:  # --help inside a job
+        return [], "bad-input", f"{input}: not a job: {' '.join(argv)}"
+    except Exception as err:  # an internal error: the trace to stderr, its last line as reason
+        traceback.print_exc()
+        return [], "error", f"{type(err).__name__}: {err}"
+
+
 def main(argv=None):
     if argv is None:
         argv = sys.argv[sys.argv.index("--") + 1:] if "--" in sys.argv else sys.argv[1:]
@@ -148,6 +230,10 @@ def main(argv=None):
     sys.stdout.flush()
     json_out = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
+    if argv and argv[0] == "batch":  # the batch runner needs Dask, not bpy, in this process
+        import batch
+
+        return batch.main(argv[1:], json_out)
     try:
         import bpy
     except ImportError:
@@ -158,32 +244,23 @@ def main(argv=None):
     parser = _parser(_families())
     try:
         args = parser.parse_args(argv)
+    except BadInput as err:
+        parser.print_usage(sys.stderr)
+        print(err, file=sys.stderr)
+        return 2
     except SystemExit as exit_:
         return 0 if exit_.code == 0 else 2
     try:
         _check_paths(args)
         bad = 0
         for i, raw in enumerate(args.inputs):
-            path = Path(raw)
-            print(f"[{i + 1}/{len(args.inputs)}] {path}", file=sys.stderr)
+            print(f"[{i + 1}/{len(args.inputs)}] {raw}", file=sys.stderr)
             try:
-                _import(path, bpy)
-                if args.scene_outputs:
-                    report = args.run(bpy.context.scene, args)
-                    report["input"] = str(path)
-                    print(json.dumps(report), file=json_out, flush=True)
-                    continue
-                objects = _objects(bpy, raw, args.object, args.object_types)
-                for obj in objects:
-                    report = args.run(obj, args)
-                    report["input"] = str(path)
+                for report in process(args, raw, bpy):
                     print(json.dumps(report), file=json_out, flush=True)
             except (BadInput, ValueError) as err:
                 print(f"advgfx: {raw}: {err}", file=sys.stderr)
                 bad += 1
-                continue
-            if args.output:
-                _write(args.output, objects, bpy)
         return 2 if bad else 0
     except BadInput as err:
         print(f"advgfx: {err}", file=sys.stderr)
