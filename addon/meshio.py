@@ -28,6 +28,11 @@ def atomic_path(path):
     os.close(fd)
     try:
         yield tmp
+        if os.path.exists(tmp):
+            # mkstemp makes the file private (0600); an output gets the mode open() would give it
+            umask = os.umask(0)
+            os.umask(umask)
+            os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):
