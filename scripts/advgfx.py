@@ -213,7 +213,8 @@ def run_job(op, op_args, input, output=None):
         _check_paths(args)
         return process(args, args.inputs[0], bpy), "ok", None
     except (BadInput, ValueError) as err:
-        return [], "bad-input", f"{input}: {err}"
+        reason = str(err)
+        return [], "bad-input", reason if reason.startswith(str(input)) else f"{input}: {reason}"
     except SystemExit:  # --help inside a job
         return [], "bad-input", f"{input}: not a job: {' '.join(argv)}"
     except Exception as err:  # an internal error: the trace to stderr, its last line as reason
