@@ -44,6 +44,8 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 LEDGER_SUFFIX = ".ledger.jsonl"
+STARTED = "advgfx-started"
+TASK = "advgfx-job"  # every job's task key is (TASK, job id, attempt, token): one task group
 
 
 class BatchUsageError(Exception):
@@ -189,10 +191,11 @@ class Ledger:
 
 
 # -- the worker side ----------------------------------------------------------------------------
-def run_on_worker(job, root):
+def run_on_worker(job, root, attempt=0):
     """Run one job in this (warm) worker process; shipped to the workers by value.
 
-    The first job of a process moves file descriptor 1 to stderr (Blender's C code prints there)
+    Tells the client it started (topic ``advgfx-started``: a worker that dies has its queued
+    tasks failed too, and only a job that started counts an attempt). The first job of a process moves file descriptor 1 to stderr (Blender's C code prints there)
     and imports bpy; later jobs reuse it. ``$ADVGFX_ROOT`` on a worker overrides the client's
     repository path ``root`` (a cluster whose nodes see the repository elsewhere)."""
     scripts = os.path.join(os.environ.get("ADVGFX_ROOT", root), "scripts")
@@ -206,7 +209,9 @@ def run_on_worker(job, root):
     try:
         from distributed import get_worker
 
-        worker = get_worker().address
+        this = get_worker()
+        worker = this.address
+        this.log_event(STARTED, [job["job"], attempt])
     except (ImportError, ValueError):
         worker = None
     start = time.perf_counter()
@@ -220,16 +225,31 @@ def run_on_worker(job, root):
 
 def _warm(root):
     """Import bpy and the toolkit in a worker before its first job (jobs then time alike)."""
-    return run_on_worker({"op": "batch", "args": [], "input": os.devnull, "output": None}, root)["pid"]
+    job = {"job": "warm-up", "op": "batch", "args": [], "input": os.devnull, "output": None}
+    return run_on_worker(job, root)["pid"]
+
+
+def by_value(func):
+    """``func`` wrapped so that the scheduler and the workers need not import this module.
+
+    Plain pickle refuses a local function, so Dask falls back to cloudpickle for the task, and
+    cloudpickle ships this module's functions by value once the module is registered so; the
+    workers then need only the repository for :mod:`advgfx` (see :func:`run_on_worker`)."""
+    import cloudpickle
+
+    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+
+    def call(*args):
+        return func(*args)
+
+    return call
 
 
 def warm_up(client):
     """Run :func:`_warm` once on every worker, in its task thread (where the jobs run)."""
-    import cloudpickle
-
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])
     workers = list(client.scheduler_info()["workers"])
-    futures = [client.submit(_warm, str(ROOT), workers=[w], allow_other_workers=False, pure=False,
+    warm = by_value(_warm)
+    futures = [client.submit(warm, str(ROOT), workers=[w], allow_other_workers=False, pure=False,
                              key=f"advgfx-warm-{uuid.uuid4().hex[:8]}") for w in workers]
     client.gather(futures)
 
@@ -278,7 +298,9 @@ def open_cluster(scheduler=None, workers=2, memory_limit="auto"):
         return Client(scheduler, timeout="30s"), None, deaths
     # we resubmit a job whose worker died ourselves (and count the attempts): the scheduler's
     # own reruns would hide them
-    dask.config.set({"distributed.scheduler.allowed-failures": 0})
+    dask.config.set({"distributed.scheduler.allowed-failures": 0,
+                     # a worker holds only the job it runs: a death fails no queued job
+                     "distributed.scheduler.worker-saturation": 1.0})
     nanny_log = logging.getLogger("distributed.nanny")
     nanny_log.setLevel(logging.INFO)
     nanny_log.propagate = False
@@ -334,13 +356,16 @@ def _clock(seconds):
 
 
 def _result_line(job, status, attempt=0, worker=None, reason=None, reports=(), **extra):
+    """The CLI's JSON of the job's object plus the job's own fields (``op`` and ``input`` as the
+    CLI gives them; a job without reports has the subcommand and its input path)."""
     line = {"job": job["job"], "status": status, "attempt": attempt, "worker": worker,
-            "op": job["op"], "input": job["input"], "output": job["output"]}
+            "output": job["output"]}
     if reason:
         line["reason"] = reason
     line.update(extra)
     if len(reports) == 1:
         return {**reports[0], **line}
+    line = {"op": job["op"], "input": job["input"], **line}
     if reports:
         line["objects"] = list(reports)
     return line
@@ -363,11 +388,10 @@ def run_jobs(client, jobs, emit, retries=2, ledger=None, resume=False, deaths=No
     """Run ``jobs`` on ``client``'s cluster; ``emit(line)`` once per job as it finishes.
 
     Returns the count of each status."""
-    import cloudpickle
     from distributed import as_completed
     from distributed.scheduler import KilledWorker
 
-    cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    run = by_value(run_on_worker)
     deaths = deaths or DeathLog()
     counts = {}
 
@@ -377,11 +401,13 @@ def run_jobs(client, jobs, emit, retries=2, ledger=None, resume=False, deaths=No
         if progress:
             progress.update(line["status"])
 
-    running, queue = {}, as_completed()
+    running, queue, started, unstarted = {}, as_completed(), set(), {}
+    client.subscribe_topic(STARTED, lambda event: started.add(tuple(event[1])))
 
     def submit(job, attempt):
-        key = f"advgfx-{job['job']}-a{attempt}-{uuid.uuid4().hex[:8]}"
-        future = client.submit(run_on_worker, job, str(ROOT), key=key, pure=False)
+        _remove_temporaries(job["output"])  # left by a run or an attempt that was killed
+        key = (TASK, job["job"], attempt, uuid.uuid4().hex[:8])
+        future = client.submit(run, job, str(ROOT), attempt, key=key, pure=False)
         running[future.key] = (job, attempt)
         queue.add(future)
 
@@ -401,8 +427,15 @@ def run_jobs(client, jobs, emit, retries=2, ledger=None, resume=False, deaths=No
                 ledger.add(job, r)
         else:
             error = future.exception()
+            if isinstance(error, KilledWorker) and not _started(started, job, attempt):
+                # it was only waiting on the worker that died: not an attempt (a job that kills
+                # its worker before the start is announced counts after a few rounds)
+                unstarted[job["job"]] = unstarted.get(job["job"], 0) + 1
+                if unstarted[job["job"]] <= retries + 2:
+                    future.release()
+                    submit(job, attempt)
+                    continue
             if isinstance(error, KilledWorker):
-                _remove_temporaries(job["output"])
                 reason = f"worker {deaths.reason(error.last_worker.pid)} while running the job"
                 if attempt <= retries:
                     print(f"advgfx batch: job {job['job']}: {reason}; attempt {attempt + 1}",
@@ -412,11 +445,22 @@ def run_jobs(client, jobs, emit, retries=2, ledger=None, resume=False, deaths=No
                     continue
                 line = _result_line(job, "crashed", attempt, error.last_worker.address,
                                     f"{reason} (attempt {attempt} of {retries + 1})")
+                _remove_temporaries(job["output"])
             else:  # the task itself failed outside run_job (e.g. no bpy on that worker)
                 line = _result_line(job, "error", attempt, None, f"{type(error).__name__}: {error}")
         future.release()
         finish(line)
     return counts
+
+
+def _started(started, job, attempt):
+    """Whether the worker announced this attempt before it died (the announcement travels ahead
+    of the death on the scheduler's stream; a short wait covers a slow subscription)."""
+    for _ in range(10):
+        if (job["job"], attempt) in started:
+            return True
+        time.sleep(0.02)
+    return False
 
 
 def exit_status(counts):

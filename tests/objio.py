@@ -52,3 +52,13 @@ def read_obj(path):
     corners = np.array([i for f in faces for i in f], dtype=np.int64)
     return ObjMesh(np.array(verts, dtype=np.float64).reshape(-1, 3), offsets, corners,
                    creases, corner_tags, tags)
+
+
+def write_obj(path, V, offsets, corners):
+    """Write ``V`` (n, 3) and the faces ``corners[offsets[f]:offsets[f + 1]]`` (0-based) as OBJ,
+    coordinates as Python's shortest round-trip repr."""
+    with open(path, "w") as fh:
+        for v in V:
+            fh.write("v " + " ".join(repr(float(x)) for x in v) + "\n")
+        for f in range(len(offsets) - 1):
+            fh.write("f " + " ".join(str(i + 1) for i in corners[offsets[f]:offsets[f + 1]]) + "\n")

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import meshes
+from objio import write_obj
 
 pytestmark = pytest.mark.bpy
 
@@ -23,14 +24,6 @@ def run(*args, cwd=None):
                           text=True, timeout=300, cwd=cwd)
     lines = [json.loads(line) for line in proc.stdout.splitlines() if line.strip()]
     return proc.returncode, lines, proc.stderr
-
-
-def write_obj(path, V, o, c):
-    with open(path, "w") as fh:
-        for v in V:
-            fh.write("v " + " ".join(repr(float(x)) for x in v) + "\n")
-        for f in range(len(o) - 1):
-            fh.write("f " + " ".join(str(i + 1) for i in c[o[f]:o[f + 1]]) + "\n")
 
 
 def test_arguments_after_double_dash_as_inside_blender():
