@@ -214,13 +214,13 @@ def run_on_worker(job, root, attempt=0):
         this.log_event(STARTED, [job["job"], attempt])
     except (ImportError, ValueError):
         worker = None
-    start = time.perf_counter()
+    start, started_at = time.perf_counter(), time.time()
     input_sha256 = file_sha256(job["input"])
     reports, status, reason = advgfx.run_job(job["op"], job["args"], job["input"], job["output"])
     output_sha256 = file_sha256(job["output"]) if status == "ok" and job["output"] else None
     return {"reports": reports, "status": status, "reason": reason, "worker": worker,
             "pid": os.getpid(), "input_sha256": input_sha256, "output_sha256": output_sha256,
-            "job_time_s": round(time.perf_counter() - start, 6)}
+            "job_time_s": round(time.perf_counter() - start, 6), "started": round(started_at, 3)}
 
 
 def _warm(root):
@@ -283,7 +283,12 @@ class DeathLog(logging.Handler):
         if record.levelno >= logging.WARNING:
             print(f"advgfx batch: {message}", file=sys.stderr)
 
-    def reason(self, pid):
+    def reason(self, pid, wait=0.5):
+        """Why the process ``pid`` died; its nanny may log it a moment after the scheduler
+        reported the death, hence a short wait for a local worker's reason."""
+        deadline = time.monotonic() + wait
+        while pid not in self.reasons and time.monotonic() < deadline:
+            time.sleep(0.02)
         return self.reasons.get(pid, "died (see the worker's log)")
 
 
@@ -327,7 +332,7 @@ class Progress:
         self.total, self.stream, self.tty = total, stream, stream.isatty()
         self.done = self.failed = self.skipped = 0
         self.start = time.monotonic()
-        self.last = 0.0
+        self.last, self.shown = 0.0, -1
 
     def update(self, status, final=False):
         if status is not None:
@@ -335,9 +340,9 @@ class Progress:
             self.failed += status not in ("ok", "skipped")
             self.skipped += status == "skipped"
         now = time.monotonic()
-        if not (final or self.tty or now - self.last > 10):
+        if not (self.tty or now - self.last > 10 or (final and self.shown != self.done)):
             return
-        self.last = now
+        self.last, self.shown = now, self.done
         ran = self.done - self.skipped
         rate = ran / (now - self.start) if ran else 0.0
         eta = (self.total - self.done) / rate if rate else float("nan")
@@ -422,7 +427,7 @@ def run_jobs(client, jobs, emit, retries=2, ledger=None, resume=False, deaths=No
         if future.status == "finished":
             r = future.result()
             line = _result_line(job, r["status"], attempt, r["worker"], r["reason"], r["reports"],
-                                job_time_s=r["job_time_s"])
+                                job_time_s=r["job_time_s"], started=r["started"])
             if r["status"] == "ok" and ledger is not None:
                 ledger.add(job, r)
         else:
@@ -524,6 +529,8 @@ def main(argv, out=sys.stdout):
     except ImportError:
         print("advgfx batch: Dask is not importable (pip install 'dask[distributed]')", file=sys.stderr)
         return 2
+    for folder in {os.path.dirname(job["output"]) for job in jobs if job["output"]}:
+        os.makedirs(folder, exist_ok=True)  # the manifest names them; the CLI would refuse
     ledger = Ledger(ledger_path) if ledger_path else None
     results = open(args.output, "w", encoding="utf-8") if args.output else out
 
