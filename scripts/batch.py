@@ -195,8 +195,9 @@ def run_on_worker(job, root, attempt=0):
     """Run one job in this (warm) worker process; shipped to the workers by value.
 
     Tells the client it started (topic ``advgfx-started``: a worker that dies has its queued
-    tasks failed too, and only a job that started counts an attempt). The first job of a process moves file descriptor 1 to stderr (Blender's C code prints there)
-    and imports bpy; later jobs reuse it. ``$ADVGFX_ROOT`` on a worker overrides the client's
+    tasks failed too, and only a job that started counts an attempt). The first job of a
+    process moves file descriptor 1 to stderr (Blender's C code prints there) and imports bpy;
+    later jobs reuse it. ``$ADVGFX_ROOT`` on a worker overrides the client's
     repository path ``root`` (a cluster whose nodes see the repository elsewhere)."""
     scripts = os.path.join(os.environ.get("ADVGFX_ROOT", root), "scripts")
     if scripts not in sys.path:
@@ -251,7 +252,7 @@ def warm_up(client):
     warm = by_value(_warm)
     futures = [client.submit(warm, str(ROOT), workers=[w], allow_other_workers=False, pure=False,
                              key=f"advgfx-warm-{uuid.uuid4().hex[:8]}") for w in workers]
-    client.gather(futures)
+    client.gather(futures, errors="skip")  # a worker lost now only means a cold first job
 
 
 # -- the cluster --------------------------------------------------------------------------------

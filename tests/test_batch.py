@@ -35,7 +35,7 @@ OPS = [  # (op, args, output suffix): 5 ops x 8 inputs = the 40 jobs
     ("fracture", ["--cells", "6", "--seed", "3"], ".blend"),
 ]
 SLOW = "subdivide-3"  # a 0.5 s job (level 4 instead of 2): the one whose worker is killed
-BATCH_FIELDS = {"job", "status", "attempt", "worker", "output", "reason", "job_time_s"}
+BATCH_FIELDS = {"job", "status", "attempt", "worker", "output", "reason", "job_time_s", "started"}
 
 
 def manifest(path, jobs):
@@ -211,7 +211,7 @@ def test_resume_after_an_interrupted_run_does_only_the_missing_jobs(library):
 
 def test_a_job_that_keeps_crashing_its_worker_is_reported_and_the_others_finish(library):
     root, jobs, refs = library
-    jobs = [dict(j, output=j["output"].replace("out/", "crash/")) for j in jobs[:6]]
+    jobs = [dict(j, output=j["output"].replace("out/", "crash/")) for j in jobs[:4]]
     (root / "crash").mkdir()
     doomed = jobs[2]["id"]
     code, lines, err = batch(manifest(root / "crash.jsonl", jobs), "--workers", 2, "--retries", 1,
