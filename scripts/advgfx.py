@@ -14,6 +14,10 @@ Inputs: .obj, .ply, .stl (Blender's importers, axes left as in the file) and .bl
 object, or ``--object NAME``; no scripts stored in the file are run). Outputs: .obj / .ply (the
 project's float32-exact writers) or .blend (keeps attributes). Without ``-o`` it only reports.
 
+Many files on a Dask cluster, resumable: ``advgfx.py batch JOBS.jsonl [--workers N |
+--scheduler ADDRESS] [-o RESULTS.jsonl] [--resume]`` (scripts/batch.py; it runs each job
+through :func:`run_job`, the per-file path of this CLI).
+
 Prints one JSON object per processed object per line on stdout; progress on stderr.
 Exit status: 0 success, 2 bad input or usage (a one-line reason on stderr, no output written),
 1 internal error.

@@ -215,13 +215,14 @@ def run_on_worker(job, root, attempt=0):
         this.log_event(STARTED, [job["job"], attempt])
     except (ImportError, ValueError):
         worker = None
-    start, started_at = time.perf_counter(), time.time()
+    start, started_at, cpu = time.perf_counter(), time.time(), time.process_time()
     input_sha256 = file_sha256(job["input"])
     reports, status, reason = advgfx.run_job(job["op"], job["args"], job["input"], job["output"])
     output_sha256 = file_sha256(job["output"]) if status == "ok" and job["output"] else None
     return {"reports": reports, "status": status, "reason": reason, "worker": worker,
             "pid": os.getpid(), "input_sha256": input_sha256, "output_sha256": output_sha256,
-            "job_time_s": round(time.perf_counter() - start, 6), "started": round(started_at, 3)}
+            "job_time_s": round(time.perf_counter() - start, 6), "started": round(started_at, 3),
+            "job_cpu_s": round(time.process_time() - cpu, 6)}
 
 
 def _warm(root):
@@ -428,7 +429,8 @@ def run_jobs(client, jobs, emit, retries=2, ledger=None, resume=False, deaths=No
         if future.status == "finished":
             r = future.result()
             line = _result_line(job, r["status"], attempt, r["worker"], r["reason"], r["reports"],
-                                job_time_s=r["job_time_s"], started=r["started"])
+                                job_time_s=r["job_time_s"], job_cpu_s=r["job_cpu_s"],
+                                started=r["started"])
             if r["status"] == "ok" and ledger is not None:
                 ledger.add(job, r)
         else:

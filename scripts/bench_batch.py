@@ -83,7 +83,29 @@ def run_batch(folder, jobs, out, workers):
     results = [json.loads(line) for line in (folder / f"{out}_results.jsonl").read_text().splitlines()]
     # the jobs' own span: first start to last end, cluster start-up and warm-up left out
     span = max(r["started"] + r["job_time_s"] for r in results) - min(r["started"] for r in results)
-    return wall, span
+    # CPU the jobs got per second of their span: ~N on N free cores, less when the machine's
+    # other work takes its share
+    return wall, span, sum(r["job_cpu_s"] for r in results) / span
+
+
+def _spin(seconds):
+    """CPU seconds a busy loop got in ``seconds`` of wall time."""
+    start, cpu = time.time(), time.process_time()
+    while time.time() - start < seconds:
+        pass
+    return time.process_time() - cpu
+
+
+def session_cores(processes=2, seconds=3.0):
+    """Cores ``processes`` busy processes of this session get together right now.
+
+    Linux's autogroup scheduler gives each session (here: the shell that runs this benchmark, its
+    batch workers included) a fair share of the machine; while other sessions keep the cores busy
+    that share is about one core, however many workers the batch starts."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(processes) as pool:
+        return sum(pool.map(_spin, [seconds] * processes)) / seconds
 
 
 def main():
@@ -98,26 +120,34 @@ def main():
         jobs = make_jobs(folder, args.jobs)
         walls = {"loop": [], "1 worker": [], "2 workers": []}
         spans = {"1 worker": [], "2 workers": []}
+        cores = {"1 worker": [], "2 workers": []}
         for r in range(args.rounds):  # interleaved, so a busy spell on the machine hits both
             for name, workers in (("1 worker", 1), ("2 workers", 2)):
-                wall, span = run_batch(folder, jobs, f"b{workers}_{r}", workers)
+                wall, span, used = run_batch(folder, jobs, f"b{workers}_{r}", workers)
                 walls[name].append(wall)
                 spans[name].append(span)
+                cores[name].append(used)
             if r < args.loop_rounds:
                 walls["loop"].append(run_loop(folder, jobs, f"loop_{r}"))
             print(f"round {r + 1}: " + ", ".join(f"{k} {v[-1]:.1f} s" for k, v in walls.items()) +
-                  ", spans " + ", ".join(f"{k} {v[-1]:.1f} s" for k, v in spans.items()), file=sys.stderr)
+                  ", spans " + ", ".join(f"{k} {v[-1]:.1f} s ({cores[k][-1]:.2f} cores)"
+                                         for k, v in spans.items()), file=sys.stderr)
+        share = session_cores()
     best = {k: min(v) for k, v in walls.items()}
     n = args.jobs
     print(f"{n} jobs ({', '.join(f[0] for f in FAMILIES)} in turn); best of {args.rounds} rounds "
           f"(loop: {args.loop_rounds}):\n")
     span = {k: min(v) for k, v in spans.items()}
-    print("| runner | wall (s) | jobs/s | / shell loop | / 1 worker | jobs' span (s) | jobs/s in it | / 1 worker |")
-    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    best_round = {k: min(range(len(v)), key=v.__getitem__) for k, v in spans.items()}
+    used = {k: cores[k][best_round[k]] for k in cores}
+    print(f"Two busy processes of this session got {share:.2f} cores together at the end of the run "
+          f"(2.00 on an idle 2-core machine).\n")
+    print("| runner | wall (s) | jobs/s | / shell loop | / 1 worker | jobs' span (s) | jobs/s in it | / 1 worker | cores used |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for name in ("loop", "1 worker", "2 workers"):
         label = "shell loop, one CLI call per file" if name == "loop" else f"batch, {name}"
         steady = (f"{span[name]:.1f} | {n / span[name]:.2f} | {span['1 worker'] / span[name]:.2f}x"
-                  if name in span else "– | – | –")
+                  f" | {used[name]:.2f}" if name in span else "– | – | – | –")
         print(f"| {label} | {best[name]:.1f} | {n / best[name]:.2f} | {best['loop'] / best[name]:.2f}x"
               f" | {best['1 worker'] / best[name]:.2f}x | {steady} |")
 

@@ -35,7 +35,7 @@ OPS = [  # (op, args, output suffix): 5 ops x 8 inputs = the 40 jobs
     ("fracture", ["--cells", "6", "--seed", "3"], ".blend"),
 ]
 SLOW = "subdivide-3"  # a 0.5 s job (level 4 instead of 2): the one whose worker is killed
-BATCH_FIELDS = {"job", "status", "attempt", "worker", "output", "reason", "job_time_s", "started"}
+BATCH_FIELDS = {"job", "status", "attempt", "worker", "output", "reason", "job_time_s", "job_cpu_s", "started"}
 
 
 def manifest(path, jobs):
