@@ -368,11 +368,17 @@ def test_adaptive_is_not_much_slower_than_uniform_on_a_dense_scene():
     # the margin is wide because the machines are shared.
     C = np.random.default_rng(1).uniform(0, 10, (100, 3))
     f = metaball_field(C, radius=2.0, stiffness=2.0, threshold=0.6)
+    # CPU time, best of 5: wall time of a 0.05 s call doubles when another session takes the core
+    import time
+
     for h in (0.4, 0.25):
         t = {}
         for adaptive in (True, False):
-            runs = [polygonize(f, h, adaptive=adaptive, newton_steps=0, measure=False)
-                    for _ in range(3)]
-            t[adaptive] = min(r.time_s for r in runs)
-            assert runs[0].vertex_error["max"] > 0
+            times = []
+            for _ in range(5):
+                start = time.process_time()
+                run = polygonize(f, h, adaptive=adaptive, newton_steps=0, measure=False)
+                times.append(time.process_time() - start)
+                assert run.vertex_error["max"] > 0
+            t[adaptive] = min(times)
         assert t[True] <= 2.0 * t[False]
