@@ -163,3 +163,13 @@ def random_rays(seed, k, half=1.5):
     d = rng.standard_normal((k, 3))
     d /= np.linalg.norm(d, axis=1, keepdims=True)
     return o, d
+
+
+def bipyramid(k):
+    """Two cones over a k-gon: valence k at the apexes (k = 3: valence 3 and 4)."""
+    t = 2 * np.pi * np.arange(k) / k
+    V = np.concatenate([np.stack([np.cos(t), np.sin(t), 0 * t], 1), [[0, 0, 1.0], [0, 0, -1.0]]])
+    i = np.arange(k)
+    F = np.concatenate([np.stack([i, (i + 1) % k, np.full(k, k)], 1),
+                        np.stack([(i + 1) % k, i, np.full(k, k + 1)], 1)])
+    return V, F

@@ -369,18 +369,9 @@ def test_boundary_eigenvalues(k):
 
 
 # -- stability and input checks ---------------------------------------------------------------
-def _bipyramid(k):
-    t = 2 * np.pi * np.arange(k) / k
-    V = np.concatenate([np.stack([np.cos(t), np.sin(t), 0 * t], 1), [[0, 0, 1.0], [0, 0, -1.0]]])
-    i = np.arange(k)
-    F = np.concatenate([np.stack([i, (i + 1) % k, np.full(k, k)], 1),
-                        np.stack([(i + 1) % k, i, np.full(k, k + 1)], 1)])
-    return V, F
-
-
 @pytest.mark.parametrize("k", [3, 70])
 def test_extreme_valence(k):
-    V, F = _bipyramid(k)
+    V, F = meshes.bipyramid(k)
     o, c = faces_from_lists(F)
     for levels in (1, 2):
         classic = butterfly(V, o, c, levels, rules="CLASSIC")[0]

@@ -360,19 +360,10 @@ def test_bad_input():
         loop(V, o, c + 1)
 
 
-def _bipyramid(k):
-    t = 2 * np.pi * np.arange(k) / k
-    V = np.concatenate([np.stack([np.cos(t), np.sin(t), 0 * t], 1), [[0, 0, 1.0], [0, 0, -1.0]]])
-    i = np.arange(k)
-    F = np.concatenate([np.stack([i, (i + 1) % k, np.full(k, k)], 1),
-                        np.stack([(i + 1) % k, i, np.full(k, k + 1)], 1)])
-    return V, F
-
-
 @pytest.mark.parametrize("k", [3, 70])
 def test_extreme_valence_matches_peers(k):
     # valence k at the two apexes (k = 3 gives valence-3 apexes and valence-4 equator)
-    V, F = _bipyramid(k)
+    V, F = meshes.bipyramid(k)
     o, c = faces_from_lists(F)
     for levels in (1, 2):
         check_peers(V, o, c, levels)
