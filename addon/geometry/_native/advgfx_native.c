@@ -156,7 +156,7 @@ void advgfx_finish_normals_spacing(int64_t n, const int64_t *corner_count, doubl
 }
 
 /* Embree occlusion queries, 8 rays a packet (Embree 4's RTCRay8 / rtcOccluded8 layout; the
- * function and the scene come from the library embreex loaded, see _raycast.py). Ray i starts at
+ * function and the scene come from the library embreex loaded, see addon/geometry/occlusion/raycast.py). Ray i starts at
  * (ox, oy, oz)[i * stride] and runs along (dx, dy, dz)[i * stride], 0 < t <= tfar[i] (or tfar0
  * when tfar is NULL); out[i] = 1 where it hits. Consecutive rays should share their origin
  * (the rays of one point): a packet then traverses the BVH together. */

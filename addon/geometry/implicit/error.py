@@ -26,7 +26,7 @@ def surface_error(field, V, diagonal=None):
 
     Examples
     --------
-    >>> from addon.geometry.implicit_sdf import Sphere, sdf_field
+    >>> from addon.geometry.implicit.sdf import Sphere, sdf_field
     >>> e = surface_error(sdf_field(Sphere(radius=1.0)), np.array([[1.1, 0, 0], [0, -1, 0]]))
     >>> round(e["max_abs"], 12), round(e["mean_abs"], 12)
     (0.1, 0.05)

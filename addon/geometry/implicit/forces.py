@@ -1,7 +1,7 @@
 """Force (falloff) functions of metaball sources, as functions of ``q = r^2 / R^2``.
 
 Every kernel is 1 at the centre, decreases monotonically in ``q`` (which the interval bound of
-:mod:`.implicit_metaballs` relies on) and is 0 from ``q = support`` on:
+:mod:`.metaballs` relies on) and is 0 from ``q = support`` on:
 
 - ``blender``: Blender's own ``(1 - q)^3`` (``densfunc`` in Blender's ``mball_tessellate.cc``).
 - ``blinn``: Blinn's blobby molecules ``exp(-b r^2)`` with ``b = 3 / R^2`` (the same curvature

@@ -5,7 +5,7 @@ object scale), a shape, a radius ``R``, a signed stiffness ``s`` and contributes
 
     ``s * f(|d(p)|^2 / R^2)``,  ``p = M (x - c)``  (``x`` in scene space, ``p`` in element space)
 
-where ``f`` is a force function of :mod:`.implicit_forces` and ``d`` the offset of ``p`` from the
+where ``f`` is a force function of :mod:`.forces` and ``d`` the offset of ``p`` from the
 element's core, as in Blender's ``densfunc``: the centre for a ball, the segment ``|p_x| <= size_x``
 for a capsule, the rectangle for a plane, the box for a cube (``d = p - clip(p, -size, size)``);
 an ellipsoid divides ``p`` by its sizes. The field is ``F = sum_i s_i f_i``; the surface is

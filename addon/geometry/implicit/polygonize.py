@@ -144,7 +144,7 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
 
     Examples
     --------
-    >>> from addon.geometry.implicit_sdf import Sphere, sdf_field
+    >>> from addon.geometry.implicit.sdf import Sphere, sdf_field
     >>> p = polygonize(sdf_field(Sphere(radius=1.0)), 0.25)
     >>> len(p.positions) - 3 * (len(p.offsets) - 1) // 2 + (len(p.offsets) - 1)  # V - E + F
     2
