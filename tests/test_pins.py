@@ -77,3 +77,16 @@ def test_native_wheel_is_the_built_version():
     built = re.search(r'^VERSION = "([^"]+)"', (ROOT / "scripts" / "build_native.py").read_text(), re.M)
     assert built, "scripts/build_native.py names no VERSION"
     assert wheel_versions("advgfx_native") == {built.group(1)}
+
+
+def test_requirements_pins_are_the_locked_versions():
+    # requirements.txt is lock.sh's input: every package it names is pinned, to what every lock has
+    for line in (ROOT / "requirements.txt").read_text().splitlines():
+        line = line.split("#")[0].strip()
+        if not line:
+            continue
+        name, _, version = line.partition("==")
+        assert version, f"requirements.txt: '{line}' is not pinned"
+        name = re.sub(r"\[.*\]", "", name).lower()
+        for v, _ in matrix():
+            assert lock(v).get(name) == version, f"bpy-{v}.txt pins {name}=={lock(v).get(name)}, requirements.txt {version}"
