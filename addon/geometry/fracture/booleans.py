@@ -16,7 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .cells import _cross, _offsets, _ragged_arange, _triangulate, bounding_planes, voronoi_cells
+from ..mesh.arrays import ragged_arange
+from .cells import _cross, _offsets, _triangulate, bounding_planes, voronoi_cells
 from .inside import points_inside
 from .seeds import prepare_seeds, random_seeds
 
@@ -225,7 +226,7 @@ def _box_pairs(lo_a, hi_a, lo_b, hi_b, h, same=False):
         ext = b - a + 1
         cnt = ext.prod(axis=1)
         own = np.repeat(np.arange(len(lo)), cnt)
-        t = _ragged_arange(np.zeros(len(lo), np.int64), cnt)
+        t = ragged_arange(np.zeros(len(lo), np.int64), cnt)
         ex, ey = ext[own, 0], ext[own, 1]
         ijk = np.stack([t % ex, (t // ex) % ey, t // (ex * ey)], axis=1) + a[own]
         return (ijk[:, 0] * dims[1] + ijk[:, 1]) * dims[2] + ijk[:, 2], own
@@ -237,7 +238,7 @@ def _box_pairs(lo_a, hi_a, lo_b, hi_b, h, same=False):
     first = np.searchsorted(key_b, key_a, side="left")
     count = np.searchsorted(key_b, key_a, side="right") - first
     i = np.repeat(own_a, count)
-    j = own_b[_ragged_arange(first, count)]
+    j = own_b[ragged_arange(first, count)]
     key = np.repeat(key_a, count)
     keep = np.all((lo_a[i] <= hi_b[j]) & (lo_b[j] <= hi_a[i]), axis=1)
     if same:
@@ -282,7 +283,7 @@ def _interior_cells(cells, V, triangles, tol):
     # 1. the triangle's plane: all cell vertices strictly on one side
     tn = _cross(A[:, 1] - A[:, 0], A[:, 2] - A[:, 0])
     tn /= np.maximum(np.sqrt((tn * tn).sum(axis=1)), 1e-300)[:, None]
-    rows = _ragged_arange(vs[ci], nvert[ci])
+    rows = ragged_arange(vs[ci], nvert[ci])
     prow = np.repeat(np.arange(len(ci)), nvert[ci])
     dist = np.einsum("ij,ij->i", P[rows] - A[ti[prow], 0], tn[ti[prow]])
     seg = _offsets(nvert[ci])[:-1]
@@ -294,7 +295,7 @@ def _interior_cells(cells, V, triangles, tol):
         fo = cells.offsets
         cf = cells.cell_faces
         nface = np.diff(cf)[ci]
-        face = _ragged_arange(cf[ci], nface)
+        face = ragged_arange(cf[ci], nface)
         pair = np.repeat(np.arange(len(ci)), nface)
         fn, fp = _face_planes(P, fo, cells.corners)
         d3 = np.einsum("ikj,ij->ik", A[ti[pair]] - fp[face][:, None], fn[face])
@@ -386,7 +387,7 @@ def _cell_boxes(cells, which):
     """(lo, hi) bounding boxes of the cells ``which`` (each with at least one vertex)."""
     vs = cells.cell_points_start
     nvert = vs[which + 1] - vs[which]
-    rows = _ragged_arange(vs[which], nvert)
+    rows = ragged_arange(vs[which], nvert)
     seg = _offsets(nvert)[:-1]
     P = cells.points[rows]
     return np.minimum.reduceat(P, seg, axis=0), np.maximum.reduceat(P, seg, axis=0)
@@ -587,7 +588,7 @@ def fracture(V, offsets, corners, seeds, settings=None, _trusted=False):
     inner = np.flatnonzero(interior)
     if len(inner):  # cells wholly inside the mesh are their own shards, no boolean needed
         vs = cells.cell_points_start
-        verts = _ragged_arange(vs[inner], vs[inner + 1] - vs[inner])
+        verts = ragged_arange(vs[inner], vs[inner + 1] - vs[inner])
         local = np.full(len(cells.points), -1, dtype=np.int64)
         local[verts] = np.arange(len(verts))
         sel = interior[tri_cell]

@@ -31,6 +31,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..mesh.arrays import ragged_arange
+
 
 _WINDOW = 4  # candidates tested per cell and round
 _WINDOW_WIDE = 32  # ... for cells whose last window cut nothing
@@ -39,16 +41,6 @@ _MERGE_REL = 1e-8  # seeds closer than this (relative) are one seed
 
 
 # -- small ragged-array helpers ------------------------------------------------------------
-def _ragged_arange(starts, counts):
-    """Concatenation of ``arange(s, s + c)`` for every (s, c)."""
-    counts = np.asarray(counts, dtype=np.int64)
-    total = int(counts.sum())
-    if total == 0:
-        return np.zeros(0, dtype=np.int64)
-    ends = np.cumsum(counts)
-    return np.arange(total, dtype=np.int64) - np.repeat(ends - counts, counts) + np.repeat(starts, counts)
-
-
 def _offsets(sizes):
     out = np.zeros(len(sizes) + 1, dtype=np.int64)
     np.cumsum(sizes, out=out[1:])
@@ -188,7 +180,7 @@ class _Polytopes:
         all_corners = np.concatenate([verts, cap_v])
         starts = _offsets(fsize)[:-1]
         perm = np.argsort(keys, kind="stable")
-        corners = all_corners[_ragged_arange(starts[perm], fsize[perm])]
+        corners = all_corners[ragged_arange(starts[perm], fsize[perm])]
         # drop the vertices cut away, keep the pool sorted by cell
         keep = np.flatnonzero(used)
         keep = keep[np.argsort(all_cell[keep], kind="stable")]
@@ -324,7 +316,7 @@ class _Grid:
         hi = np.minimum(b + k[:, None], self.dims - 1)
         ext = hi - lo + 1
         cnt = ext.prod(axis=1)
-        t = _ragged_arange(np.zeros(len(cells), np.int64), cnt)
+        t = ragged_arange(np.zeros(len(cells), np.int64), cnt)
         own = np.repeat(np.arange(len(cells)), cnt)
         ex, ey = ext[own, 0], ext[own, 1]
         ijk = np.stack([t % ex, (t // ex) % ey, t // (ex * ey)], axis=1) + lo[own]
@@ -336,7 +328,7 @@ class _Grid:
         ijk, own = ijk[near], own[near]
         blk = (ijk[:, 0] * self.dims[1] + ijk[:, 1]) * self.dims[2] + ijk[:, 2]
         nseed = self.block_count[blk]
-        j = self.order[_ragged_arange(self.block_start[blk], nseed)]
+        j = self.order[ragged_arange(self.block_start[blk], nseed)]
         owner = np.repeat(own, nseed)
         dist = np.sqrt(((self.seeds[j] - s[owner]) ** 2).sum(axis=1))
         rho = np.where(covers, np.inf, radius)
@@ -518,7 +510,7 @@ def voronoi_cells(seeds, normals, offsets, neighbours="grid", margin=0.0):
         width[~nonempty] = 0
         take_w = np.minimum(width, end[working] - ptr[working])
         pc = np.repeat(np.arange(nw), take_w)
-        slot = _ragged_arange(np.zeros(nw, np.int64), take_w)
+        slot = ragged_arange(np.zeros(nw, np.int64), take_w)
         ci = ptr[working][pc] + slot
         cj, cd = cand_j[ci], cand_d[ci]
         valid = cd <= limit[pc]
@@ -531,7 +523,7 @@ def voronoi_cells(seeds, normals, offsets, neighbours="grid", margin=0.0):
                      normals[np.maximum(-1 - cj, 0)])
         h = 0.5 * cd - np.where(is_seed, 0.5 * margin, 0.0)  # the plane is u . (x - seed) <= h
         nvert = (vs[1:] - vs[:-1])[pc]
-        rows = _ragged_arange(vs[pc], nvert)
+        rows = ragged_arange(vs[pc], nvert)
         prow = np.repeat(np.arange(len(pc)), nvert)
         D = np.einsum("ij,ij->i", rel[rows], u[prow]) - h[prow]
         cut_p = np.zeros(len(pc), dtype=bool)
@@ -586,7 +578,7 @@ def voronoi_cells(seeds, normals, offsets, neighbours="grid", margin=0.0):
     vrank[vperm] = np.arange(len(pc))
     perm = np.argsort(fc, kind="stable")
     starts = _offsets(fs)[:-1]
-    corners = vrank[cv[_ragged_arange(starts[perm], fs[perm])]]
+    corners = vrank[cv[ragged_arange(starts[perm], fs[perm])]]
     fc, fl, fs = fc[perm], fl[perm], fs[perm]
     return VoronoiCells(seeds=seeds, points=P[vperm], cell_points_start=_offsets(np.bincount(pc, minlength=n)),
                         cell_faces=_offsets(np.bincount(fc, minlength=n)),

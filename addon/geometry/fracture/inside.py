@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .cells import _ragged_arange
+from ..mesh.arrays import ragged_arange
 
 
 def points_inside(points, V, triangles):
@@ -45,7 +45,7 @@ def points_inside(points, V, triangles):
     c0, c1 = cell(yz_lo), cell(yz_hi)
     ext = c1 - c0 + 1
     cnt = ext.prod(axis=1)
-    t = _ragged_arange(np.zeros(len(cnt), np.int64), cnt)
+    t = ragged_arange(np.zeros(len(cnt), np.int64), cnt)
     tri = np.repeat(np.arange(len(triangles)), cnt)
     bins = (c0[tri, 0] + t % ext[tri, 0]) * nb + c0[tri, 1] + t // ext[tri, 0]
     order = np.argsort(bins, kind="stable")
@@ -67,7 +67,7 @@ def points_inside(points, V, triangles):
         sel = np.arange(start, stop)
         start = stop
         pairs_p = np.repeat(sel, per[sel])
-        pairs_t = bin_tri[_ragged_arange(bin_start[pbin[sel]], per[sel])]
+        pairs_t = bin_tri[ragged_arange(bin_start[pbin[sel]], per[sel])]
         crossings = _ray_crossings(points[pairs_p], A[pairs_t])
         inside[sel] = (np.bincount(pairs_p - sel[0], crossings.astype(np.int64), len(sel)) % 2) == 1
     return inside

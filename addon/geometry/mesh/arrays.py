@@ -170,3 +170,21 @@ class MeshArrays:
         given_of_sorted = np.empty(len(self.edges), dtype=np.int64)
         given_of_sorted[sorted_of_given] = np.arange(len(self.edges))
         return given_of_sorted[topo.corner_edge]
+
+
+def ragged_arange(starts, lengths):
+    """Concatenation of ``arange(s, s + l)`` for every pair (vectorized)."""
+    lengths = np.asarray(lengths, dtype=np.int64)
+    total = int(lengths.sum())
+    if total == 0:
+        return np.zeros(0, dtype=np.int64)
+    ends = np.cumsum(lengths)
+    out = np.ones(total, dtype=np.int64)
+    nz = lengths > 0
+    s = np.asarray(starts, dtype=np.int64)[nz]
+    e = ends[nz]
+    l = lengths[nz]
+    out[0] = s[0]
+    # at the start of each run, jump from the previous run's last value to this run's start
+    out[e[:-1]] = s[1:] - (s[:-1] + l[:-1] - 1)
+    return np.cumsum(out)

@@ -26,7 +26,7 @@ __all__ = ["Refinement", "cached_refinement", "clear_cache", "corner_topology", 
            "check_scheme_args", "check_creases", "check_crease_shapes", "scheme_refinement",
            "limit_distance", "exact_limit_operator", "LevelStencil"]
 
-from .sparse import _ragged_arange as ragged_arange
+from ..mesh.arrays import ragged_arange  # noqa: F401  (re-exported for the schemes)
 
 
 @dataclass

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..mesh.arrays import ragged_arange
+
 __all__ = ["CSR", "OperatorChain", "LazyChain", "use_scipy", "scipy_active"]
 
 try:  # optional fast path: scipy's C kernel for the sparse-dense product
@@ -160,7 +162,7 @@ class CSR:
         """The operator restricted to ``rows`` (in that order): (len(rows), n) CSR."""
         rows = np.asarray(rows, dtype=np.int64)
         lengths = np.diff(self.indptr)[rows]
-        pos = _ragged_arange(self.indptr[rows], lengths)
+        pos = ragged_arange(self.indptr[rows], lengths)
         ptr = np.zeros(rows.size + 1, dtype=np.int64)
         np.cumsum(lengths, out=ptr[1:])
         return CSR(ptr, self.indices[pos], self.data[pos], (rows.size, self.shape[1]))
@@ -249,7 +251,7 @@ class CSR:
         # every entry (i, j, a) of self expands to row j of B, scaled by a
         lengths = np.diff(B.indptr)[self.indices]
         starts = B.indptr[self.indices]
-        pos = _ragged_arange(starts, lengths)
+        pos = ragged_arange(starts, lengths)
         rows = np.repeat(self.row_of_entry, lengths)
         vals = np.repeat(self.data, lengths) * B.data[pos]
         return CSR.from_coo(rows, B.indices[pos], vals, (self.shape[0], B.shape[1]))
@@ -377,21 +379,3 @@ class LazyChain(OperatorChain):
 
     def __repr__(self):
         return f"LazyChain(levels={len(self)}, built={self.built})"
-
-
-def _ragged_arange(starts, lengths):
-    """Concatenation of ``arange(s, s + l)`` for every pair (vectorized)."""
-    lengths = np.asarray(lengths, dtype=np.int64)
-    total = int(lengths.sum())
-    if total == 0:
-        return np.zeros(0, dtype=np.int64)
-    ends = np.cumsum(lengths)
-    out = np.ones(total, dtype=np.int64)
-    nz = lengths > 0
-    s = np.asarray(starts, dtype=np.int64)[nz]
-    e = ends[nz]
-    l = lengths[nz]
-    out[0] = s[0]
-    # at the start of each run, jump from the previous run's last value to this run's start
-    out[e[:-1]] = s[1:] - (s[:-1] + l[:-1] - 1)
-    return np.cumsum(out)
