@@ -36,7 +36,12 @@ def leave(code):
 
     sys.stdout.flush()
     sys.stderr.flush()
-    bpy = sys.modules.get("bpy")
-    if "--" in sys.argv or (bpy is not None and bpy.app.version < (4, 3, 0)):
+    if "--" in sys.argv or teardown_crashes():
         os._exit(code)
     sys.exit(code)
+
+
+def teardown_crashes():
+    """True where the imported bpy crashes in its own teardown at exit (Blender 4.2)."""
+    bpy = sys.modules.get("bpy")
+    return bpy is not None and bpy.app.version < (4, 3, 0)

@@ -33,7 +33,9 @@ def pytest_sessionfinish(session, exitstatus):
 def pytest_unconfigure(config):
     # Blender 4.2's bpy crashes in its teardown at interpreter exit after GPU work (SIGSEGV
     # after the summary): leave with pytest's own status before that teardown runs
-    if HAVE_BPY and bpy.app.version < (4, 3, 0) and "status" in _EXIT:
+    import _loader
+
+    if "status" in _EXIT and _loader.teardown_crashes():
         import os
 
         sys.stdout.flush()
