@@ -209,19 +209,28 @@ def test_resume_after_an_interrupted_run_does_only_the_missing_jobs(library):
     assert not [p.name for p in (root / "resume").iterdir() if p.name.startswith(".")]
 
 
-def test_a_job_that_keeps_crashing_its_worker_is_reported_and_the_others_finish(library):
+@pytest.mark.parametrize("fault, options, reason", [
+    (signal.SIGSEGV, [], "killed by signal 11 (SIGSEGV)"),
+    # RSS grows past the nanny's limit (95 % of it): Dask's own memory guard ends the worker
+    ("memory", ["--memory-limit", "800MB"], "of its memory limit"),
+], ids=["segfault", "memory-exhausted"])
+def test_a_job_that_keeps_crashing_its_worker_is_reported_and_the_others_finish(library, fault,
+                                                                                 options, reason):
     root, jobs, refs = library
-    jobs = [dict(j, output=j["output"].replace("out/", "crash/")) for j in jobs[:4]]
-    (root / "crash").mkdir()
-    doomed = jobs[2]["id"]
-    code, lines, err = batch(manifest(root / "crash.jsonl", jobs), "--workers", 2, "--retries", 1,
-                             faults={doomed: {"signal": signal.SIGSEGV, "after": 0.02}})
+    folder = f"crash-{fault}"
+    jobs = [dict(j, output=j["output"].replace("out/", f"{folder}/")) for j in jobs[:4]]
+    (root / folder).mkdir()
+    doomed = SLOW  # the longest job: the memory fault needs ~0.1 s to pass the limit
+    assert doomed in {j["id"] for j in jobs}
+    code, lines, err = batch(manifest(root / f"{folder}.jsonl", jobs), "--workers", 2, "--retries", 1,
+                             *options, faults={doomed: {"signal": fault, "after": 0.02}})
     assert code == 1, err
     by_job = {line["job"]: line for line in lines}
     assert len(lines) == len(jobs)
-    assert by_job[doomed]["status"] == "crashed" and by_job[doomed]["attempt"] == 2
-    assert "killed by signal 11 (SIGSEGV)" in by_job[doomed]["reason"]
-    assert not (root / jobs[2]["output"]).exists()
+    assert by_job[doomed]["status"] == "crashed" and by_job[doomed]["attempt"] == 2, by_job[doomed]
+    assert reason in by_job[doomed]["reason"]
+    assert not [p.name for p in (root / folder).iterdir() if p.name.startswith(".")]  # temporaries
+    assert not (root / next(j["output"] for j in jobs if j["id"] == doomed)).exists()
     for job in jobs:
         if job["id"] != doomed:
             assert by_job[job["id"]]["status"] == "ok"
