@@ -60,6 +60,9 @@ class RadiositySettings:
         Final gather at the output points (else their patches' radiance, interpolated).
     light_samples : int
         Points per area light.
+    near : float
+        Final gather: hits nearer than this many patch sizes are lit by a light sample at the
+        hit point instead of their patch's flat direct term (0: never; inf: every hit).
     seed : int
     engine : str
     threads : int
@@ -73,6 +76,7 @@ class RadiositySettings:
     bounces: int = 0
     gather: bool = True
     light_samples: int = 16
+    near: float = 2.0
     seed: int = 0
     engine: str = "auto"
     threads: int = 0
@@ -206,7 +210,8 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     # 2. form factors
     t0 = time.perf_counter()
     m = int(settings.samples)
-    links = yield from _scaled(form_factor_steps(engine, patches, m, settings.seed, offset), 0.02, 0.65)
+    links = yield from _scaled(form_factor_steps(engine, patches, m, settings.seed, offset, near=settings.near),
+                               0.02, 0.65)
     rays = links.rays
     phases["form_factors"] = time.perf_counter() - t0
 
@@ -234,6 +239,19 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
                          settings.light_samples, settings.seed)
         direct += E_l / math.pi
         rays += p * len(lights) * settings.light_samples
+    # the rays that met a patch close by see the direct light at their hit point, not the
+    # patch's flat mean (see _gather): a correction of the gathered radiance, fixed through
+    # the sweeps, so it joins the direct term (and the energy bookkeeping with it)
+    direct_at = _direct_at(engine, sampler, lights, centre, scale, settings)
+    flat_direct = direct
+    if direct_at is not None and links.near_src is not None and len(links.near_src):
+        q = links.near_dst
+        n_q = patches.normal[q]
+        here = direct_at(links.near_point, n_q, np.random.default_rng([settings.seed, 6]))
+        x = p_rho[q] * (here - flat_direct[q]) / m
+        direct = flat_direct + np.stack([np.bincount(links.near_src, x[:, c], minlength=p) for c in range(3)],
+                                        axis=1)
+        rays += len(q) * (1 if sampler is not None else 0) + len(q) * len(lights) * settings.light_samples
     phases["lights"] = time.perf_counter() - t0
     yield 0.66
 
@@ -256,8 +274,9 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
         N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
         if settings.gather:
             Pu = (P - centre) * scale
+            near = _NearHits(np.sqrt(patches.area), p_rho, flat_direct, direct_at, settings.near)
             radiance, stderr, g_rays = yield from _gather(engine, Pu, N, rho_p, emit_p, B - p_emit + seen_emit,
-                                                          seen_emit, m, settings.seed, 0.75, 0.97)
+                                                          seen_emit, m, settings.seed, 0.75, 0.97, near)
             rays += g_rays
             if sampler is not None:
                 d, dv = sampler.incident(engine, Pu + N * 1e-5, N, m, np.random.default_rng([settings.seed, 4]))
@@ -299,20 +318,78 @@ def _visibility(engine, centre, scale):
     return visible
 
 
-def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi):
+@dataclass
+class _NearHits:
+    """What the final gather needs to re-light the patches its rays meet close by.
+
+    size : (p,) patch sizes (sqrt of the area); rho, direct : (p, 3) the patches' reflectance and
+    direct incident radiance (the flat part to take out); direct_at : callable(X (q, 3), n (q, 3),
+    rng) -> (q, 3), the direct incident radiance at points; factor : a hit nearer than
+    ``factor`` patch sizes is re-lit (0: none, inf: every hit).
+    """
+
+    size: np.ndarray
+    rho: np.ndarray
+    direct: np.ndarray
+    direct_at: object
+    factor: float
+
+
+def _direct_at(engine, sampler, lights, centre, scale, settings):
+    """callable(X, n, rng) -> (q, 3): the direct incident radiance at unit-box points X with
+    normals n, by one light sample of the emitters and ``light_samples`` per light (the same
+    estimators as the patches' direct term), or None when there is no direct light."""
+    if sampler is None and not len(lights):
+        return None
+
+    def direct_at(X, n, rng):
+        out = np.zeros((len(X), 3))
+        if sampler is not None:
+            out += sampler.incident(engine, X, n, 1, rng)[0]
+        if len(lights):
+            out += irradiance(lights, X / scale + centre + n * (1e-5 / scale), n, _visibility(engine, centre, scale),
+                              settings.light_samples, int(rng.integers(1 << 30))) / math.pi
+        return out
+    return direct_at
+
+
+def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None):
     """Final gather: ``m`` rays per point seeing ``B`` on fronts and ``p_emit`` on backs; returns
-    (radiance, stderr, rays)."""
+    (radiance, stderr, rays).
+
+    ``near`` (:class:`_NearHits`): a front hit closer than ``near.factor`` patch sizes sees its
+    patch's radiance with the patch's flat direct term replaced by the direct light at the hit
+    point itself (one light sample there). Why: a point on a crease (a ceiling vertex on the
+    back wall) sends half its rays into the neighbouring wall within a hair of the crease, where
+    that wall's direct light goes to 0 (the lamp is edge-on), but the flat patch reads its mean:
+    at 1,024 rays this made the Cornell box's crease vertices 0.005 too bright on average (up to
+    0.055), the error floor of the bench; far hits average a patch's variation out.
+    """
     k = len(P)
     L = np.zeros((k, 3))
     err = np.zeros((k, 3))
     per = max(1, (1 << 19) // m)
+    relight = near is not None and near.direct_at is not None and near.factor > 0
     for c, a in enumerate(range(0, k, per)):
         z = min(k, a + per)
-        prim, front, _d = cast_rays(engine, P[a:z], N[a:z], m, seed, 1e-5, (2, c))
+        got = cast_rays(engine, P[a:z], N[a:z], m, seed, 1e-5, (2, c), distances=relight)
+        prim, front = got[0], got[1]
         met = prim >= 0
-        seen = np.where((met & front)[..., None], B[np.where(met, prim, 0)], 0.0)
+        idx = np.where(met, prim, 0)
+        seen = np.where((met & front)[..., None], B[idx], 0.0)
+        if relight:
+            d, t = got[2], got[3]
+            close = met & front & (t < near.factor * near.size[idx])
+            q = idx[close]
+            if len(q):
+                o = (P[a:z] + 1e-5 * N[a:z])[:, None, :]
+                X = np.broadcast_to(o, d.shape)[close] + t[close][:, None] * d[close]
+                n = engine.normal[q]
+                n = n / np.linalg.norm(n, axis=1, keepdims=True)
+                here = near.direct_at(X, n, np.random.default_rng([seed, 5, c]))
+                seen[close] += near.rho[q] * (here - near.direct[q])
         back = met & ~front  # the back of an emitter shows its emission (two-sided, as Cycles)
-        seen = np.where(back[..., None], p_emit[np.where(met, prim, 0)], seen)
+        seen = np.where(back[..., None], p_emit[idx], seen)
         mean = seen.mean(axis=1)
         L[a:z] = emit_p[a:z] + rho_p[a:z] * mean
         sd = seen.std(axis=1, ddof=1) if m > 1 else np.zeros_like(mean)

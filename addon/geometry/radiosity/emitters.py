@@ -7,6 +7,14 @@ rays to points chosen on the emitters, an emitter ``e`` with probability ∝ its
 (emission two-sided, as Cycles': ``|cos θ'|``) is estimated by the mean of
 ``E_e cos θ cos θ' A_e / (π r² P_e)`` over the samples, unbiased, with its own spread. The
 gathers then see the emitters' reflected light only (no light counted twice).
+
+A point's ``k`` samples are stratified: the two uniforms behind each sample (the first picks
+the emitter through the power CDF and, rescaled, the radial coordinate on it; the second the
+other coordinate) are the first ``k`` points of the occlusion sampler's Owen-scrambled Sobol
+net (``k`` a power of two; else jittered strata), scrambled anew for every point. So the
+samples spread over the emitters in proportion to their power, every emitter gets its share
+to within one sample, and the estimate stays unbiased (each sample is exactly uniform). On
+the Cornell box at 64 samples this cuts the spread of the direct light at a vertex ~4x.
 """
 
 from __future__ import annotations
@@ -14,6 +22,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+from ..occlusion.sampler import _sampler_of, _square_points
 
 __all__ = ["EmitterSampler"]
 
@@ -56,8 +66,11 @@ class EmitterSampler:
 
     def _block(self, engine, P, N, k, rng):
         n = len(P)
-        e = np.minimum(np.searchsorted(self.cdf, rng.random((n, k)) * self.cdf[-1]), len(self.cdf) - 1)
-        s, v = np.sqrt(rng.random((n, k)))[..., None], rng.random((n, k))[..., None]
+        u1, u2 = (_square_points(rng, n, k, _sampler_of("sobol", k)).astype(np.float64) + 1.0) / 2.0
+        e = np.minimum(np.searchsorted(self.cdf, u1 * self.cdf[-1], side="right"), len(self.cdf) - 1)
+        lo = np.where(e > 0, self.cdf[np.maximum(e - 1, 0)], 0.0)
+        u1 = np.clip((u1 * self.cdf[-1] - lo) / np.maximum(self.cdf[e] - lo, 1e-300), 0.0, 1.0)  # reused
+        s, v = np.sqrt(u1)[..., None], u2[..., None]
         C = self.corners[e]  # (n, k, 3, 3)
         Q = C[..., 0, :] + s * (1 - v) * (C[..., 1, :] - C[..., 0, :]) + s * v * (C[..., 2, :] - C[..., 0, :])
         o = P + N * 1e-5

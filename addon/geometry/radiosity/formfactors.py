@@ -41,6 +41,9 @@ class Links:
         Fraction of each patch's rays that met nothing / a back face.
     back_src, back_dst, back_weight : (b,) arrays
         The back faces met, as links (for two-sided emitters).
+    near_src, near_dst, near_point : (q,), (q,), (q, 3) arrays
+        With ``near > 0``: every ray (not link) that met a front closer than ``near`` sizes of
+        the patch met, and where (to re-light the hit point, :mod:`.bake`).
     rays : int
     """
 
@@ -55,6 +58,9 @@ class Links:
     back_src: np.ndarray = None
     back_dst: np.ndarray = None
     back_weight: np.ndarray = None
+    near_src: np.ndarray = None
+    near_dst: np.ndarray = None
+    near_point: np.ndarray = None
 
     def row_sums(self, n):
         """(n,) float64: the sum of every row of F, misses and back faces included (1)."""
@@ -74,7 +80,7 @@ def patch_points(rng, corners, m):
     return A + b1[..., None] * (B - A) + b2[..., None] * (C - A)
 
 
-def cast_rays(engine, points, normals, m, seed, offset, tag=0):
+def cast_rays(engine, points, normals, m, seed, offset, tag=0, distances=False):
     """``m`` cosine-weighted rays from each point about its normal; the patch each meets.
 
     Parameters
@@ -90,6 +96,8 @@ def cast_rays(engine, points, normals, m, seed, offset, tag=0):
         The random stream of batch ``b`` is ``(seed, *tag, b)``.
     offset : (n,) or float
         How far along the normal the origins are moved off their surface.
+    distances : bool
+        Also return ``t`` (n, m) float64, the distance to the hit (inf: none).
 
     Returns
     -------
@@ -104,6 +112,7 @@ def cast_rays(engine, points, normals, m, seed, offset, tag=0):
     prim = np.full((n, m), -1, dtype=np.int64)
     front = np.zeros((n, m), dtype=bool)
     dirs = np.empty((n, m, 3), dtype=np.float32)
+    dist = np.full((n, m), np.inf) if distances else None
     per = max(1, BATCH // m)
     off = np.broadcast_to(np.asarray(offset, dtype=np.float64), (n,))
 
@@ -113,8 +122,10 @@ def cast_rays(engine, points, normals, m, seed, offset, tag=0):
         d = _directions(rng, normals[a:z].astype(np.float32), m, "sobol").T.reshape(z - a, m, 3)
         P = points[a:z] if points.ndim == 3 else np.broadcast_to(points[a:z, None], (z - a, m, 3))
         o = P + (off[a:z, None] * normals[a:z])[:, None, :]
-        hit, _t = closest_hit(engine, o.reshape(-1, 3), d.reshape(-1, 3))
+        hit, t = closest_hit(engine, o.reshape(-1, 3), d.reshape(-1, 3))
         hit = hit.reshape(z - a, m)
+        if dist is not None:
+            dist[a:z] = t.reshape(z - a, m)
         prim[a:z] = hit
         dirs[a:z] = d
         met = hit >= 0
@@ -128,7 +139,7 @@ def cast_rays(engine, points, normals, m, seed, offset, tag=0):
     else:
         for b in jobs:
             batch(b)
-    return prim, front, dirs
+    return (prim, front, dirs, dist) if distances else (prim, front, dirs)
 
 
 def form_factors(engine, patches, samples, seed=0, offset=1e-5, side=1.0, tag=0):
@@ -141,21 +152,30 @@ def form_factors(engine, patches, samples, seed=0, offset=1e-5, side=1.0, tag=0)
             return stop.value
 
 
-def form_factor_steps(engine, patches, samples, seed=0, offset=1e-5, side=1.0, tag=0, rows=None):
+def form_factor_steps(engine, patches, samples, seed=0, offset=1e-5, side=1.0, tag=0, rows=None, near=0.0):
     """Generator form of :func:`form_factors` over the patches ``rows`` (default: all): yields
-    the fraction done after every ~``4 BATCH`` rays, returns the :class:`Links`."""
+    the fraction done after every ~``4 BATCH`` rays, returns the :class:`Links` (with the near
+    hits when ``near > 0``)."""
     p, m = len(patches), int(samples)
     rows = np.arange(p) if rows is None else np.asarray(rows, dtype=np.int64)
     off = np.broadcast_to(np.asarray(offset, dtype=np.float64), (p,))
     keys, bkeys, miss, back = [], [], np.zeros(p), np.zeros(p)
+    near_parts = []
+    size = np.sqrt(patches.area)
     per = max(1, 4 * BATCH // m)
     for c, a in enumerate(range(0, len(rows), per)):
         r = rows[a:a + per]
         rng = np.random.default_rng([seed, tag, 1 << 30, c])
         points = patch_points(rng, patches.corners[r], m)
-        prim, front, _d = cast_rays(engine, points, patches.normal[r] * side, m, seed, off[r], (tag, c))
+        got = cast_rays(engine, points, patches.normal[r] * side, m, seed, off[r], (tag, c), distances=near > 0)
+        prim, front = got[0], got[1]
         met = prim >= 0
         src = np.repeat(r, m).reshape(len(r), m)
+        if near > 0:
+            d, t = got[2], got[3]
+            close = front & (t < near * size[np.where(met, prim, 0)])
+            o = points + (off[r, None] * patches.normal[r] * side)[:, None, :]
+            near_parts.append((src[close], prim[close], o[close] + t[close][:, None] * d[close]))
         keys.append(src[front] * p + prim[front])
         onback = met & ~front
         bkeys.append(src[onback] * p + prim[onback])
@@ -164,5 +184,10 @@ def form_factor_steps(engine, patches, samples, seed=0, offset=1e-5, side=1.0, t
         yield min(1.0, (a + len(r)) / max(1, len(rows)))
     key, count = np.unique(np.concatenate(keys) if keys else np.zeros(0, np.int64), return_counts=True)
     bkey, bcount = np.unique(np.concatenate(bkeys) if bkeys else np.zeros(0, np.int64), return_counts=True)
-    return Links(src=key // p, dst=key % p, weight=count / m, count=count, miss=miss, back=back,
-                 rays=len(rows) * m, samples=m, back_src=bkey // p, back_dst=bkey % p, back_weight=bcount / m)
+    links = Links(src=key // p, dst=key % p, weight=count / m, count=count, miss=miss, back=back,
+                  rays=len(rows) * m, samples=m, back_src=bkey // p, back_dst=bkey % p, back_weight=bcount / m)
+    if near > 0:
+        links.near_src, links.near_dst, links.near_point = (
+            np.concatenate(x) if near_parts else np.zeros((0,) + shape)
+            for x, shape in zip(zip(*near_parts) if near_parts else ((), (), ()), ((), (), (3,))))
+    return links
