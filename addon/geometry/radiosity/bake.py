@@ -32,7 +32,7 @@ import numpy as np
 from ..occlusion.ao import BakeCancelled, drive
 from ..occlusion.closest import closest_hit
 from ..occlusion.raycast import ENGINES, make_engine
-from .emitters import EmitterSampler
+from .emitters import EmitterSampler, strata_variance
 from .formfactors import cast_rays, form_factor_steps, patch_points
 from .lights import irradiance
 from .patches import split_patches
@@ -274,7 +274,7 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
         N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
         if settings.gather:
             Pu = (P - centre) * scale
-            near = _NearHits(np.sqrt(patches.area), p_rho, flat_direct, direct_at, settings.near)
+            near = _NearHits(np.sqrt(patches.area), p_rho, flat_direct, solution.incident, direct_at, settings.near)
             radiance, stderr, g_rays = yield from _gather(engine, Pu, N, rho_p, emit_p, B - p_emit + seen_emit,
                                                           seen_emit, m, settings.seed, 0.75, 0.97, near)
             rays += g_rays
@@ -322,17 +322,47 @@ def _visibility(engine, centre, scale):
 class _NearHits:
     """What the final gather needs to re-light the patches its rays meet close by.
 
-    size : (p,) patch sizes (sqrt of the area); rho, direct : (p, 3) the patches' reflectance and
-    direct incident radiance (the flat part to take out); direct_at : callable(X (q, 3), n (q, 3),
-    rng) -> (q, 3), the direct incident radiance at points; factor : a hit nearer than
-    ``factor`` patch sizes is re-lit (0: none, inf: every hit).
+    size : (p,) patch sizes (sqrt of the area); rho, direct, incident : (p, 3) the patches'
+    reflectance, flat direct incident radiance, and whole incident radiance (direct plus
+    gathered); direct_at : callable(X (q, 3), n (q, 3), rng) -> (q, 3), the direct incident
+    radiance at points; factor : a hit nearer than ``factor`` patch sizes is re-lit (0: none,
+    inf: every hit); depth : how many bounces from a re-lit point are traced before the flat
+    patches are read.
     """
 
     size: np.ndarray
     rho: np.ndarray
     direct: np.ndarray
+    incident: np.ndarray
     direct_at: object
     factor: float
+    depth: int = 1
+
+    def close(self, met, front, t, idx):
+        return met & front & (t < self.factor * self.size[idx])
+
+    def radiance(self, engine, X, q, B, p_emit, rng, depth=1):
+        """(k, 3): the outgoing radiance (as the gathers see it, ``B``) of patch ``q`` at its points
+        ``X``: its emission seen, plus ``ρ`` times the direct light at ``X`` (one light sample)
+        and, ``depth`` > 0, the indirect light at ``X`` from one cosine-weighted ray (whose own
+        near hit is re-lit for its direct light only); ``depth`` 0: the patch's flat indirect."""
+        n = engine.normal[q]
+        n = n / np.linalg.norm(n, axis=1, keepdims=True)
+        rho = self.rho[q]
+        here = self.direct_at(X, n, rng)
+        if depth <= 0:
+            return B[q] - rho * self.direct[q] + rho * here
+        prim, front, d, t = cast_rays(engine, X, n, 1, int(rng.integers(1 << 30)), 1e-5, 7, distances=True)
+        prim, front, d, t = prim[:, 0], front[:, 0], d[:, 0], t[:, 0]
+        met = prim >= 0
+        idx = np.where(met, prim, 0)
+        ind = np.where((met & front)[:, None], B[idx], 0.0)
+        ind = np.where((met & ~front)[:, None], p_emit[idx], ind)
+        close = self.close(met, front, t, idx)
+        if close.any():
+            Y = X[close] + 1e-5 * n[close] + t[close, None] * d[close]
+            ind[close] = self.radiance(engine, Y, idx[close], B, p_emit, rng, depth - 1)
+        return B[q] - rho * self.incident[q] + rho * (here + ind)
 
 
 def _direct_at(engine, sampler, lights, centre, scale, settings):
@@ -379,21 +409,17 @@ def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None):
         seen = np.where((met & front)[..., None], B[idx], 0.0)
         if relight:
             d, t = got[2], got[3]
-            close = met & front & (t < near.factor * near.size[idx])
-            q = idx[close]
-            if len(q):
+            close = near.close(met, front, t, idx)
+            if close.any():
                 o = (P[a:z] + 1e-5 * N[a:z])[:, None, :]
                 X = np.broadcast_to(o, d.shape)[close] + t[close][:, None] * d[close]
-                n = engine.normal[q]
-                n = n / np.linalg.norm(n, axis=1, keepdims=True)
-                here = near.direct_at(X, n, np.random.default_rng([seed, 5, c]))
-                seen[close] += near.rho[q] * (here - near.direct[q])
+                seen[close] = near.radiance(engine, X, idx[close], B, p_emit, np.random.default_rng([seed, 5, c]),
+                                            near.depth)
         back = met & ~front  # the back of an emitter shows its emission (two-sided, as Cycles)
         seen = np.where(back[..., None], p_emit[idx], seen)
         mean = seen.mean(axis=1)
         L[a:z] = emit_p[a:z] + rho_p[a:z] * mean
-        sd = seen.std(axis=1, ddof=1) if m > 1 else np.zeros_like(mean)
-        err[a:z] = rho_p[a:z] * sd / math.sqrt(m)
+        err[a:z] = rho_p[a:z] * np.sqrt(strata_variance(seen))
         yield lo + (hi - lo) * z / k
     return L, err, k * m
 

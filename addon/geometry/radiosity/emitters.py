@@ -23,18 +23,52 @@ import math
 
 import numpy as np
 
-from ..occlusion.sampler import _sampler_of, _square_points
+from ..occlusion.raycast import _morton_order
+from ..occlusion.sampler import _grid, _sampler_of, _square_points
 
-__all__ = ["EmitterSampler"]
+__all__ = ["EmitterSampler", "strata_variance"]
 
 SMALL = 0.25  # light sampling when the emitters cover less than this share of the area
+
+
+def strata_variance(x):
+    """(n, c) variance of the mean of each row of ``x`` (n, m, c): one stratified round of ``m``
+    samples, sample ``s`` in stratum ``(s // k2, s % k2)`` of the ``k1 x k2`` grid (the order of
+    the occlusion sampler's jittered and Sobol points).
+
+    The i.i.d. formula ``var / m`` ignores the stratification and overstates the error (4.5x
+    on a lamp at 64 light samples, 13x at 256). Instead, as the AO bake's ``_round_variance``
+    for hit counts: the strata in 2 x 2 blocks, each block's interaction contrast
+    ``c = x_00 - x_01 - x_10 + x_11`` (pairs ``x_a - x_b`` when one side of the grid is odd), and
+    ``var = sum c^2 / m^2``: never below the true variance in expectation (it adds the contrast
+    of the strata means, which vanishes where they vary linearly across a block).
+    """
+    n, m = x.shape[:2]
+    if m == 1:
+        return np.zeros((n,) + x.shape[2:])
+    k1, k2 = _grid(m)
+    if k1 % 2 == 0 and k2 % 2 == 0:
+        q = x.reshape((n, k1 // 2, 2, k2 // 2, 2) + x.shape[2:])
+        d = q[:, :, 0, :, 0] - q[:, :, 0, :, 1] - q[:, :, 1, :, 0] + q[:, :, 1, :, 1]
+    elif k2 % 2 == 0:
+        q = x.reshape((n, k1, k2 // 2, 2) + x.shape[2:])
+        d = q[:, :, :, 0] - q[:, :, :, 1]
+    elif k1 % 2 == 0:
+        q = x.reshape((n, k1 // 2, 2, k2) + x.shape[2:])
+        d = q[:, :, 0] - q[:, :, 1]
+    else:  # m odd: no pairing, the independent-sample formula
+        return x.var(axis=1, ddof=1) / m
+    return (d * d).reshape((n, -1) + x.shape[2:]).sum(axis=1) / (m * m)
 
 
 class EmitterSampler:
     """Power-proportional sampling of the emissive patches (unit-box coordinates)."""
 
     def __init__(self, patches, emission):
-        self.index = np.flatnonzero(emission.any(axis=1))
+        index = np.flatnonzero(emission.any(axis=1))
+        # along a Morton curve: neighbouring strata of the first uniform land on neighbouring
+        # emitters, so the samples spread over the lamp and the strata contrasts stay small
+        self.index = index[_morton_order(patches.corners[index].mean(axis=1))] if len(index) else index
         weight = patches.area[self.index] * emission[self.index].sum(axis=1)
         self.cdf = np.cumsum(weight) / weight.sum() if len(weight) else np.zeros(0)
         self.prob = weight / weight.sum() if len(weight) else np.zeros(0)
@@ -42,6 +76,12 @@ class EmitterSampler:
         self.normal = patches.normal[self.index]
         self.area = patches.area[self.index]
         self.emission = emission[self.index]
+        # one contiguous row per quantity a sample reads (corner A, edges AB and AC, normal,
+        # area / (π P_e), emission): gathered column by column, no (n, k, 3, 3) temporaries
+        C = self.corners
+        w = self.area / (math.pi * np.maximum(self.prob, 1e-300))
+        self._table = np.ascontiguousarray(np.concatenate(
+            [C[:, 0].T, (C[:, 1] - C[:, 0]).T, (C[:, 2] - C[:, 0]).T, self.normal.T, w[None], self.emission.T]))
 
     def __len__(self):
         return len(self.index)
@@ -67,23 +107,27 @@ class EmitterSampler:
     def _block(self, engine, P, N, k, rng):
         n = len(P)
         u1, u2 = (_square_points(rng, n, k, _sampler_of("sobol", k)).astype(np.float64) + 1.0) / 2.0
-        e = np.minimum(np.searchsorted(self.cdf, u1 * self.cdf[-1], side="right"), len(self.cdf) - 1)
+        u1 *= self.cdf[-1]
+        e = np.minimum(np.searchsorted(self.cdf, u1, side="right"), len(self.cdf) - 1)
         lo = np.where(e > 0, self.cdf[np.maximum(e - 1, 0)], 0.0)
-        u1 = np.clip((u1 * self.cdf[-1] - lo) / np.maximum(self.cdf[e] - lo, 1e-300), 0.0, 1.0)  # reused
-        s, v = np.sqrt(u1)[..., None], u2[..., None]
-        C = self.corners[e]  # (n, k, 3, 3)
-        Q = C[..., 0, :] + s * (1 - v) * (C[..., 1, :] - C[..., 0, :]) + s * v * (C[..., 2, :] - C[..., 0, :])
+        u1 -= lo
+        u1 /= np.maximum(self.cdf[e] - lo, 1e-300)  # reused: uniform in [0, 1) again
+        s = np.sqrt(np.clip(u1, 0.0, 1.0))
+        b2 = s * u2
+        b1 = s - b2
+        t = self._table
         o = P + N * 1e-5
-        D = Q - o[:, None, :]
-        r = np.sqrt(np.einsum("ijk,ijk->ij", D, D))
-        D /= np.maximum(r, 1e-300)[..., None]
-        cos = np.einsum("ik,ijk->ij", N, D)
-        cos_e = np.abs(np.einsum("ijk,ijk->ij", self.normal[e], D))
-        f = np.where(cos > 0, cos * cos_e / np.maximum(r, 1e-300) ** 2, 0.0) * self.area[e] / (math.pi * self.prob[e])
+        D = [t[c][e] + b1 * t[3 + c][e] + b2 * t[6 + c][e] - o[:, c, None] for c in range(3)]  # (n, k) each
+        r2 = D[0] * D[0] + D[1] * D[1] + D[2] * D[2]
+        cos = N[:, 0, None] * D[0] + N[:, 1, None] * D[1] + N[:, 2, None] * D[2]  # times r
+        cos_e = np.abs(t[9][e] * D[0] + t[10][e] * D[1] + t[11][e] * D[2])  # times r
+        r2 = np.maximum(r2, 1e-300)
+        f = np.where(cos > 0, cos * cos_e / (r2 * r2), 0.0) * t[12][e]
         ok = f > 0
-        rows = np.broadcast_to(o[:, None, :], D.shape)
-        ok[ok] = ~engine.occluded(rows[ok], D[ok], r[ok] * (1 - 1e-4))
-        x = np.where(ok, f, 0.0)[..., None] * self.emission[e]  # (n, k, 3)
-        mean = x.mean(axis=1)
-        var = x.var(axis=1, ddof=1) / k if k > 1 else np.zeros_like(mean)
-        return mean, var
+        r = np.sqrt(r2[ok])
+        dirs = np.stack([d[ok] / r for d in D], axis=1)
+        origins = np.broadcast_to(o[:, None, :], (n, k, 3))[ok]
+        ok[ok] = ~engine.occluded(origins, dirs, r * (1 - 1e-4))
+        f = np.where(ok, f, 0.0)
+        x = np.stack([f * t[13 + c][e] for c in range(3)], axis=2)  # (n, k, 3)
+        return x.mean(axis=1), strata_variance(x)
