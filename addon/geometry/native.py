@@ -17,9 +17,10 @@ import ctypes
 
 import numpy as np
 
-__all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats"]
+__all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
+           "intersect8"]
 
-VERSION = 5  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
+VERSION = 6  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
 
 # every entry point and its C signature: a library that lacks one is refused whole
@@ -32,6 +33,8 @@ _SIGNATURES = {
     "advgfx_ao_trace": [_PTR, _PTR, _I64, _I64, ctypes.c_int] + [_PTR] * 7 + [ctypes.c_float, _PTR],
     "advgfx_round_stats": [_I64, _I64, _I64] + [_PTR] * 3,
     "advgfx_occluded8": [_PTR, _PTR, _I64, _I64] + [_PTR] * 7 + [ctypes.c_float, _PTR],
+    # radiosity (ABI 6)
+    "advgfx_intersect8": [_PTR, _PTR, _I64, _I64] + [_PTR] * 7 + [ctypes.c_float, _PTR, _PTR],
 }
 
 
@@ -188,3 +191,27 @@ def round_stats(f, k1, k2):
     var = np.empty(n)
     _load().advgfx_round_stats(n, k1, k2, f.ctypes.data, hits.ctypes.data, var.ctypes.data)
     return hits, var
+
+
+# --- radiosity (issue #18, ABI 6) -------------------------------------------------------------
+
+def intersect8(function, scene, origins, directions, tfar):
+    """(prim (k,) int64, t (k,) float32): the first triangle each ray meets through Embree's
+    ``rtcIntersect8`` (``function``: its address, ``scene``: an ``RTCScene``), -1 and ``tfar``
+    where none; 8 consecutive rays a packet, arguments as :func:`occluded8`."""
+    k = len(origins)
+    o = np.asarray(origins, dtype=np.float32)
+    d = np.asarray(directions, dtype=np.float32)
+    if o.strides != d.strides or o.shape != (k, 3) or d.shape != (k, 3) or o.strides[0] % 4 or o.strides[1] % 4:
+        o = np.ascontiguousarray(o)
+        d = np.ascontiguousarray(d)
+    stride, comp = o.strides[0] // 4, o.strides[1]
+    prim = np.empty(k, dtype=np.int64)
+    t = np.empty(k, dtype=np.float32)
+    t_arr = None if np.ndim(tfar) == 0 else np.ascontiguousarray(np.broadcast_to(tfar, (k,)), dtype=np.float32)
+    t0 = float(tfar) if t_arr is None else 0.0
+    ob, db = o.ctypes.data, d.ctypes.data
+    _load().advgfx_intersect8(function, scene, k, stride, ob, ob + comp, ob + 2 * comp, db, db + comp,
+                              db + 2 * comp, None if t_arr is None else t_arr.ctypes.data, t0,
+                              prim.ctypes.data, t.ctypes.data)
+    return prim, t

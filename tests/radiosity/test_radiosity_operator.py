@@ -62,6 +62,23 @@ def test_cornell_box_agrees_with_cycles(blender):
         assert np.all(np.abs(a - b) <= 0.04 * b + 3 * err[k:k + n].mean(axis=0) / math.sqrt(n) + 1e-3), (w.name, a, b)
         k += n
     assert np.abs(ours - ref).mean() < 0.05 * ref.mean() + 2 * err.mean()
+    # the vertices on the box's creases (each wall's border, front edge left out: it is open):
+    # re-lighting the gather's near hits takes out the flat patches' bias there (Cycles shades
+    # every corner where it is); without it (near=0) they come out too bright
+    n = 7
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    first, last = (i == 0) | (j == 0), (i == n - 1) | (j == n - 1)
+    # grid axes of floor (x, y), ceiling (y, x), back (x, z), left (y, z), right (z, y); y = 0 open
+    edges = [(i == 0) | (i == n - 1) | (j == n - 1), (i == n - 1) | (j == 0) | (j == n - 1), first | last,
+             (i == n - 1) | (j == 0) | (j == n - 1), (i == 0) | (i == n - 1) | (j == n - 1)]
+    crease = np.concatenate([e.ravel() for e in edges])
+    bias = (ours - ref)[crease].mean()
+    from importlib import import_module
+
+    settings = import_module(blender.__name__ + ".addon.geometry.radiosity.bake").RadiositySettings(samples=128, near=0)
+    _mod(blender).bake_radiosity_reports(walls, settings)
+    flat = (_colours(walls, "radiosity") - ref)[crease].mean()
+    assert abs(bias) < 0.5 * flat, (bias, flat)
 
 
 def test_point_light_over_a_plane(blender):

@@ -11,7 +11,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#define ADVGFX_NATIVE_VERSION 5
+#define ADVGFX_NATIVE_VERSION 6
 
 int advgfx_native_version(void) { return ADVGFX_NATIVE_VERSION; }
 
@@ -312,5 +312,55 @@ void advgfx_round_stats(int64_t n, int64_t k1, int64_t k2, const int8_t *f, int6
             }
         hits[i] = h;
         var[i] = (double)c2 * inv;
+    }
+}
+
+/* ======================================================================================
+ * Radiosity (issue #18): closest hits, 8 rays a packet (ABI 6). Only this section is the
+ * radiosity's; it uses advgfx_ray8 above and nothing else of the file.
+ * ====================================================================================== */
+
+/* Embree 4's RTCRayHit8: the ray, then the hit. The hit's fields up to geomID are fixed; the
+ * instance stacks after them depend on Embree's build (RTC_MAX_INSTANCE_LEVEL_COUNT, instance
+ * arrays), so room for 16 levels of both is reserved: Embree writes only what it has. */
+typedef struct __attribute__((aligned(32))) {
+    advgfx_ray8 ray;
+    float Ng_x[ADVGFX_PACKET], Ng_y[ADVGFX_PACKET], Ng_z[ADVGFX_PACKET];
+    float u[ADVGFX_PACKET], v[ADVGFX_PACKET];
+    unsigned int primID[ADVGFX_PACKET], geomID[ADVGFX_PACKET];
+    unsigned int inst[32][ADVGFX_PACKET];
+} advgfx_rayhit8;
+typedef void (*advgfx_intersect8_fn)(const int *valid, void *scene, advgfx_rayhit8 *rayhit, void *args);
+#define ADVGFX_INVALID_ID 0xFFFFFFFFu
+
+/* The first triangle each ray meets, through rtcIntersect8 (``fn``, ``scene`` as for
+ * advgfx_occluded8; the same ray layout and strides): prim[i] its primID (-1: nothing met
+ * with 0 < t <= tfar), t[i] its distance (tfar where nothing). */
+void advgfx_intersect8(void *fn, void *scene, int64_t k, int64_t stride,
+                       const float *ox, const float *oy, const float *oz,
+                       const float *dx, const float *dy, const float *dz,
+                       const float *tfar, float tfar0, int64_t *prim, float *t)
+{
+    advgfx_intersect8_fn intersect = (advgfx_intersect8_fn)fn;
+    advgfx_rayhit8 r;
+    int valid[ADVGFX_PACKET];
+    memset(&r, 0, sizeof r);
+    for (int64_t s = 0; s < k; s += ADVGFX_PACKET) {
+        const int m = k - s < ADVGFX_PACKET ? (int)(k - s) : ADVGFX_PACKET;
+        for (int i = 0; i < ADVGFX_PACKET; ++i) {
+            const int64_t row = s + (i < m ? i : 0), at = row * stride;
+            valid[i] = i < m ? -1 : 0;
+            r.ray.org_x[i] = ox[at]; r.ray.org_y[i] = oy[at]; r.ray.org_z[i] = oz[at]; r.ray.tnear[i] = 0.0f;
+            r.ray.dir_x[i] = dx[at]; r.ray.dir_y[i] = dy[at]; r.ray.dir_z[i] = dz[at]; r.ray.time[i] = 0.0f;
+            r.ray.tfar[i] = tfar ? tfar[row] : tfar0;
+            r.ray.mask[i] = 0xFFFFFFFFu; r.ray.id[i] = 0; r.ray.flags[i] = 0;
+            r.geomID[i] = ADVGFX_INVALID_ID; r.primID[i] = ADVGFX_INVALID_ID; r.inst[0][i] = ADVGFX_INVALID_ID;
+        }
+        intersect(valid, scene, &r, 0);
+        for (int i = 0; i < m; ++i) {
+            const int met = r.geomID[i] != ADVGFX_INVALID_ID;
+            prim[s + i] = met ? (int64_t)r.primID[i] : -1;
+            t[s + i] = r.ray.tfar[i];
+        }
     }
 }

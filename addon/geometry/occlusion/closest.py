@@ -4,8 +4,10 @@ Occlusion ("does the segment hit anything?") is all ambient occlusion needs; rad
 *which* triangle a ray meets first and how far away, to know whose radiance it brings back.
 :func:`closest_hit` answers that on each engine that :func:`.raycast.make_engine` builds:
 
-- ``embree``: Embree's ``rtcIntersect1`` through embreex (``run(query='INTERSECT', output=1)``),
-  which releases the GIL, so callers may run batches on several threads;
+- ``embree``: Embree's ``rtcIntersect8`` through the native library (``advgfx_native`` ABI 6,
+  when the scene was built by the direct path), else ``rtcIntersect1`` through embreex
+  (``run(query='INTERSECT', output=1)``); both release the GIL, so callers may run batches on
+  several threads;
 - ``bvhtree``: mathutils' ``BVHTree.ray_cast`` (nearest hit, one call per ray);
 - ``numpy``: the engine's own linear BVH, traversed as a wavefront with each ray's ``tfar``
   shrunk to its nearest hit so far (farther boxes are pruned, as in any closest-hit traversal).
@@ -18,7 +20,12 @@ front or back, counts (the engines must be built with ``back_faces=True``).
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
+
+from .. import native
+from .raycast import _EMBREE_C
 
 __all__ = ["closest_hit"]
 
@@ -63,10 +70,26 @@ def closest_hit(engine, origins, directions, tfar=np.inf):
     raise ValueError(f"no closest-hit query for the '{kind}' engine")
 
 
+def _intersect8(engine):
+    """(rtcIntersect8, RTCScene) for the native packet path (advgfx_native ABI 6), or None."""
+    packets = getattr(engine, "_packets", None)
+    lib = _EMBREE_C.get("lib")
+    if packets is None or lib is None or not native.available():
+        return None
+    return ctypes.cast(lib.rtcIntersect8, ctypes.c_void_p).value, packets[1]
+
+
 def _embree(engine, o, d, tf):
     o = np.ascontiguousarray(o, dtype=np.float32)
     d = np.ascontiguousarray(d, dtype=np.float32)
     t = np.ascontiguousarray(np.minimum(tf, 3.0e38), dtype=np.float32)
+    fast = _intersect8(engine) if engine._scene is not None else None
+    if fast is not None:
+        # 8 rays a packet in one C call (radiosity's rays of a point are consecutive): the same
+        # hits as embreex's rtcIntersect1 per ray without its per-ray output arrays
+        prim, tfar = native.intersect8(*fast, o, d, t)
+        met = prim >= 0
+        return prim, np.where(met, tfar.astype(np.float64), np.inf)
     out = engine._scene.run(o, d, dists=t, query="INTERSECT", output=1)
     prim = out["primID"].astype(np.int64)
     met = prim >= 0
