@@ -132,6 +132,16 @@ def occluded8(function, scene, origins, directions, tfar):
     """(k,) bool hits of rays through Embree's ``rtcOccluded8`` (``function``: its address,
     ``scene``: an ``RTCScene``), 8 consecutive rays a packet. ``origins``, ``directions``:
     (k, 3) float32 arrays of any (equal, 4-byte multiple) strides; ``tfar`` scalar or (k,)."""
+    rays, keep = _packet_rays(origins, directions, tfar)
+    out = np.empty(len(origins), dtype=np.int8)
+    _load().advgfx_occluded8(function, scene, *rays, out.ctypes.data)
+    del keep
+    return out.view(bool)
+
+
+def _packet_rays(origins, directions, tfar):
+    """The ray arguments of the packet kernels (count, stride, the six coordinate pointers,
+    tfar pointer or None, scalar tfar) and the arrays they point into (keep them alive)."""
     k = len(origins)
     o = np.asarray(origins, dtype=np.float32)
     d = np.asarray(directions, dtype=np.float32)
@@ -139,14 +149,11 @@ def occluded8(function, scene, origins, directions, tfar):
         o = np.ascontiguousarray(o)
         d = np.ascontiguousarray(d)
     stride, comp = o.strides[0] // 4, o.strides[1]
-    out = np.empty(k, dtype=np.int8)
     t_arr = None if np.ndim(tfar) == 0 else np.ascontiguousarray(np.broadcast_to(tfar, (k,)), dtype=np.float32)
     t0 = float(tfar) if t_arr is None else 0.0
     ob, db = o.ctypes.data, d.ctypes.data
-    _load().advgfx_occluded8(function, scene, k, stride, ob, ob + comp, ob + 2 * comp, db, db + comp,
-                              db + 2 * comp, None if t_arr is None else t_arr.ctypes.data, t0,
-                              out.ctypes.data)
-    return out.view(bool)
+    return ((k, stride, ob, ob + comp, ob + 2 * comp, db, db + comp, db + 2 * comp,
+             None if t_arr is None else t_arr.ctypes.data, t0), (o, d, t_arr))
 
 
 def ao_trace(function, scene, m, N, O, tfar, turn, net=None, words=None, jitter=None, strata=None):
@@ -199,19 +206,9 @@ def intersect8(function, scene, origins, directions, tfar):
     """(prim (k,) int64, t (k,) float32): the first triangle each ray meets through Embree's
     ``rtcIntersect8`` (``function``: its address, ``scene``: an ``RTCScene``), -1 and ``tfar``
     where none; 8 consecutive rays a packet, arguments as :func:`occluded8`."""
-    k = len(origins)
-    o = np.asarray(origins, dtype=np.float32)
-    d = np.asarray(directions, dtype=np.float32)
-    if o.strides != d.strides or o.shape != (k, 3) or d.shape != (k, 3) or o.strides[0] % 4 or o.strides[1] % 4:
-        o = np.ascontiguousarray(o)
-        d = np.ascontiguousarray(d)
-    stride, comp = o.strides[0] // 4, o.strides[1]
-    prim = np.empty(k, dtype=np.int64)
-    t = np.empty(k, dtype=np.float32)
-    t_arr = None if np.ndim(tfar) == 0 else np.ascontiguousarray(np.broadcast_to(tfar, (k,)), dtype=np.float32)
-    t0 = float(tfar) if t_arr is None else 0.0
-    ob, db = o.ctypes.data, d.ctypes.data
-    _load().advgfx_intersect8(function, scene, k, stride, ob, ob + comp, ob + 2 * comp, db, db + comp,
-                              db + 2 * comp, None if t_arr is None else t_arr.ctypes.data, t0,
-                              prim.ctypes.data, t.ctypes.data)
+    rays, keep = _packet_rays(origins, directions, tfar)
+    prim = np.empty(len(origins), dtype=np.int64)
+    t = np.empty(len(origins), dtype=np.float32)
+    _load().advgfx_intersect8(function, scene, *rays, prim.ctypes.data, t.ctypes.data)
+    del keep
     return prim, t
