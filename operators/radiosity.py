@@ -138,10 +138,10 @@ class _Job:
 
 
 def settings_from(samples=64, patch_size=0.0, tolerance=1e-4, max_iterations=1000, bounces=0, seed=0,
-                  engine="auto"):
+                  engine="auto", two_sided=True):
     return RadiositySettings(patch_size=float(patch_size), samples=int(samples), tolerance=float(tolerance),
                              max_iterations=int(max_iterations), bounces=int(bounces), seed=int(seed),
-                             engine=engine).validate()
+                             engine=engine, two_sided=bool(two_sided)).validate()
 
 
 def bake_radiosity_reports(receivers, settings=None, others="REFLECTORS", target="VERTEX", image_size=512,
@@ -156,10 +156,14 @@ def bake_radiosity_reports(receivers, settings=None, others="REFLECTORS", target
 
 
 def summary(report):
+    lost = report["lost_on_backs"] / report["emitted"] if report["emitted"] > 0 else 0.0
+    backs = (f", {report['back_patches']:,} of them back sides" if report.get("back_patches") else "")
+    warn = (f"; {lost:.0%} of the light met back faces that are not solved (two-sided off, or "
+            f"reached only by back sides): they are black there, Cycles shades them" if lost > 0.01 else "")
     return (f"{report['object']}: radiance mean {report['object_radiance_mean']:.4g} (stderr "
-            f"{report['object_stderr_mean']:.2g}), {report['patches']:,} patches, {report['rays']:,} rays, "
+            f"{report['object_stderr_mean']:.2g}), {report['patches']:,} patches{backs}, {report['rays']:,} rays, "
             f"{report['iterations']} iterations, residual {report['residual']:.1e}, energy balance "
-            f"{report['energy_balance']:.1e} ({report['engine']}), {reports.format_time(report['time_s'])}")
+            f"{report['energy_balance']:.1e} ({report['engine']}), {reports.format_time(report['time_s'])}{warn}")
 
 
 class ADVGFX_OT_bake_radiosity(bpy.types.Operator):
@@ -184,12 +188,15 @@ class ADVGFX_OT_bake_radiosity(bpy.types.Operator):
     image_size: bpy.props.IntProperty(name="Image Size", default=512, soft_min=16, soft_max=8192)
     margin: bpy.props.IntProperty(name="Margin", default=8, min=0, soft_max=64, subtype="PIXEL")
     seed: bpy.props.IntProperty(name="Seed", default=0, min=0)
+    two_sided: bpy.props.BoolProperty(name="Two-Sided", default=True,
+                                      description="Solve the back sides the light reaches (as Cycles shades both "
+                                                  "sides); off: they are black and their light is reported lost")
 
     poll = classmethod(poll_selected_meshes)
 
     def _job(self, context):
         settings = settings_from(self.samples, self.patch_size, self.tolerance, self.max_iterations, self.bounces,
-                                 self.seed)
+                                 self.seed, two_sided=self.two_sided)
         return _Job(selected_meshes(context), settings, self.others, self.target, self.image_size, self.margin)
 
     def _finish(self):
@@ -250,7 +257,7 @@ PANEL = {
     "order": 45,
     "operators": (("advgfx.bake_radiosity", "Bake Radiosity", "LIGHT_SUN"),),
     "report_op": OP,
-    "report_fields": (("patches", "Patches"), ("rays", "Rays"), ("iterations", "Iterations"),
+    "report_fields": (("patches", "Patches"), ("back_patches", "Back patches"), ("rays", "Rays"), ("iterations", "Iterations"),
                       ("residual", "Residual"), ("energy_balance", "Energy balance"),
                       ("stderr_mean", "Std. error mean"), ("engine", "Engine")),
 }
@@ -270,6 +277,8 @@ def cli_family():
                             help="what the meshes not baked (with --object) are")
         parser.add_argument("--seed", type=int, default=0)
         parser.add_argument("--engine", choices=("auto", "embree", "bvhtree", "numpy"), default="auto")
+        parser.add_argument("--one-sided", action="store_true",
+                            help="do not solve back sides (their light is reported as lost_on_backs)")
 
     done = {}
 
@@ -293,7 +302,7 @@ def cli_family():
 
             folder = str(Path(args.output or args.inputs[0]).resolve().parent)
             settings = settings_from(args.samples, args.patch_size, args.tolerance, args.max_iterations,
-                                     args.bounces, args.seed, args.engine)
+                                     args.bounces, args.seed, args.engine, not args.one_sided)
             done.clear()
             key = uuid.uuid4().hex
             done[key] = {r["object"]: r for r in bake_radiosity_reports(

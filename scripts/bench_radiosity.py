@@ -154,14 +154,58 @@ def picture(bpy, objects, attribute, path, size=(480, 480)):
     bpy.ops.render.render(write_still=True)
 
 
-def at_error(rows, error):
-    """Time at ``error`` by log-log interpolation along the rows (sorted by time); None outside."""
+BASELINE = """
+import json, sys, time
+import numpy as np
+sys.path.insert(0, sys.argv[1] + "/scripts")
+import bpy
+import _loader
+import bench_radiosity as b
+bpy.ops.wm.read_factory_settings(use_empty=True)
+pkg = _loader.load_package().__name__
+walls = b.cornell_box(bpy, int(sys.argv[2]))
+b._world_black(bpy)
+out = []
+for s in json.loads(sys.argv[3]):
+    dt, values, err, rep = b.ours(bpy, pkg, walls, s, 0.0)
+    out.append(dict(samples=s, time=dt, values=values.tolist(), stderr=float(err.mean()), phases=rep["phases_s"]))
+with open(sys.argv[4], "w") as f:
+    json.dump(out, f)
+"""
+
+
+def baseline_rows(folder, grid, counts, ref):
+    """Rows of another checkout's radiosity (e.g. the main branch before a change) on the same box,
+    in a child process with the environment's own packages (its native wheel, not this one's)."""
+    import os
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = os.path.join(tmp, "rows.json")
+        env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+        subprocess.run([sys.executable, "-c", BASELINE, str(folder), str(grid), json.dumps(list(counts)), path],
+                       check=True, env=env, stdout=subprocess.DEVNULL)
+        with open(path) as f:
+            got = json.load(f)
+    return [dict(method="before", samples=g["samples"], patch=0.0, time=g["time"],
+                 error=float(np.abs(np.asarray(g["values"]) - ref).mean()), stderr=g["stderr"], phases=g["phases"])
+            for g in got]
+
+
+def at_error(rows, error, extrapolate=False):
+    """Time at ``error`` by log-log interpolation along the rows (sorted by time); None outside
+    (``extrapolate``: along the log-log line of the two nearest rows, marked by a negative time)."""
     rows = sorted(rows, key=lambda r: r["time"])
     for a, b in zip(rows, rows[1:]):
         if (a["error"] - error) * (b["error"] - error) <= 0 and a["error"] != b["error"]:
             f = np.log(error / a["error"]) / np.log(b["error"] / a["error"])
             return float(np.exp(np.log(a["time"]) + f * np.log(b["time"] / a["time"])))
-    return None
+    if not extrapolate or len(rows) < 2:
+        return None
+    a, b = (rows[-2], rows[-1]) if error < rows[-1]["error"] else (rows[0], rows[1])
+    f = np.log(error / a["error"]) / np.log(b["error"] / a["error"])
+    return -float(np.exp(np.log(a["time"]) + f * np.log(b["time"] / a["time"])))
 
 
 def main():
@@ -170,6 +214,8 @@ def main():
     parser.add_argument("--grid", type=int, default=12)
     parser.add_argument("--reference-samples", type=int, default=4096)
     parser.add_argument("--picture", default=str(ROOT / "docs" / "radiosity_cornell.png"))
+    parser.add_argument("--baseline", default=None,
+                        help="another checkout (e.g. /work/main) whose radiosity is timed too, rows 'before'")
     parser.add_argument("--scale", type=int, default=0,
                         help="only time ours on a box of this many wall quads (e.g. 100000), per phase")
     args = parser.parse_args()
@@ -211,6 +257,8 @@ def main():
                              stderr=float(err.mean()), patches=rep["patches"], rays=rep["rays"],
                              iterations=rep["iterations"], residual=rep["residual"],
                              energy_balance=rep["energy_balance"], phases=rep["phases_s"]))
+    if args.baseline:
+        rows += baseline_rows(args.baseline, args.grid, (16, 64) if args.quick else (16, 64, 256, 1024), ref)
     # pictures: the finest of ours, and the reference, side by side in two files
     ours(bpy, pkg, objects, 1024 if not args.quick else 64, 0.0)
     picture(bpy, objects, "radiosity", args.picture)
@@ -224,12 +272,12 @@ def main():
     print("\n| ours | time (s) | error | Cycles time at that error (s) | Cycles / ours |")
     print("|---|---:|---:|---:|---:|")
     for r in rows:
-        if r["method"] != "ours":
+        if r["method"] == "cycles":
             continue
-        tc = at_error(cycles_rows, r["error"])
-        ratio = f"{tc / r['time']:.1f}x" if tc else "-"
-        print(f"| {r['samples']} rays, patch {r['patch']} | {r['time']:.3f} | {r['error']:.4f} | "
-              f"{tc if tc else 'out of range'} | {ratio} |")
+        tc = at_error(cycles_rows, r["error"], extrapolate=True)
+        ratio = f"{abs(tc) / r['time']:.1f}x" + (" (extrapolated)" if tc < 0 else "")
+        print(f"| {r['method']}: {r['samples']} rays, patch {r['patch']} | {r['time']:.3f} | {r['error']:.4f} | "
+              f"{abs(tc):.2f}{' (extrapolated)' if tc < 0 else ''} | {ratio} |")
     print(json.dumps({"reference_time": t_ref, "reference_samples": ref_samples, "rows": rows}), file=sys.stderr)
 
 

@@ -171,3 +171,37 @@ def test_cli_bake_radiosity(tmp_path, blender):
     bad = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "0"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "samples" in bad.stderr
+
+
+def test_lamp_under_the_ceiling_lights_it_from_its_back(blender):
+    # a lamp quad 10 cm under the ceiling, facing down: light bounces between the lamp's back
+    # and the ceiling (Cycles shades both sides). With the back sides solved the ceiling agrees
+    # with Cycles' (0.890 against 0.887 at 128 / 64 samples); one-sided it was 0.70
+    import bpy
+
+    from bench_radiosity import WHITE, _grid, _material, cycles_bake
+
+    walls = _box(bpy, 6)
+    for mat in bpy.data.materials:  # the flush lamp of the box off
+        if mat.name.startswith("lamp"):
+            mat.node_tree.nodes["Principled BSDF"].inputs["Emission Strength"].default_value = 0.0
+    lamp = _grid(bpy, "hanging_lamp", (1 / 3, 1 / 3, 0.9), (0, 1 / 3, 0), (1 / 3, 0, 0), 2,
+                 _material(bpy, "hanging", WHITE, 10.0))
+    try:
+        _, ref = cycles_bake(bpy, walls, 64)
+        mod = _mod(blender)
+        n = len(walls[0].data.vertices)
+        ceiling = slice(n, 2 * n)
+        got = {}
+        for two_sided in (True, False):
+            settings = mod.settings_from(samples=128)
+            settings.two_sided = two_sided
+            report = mod.bake_radiosity_reports(walls, settings)[0]
+            got[two_sided] = _colours(walls, "radiosity")[ceiling].mean(), report
+        b = ref[ceiling].mean()
+        (a, rep), (flat, one) = got[True], got[False]
+        assert rep["back_patches"] > 0 and rep["lost_on_backs"] == 0
+        assert abs(a - b) < 0.05 * b, (a, b)
+        assert flat < 0.85 * b and one["back_patches"] == 0 and one["lost_on_backs"] > 0, (flat, b)
+    finally:
+        bpy.data.objects.remove(lamp)

@@ -104,3 +104,25 @@ def test_native_closest_hits_equal_embreex_ray_for_ray():
     assert 0.1 < (slow[0] >= 0).mean() < 0.9
     assert np.array_equal(fast[0], slow[0])
     assert np.array_equal(fast[1], slow[1])
+
+
+def test_back_sides_are_solved_against_the_analytic_form_factor():
+    # an emitting unit square (normal +z) and, 1 above, a grey one facing away from it (normal
+    # +z too): its back side's mean radiance is ρ E F with F = 0.199825 (parallel squares)
+    from scenes import merge
+
+    V, T, owner = merge([quad((0, 0, 0), (1, 0, 0), (0, 1, 0), 2), quad((0, 0, 1), (1, 0, 0), (0, 1, 0), 2)])
+    rho = np.where((owner == 1)[:, None], 0.5, 0.0) * np.ones(3)
+    emit = np.where((owner == 0)[:, None], 1.0, 0.0) * np.ones(3)
+    res = radiosity(V, T, rho, emit, RadiositySettings(samples=2048, patch_size=0.5))
+    s = res.summary()
+    assert s["back_patches"] == 32 and s["lost_on_backs"] == 0
+    backs = slice(len(res.patches) - s["back_patches"], None)
+    A = res.patches.area[backs]
+    mean = (res.patch_radiance[backs, 0] * A).sum() / A.sum()
+    se = np.sqrt((res.patch_stderr[backs, 0] ** 2 * A**2).sum()) / A.sum()
+    assert abs(mean - 0.5 * 0.199825) < 4 * se + 1e-4, (mean, se)
+    assert abs(s["energy_balance"]) < 0.01
+    # one-sided, that light is lost and said so
+    one = radiosity(V, T, rho, emit, RadiositySettings(samples=64, patch_size=0.5, two_sided=False)).summary()
+    assert one["back_patches"] == 0 and one["lost_on_backs"] > 0.1 * one["emitted"]

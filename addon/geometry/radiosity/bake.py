@@ -33,7 +33,7 @@ from ..occlusion.ao import BakeCancelled, drive
 from ..occlusion.closest import closest_hit
 from ..occlusion.raycast import ENGINES, make_engine
 from .emitters import EmitterSampler, strata_variance
-from .formfactors import cast_rays, form_factor_steps, patch_points
+from .formfactors import cast_rays, form_factor_steps, merge_links, patch_points, relink_backs
 from .lights import irradiance
 from .patches import split_patches
 from .solve import gather
@@ -60,6 +60,9 @@ class RadiositySettings:
         Final gather at the output points (else their patches' radiance, interpolated).
     light_samples : int
         Points per area light.
+    two_sided : bool
+        Solve the back sides the rays meet as patches of their own (else they are black and
+        their light is counted in ``lost_on_backs``).
     near : float
         Final gather: hits nearer than this many patch sizes are lit by a light sample at the
         hit point instead of their patch's flat direct term (0: never; inf: every hit).
@@ -77,6 +80,7 @@ class RadiositySettings:
     gather: bool = True
     light_samples: int = 16
     near: float = 2.0
+    two_sided: bool = True
     seed: int = 0
     engine: str = "auto"
     threads: int = 0
@@ -121,11 +125,12 @@ class Radiosity:
     settings: RadiositySettings
     phases: dict = field(default_factory=dict)
     time_s: float = 0.0
+    back_patches: int = 0
 
     def summary(self):
         s = self.solution
         err = self.stderr if len(self.stderr) else self.patch_stderr
-        return {"patches": len(self.patches), "rays": int(self.rays), "iterations": int(s.iterations),
+        return {"patches": len(self.patches), "back_patches": int(self.back_patches), "rays": int(self.rays), "iterations": int(s.iterations),
                 "residual": float(s.residual), "energy_balance": s.energy_balance,
                 "emitted": float(s.emitted.sum()), "absorbed": float(s.absorbed.sum()),
                 "escaped": float(s.escaped.sum()), "lost_on_backs": float(s.lost.sum()),
@@ -213,6 +218,31 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     links = yield from _scaled(form_factor_steps(engine, patches, m, settings.seed, offset, near=settings.near),
                                0.02, 0.65)
     rays = links.rays
+    # back sides: the reflecting patches whose backs the rays met get a back side of their own
+    # (a patch facing the other way, the same reflectance and emission), which casts its rays
+    # too; a ray meeting their back then sees it (Cycles shades both sides of every face)
+    front_patches, front_emit = patches, p_emit
+    back_of = None
+    if settings.two_sided and len(links.back_dst):
+        seen = np.unique(links.back_dst)
+        seen = seen[(p_rho[seen] > 0).any(axis=1)]
+        if len(seen):
+            back_of = np.full(p, -1, dtype=np.int64)
+            back_of[seen] = p + np.arange(len(seen))
+            patches = type(patches)(np.concatenate([patches.corners, patches.corners[seen, ::-1]]),
+                                    np.concatenate([patches.triangle, patches.triangle[seen]]),
+                                    np.concatenate([patches.bary, patches.bary[seen]]),
+                                    np.concatenate([patches.area, patches.area[seen]]),
+                                    np.concatenate([patches.normal, -patches.normal[seen]]))
+            p_rho, p_emit = np.concatenate([p_rho, p_rho[seen]]), np.concatenate([p_emit, p_emit[seen]])
+            offset = np.concatenate([offset, offset[seen]])
+            links = relink_backs(links, back_of, len(patches))
+            more = yield from _scaled(form_factor_steps(engine, patches, m, settings.seed, offset, tag=1,
+                                                        rows=np.arange(p, len(patches)), near=settings.near,
+                                                        back_of=back_of), 0.65, 0.7)
+            links = merge_links(links, more)
+            rays += more.rays
+            p = len(patches)
     phases["form_factors"] = time.perf_counter() - t0
 
     # 3. direct terms: light sampling of small emitters, else the emitters' backs seen by the
@@ -221,7 +251,9 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     area_w = patches.area / scale**2
     direct = np.zeros((p, 3))
     direct_var = np.zeros((p, 3))
-    sampler = EmitterSampler(patches, p_emit) if EmitterSampler.worth_it(patches, p_emit) else None
+    # the emitters sampled once (a back side is the same surface, and the sampling is two-sided)
+    sampler = EmitterSampler(front_patches, front_emit) if EmitterSampler.worth_it(front_patches, front_emit) \
+        else None
     rng = np.random.default_rng([settings.seed, 3])
     if sampler is not None:
         on_patch = patch_points(rng, patches.corners, 1)[:, 0]
@@ -253,7 +285,7 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
                                         axis=1)
         rays += len(q) * (1 if sampler is not None else 0) + len(q) * len(lights) * settings.light_samples
     phases["lights"] = time.perf_counter() - t0
-    yield 0.66
+    yield 0.72
 
     # 4. solve: gathering sweeps
     t0 = time.perf_counter()
@@ -274,9 +306,10 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
         N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
         if settings.gather:
             Pu = (P - centre) * scale
-            near = _NearHits(np.sqrt(patches.area), p_rho, flat_direct, solution.incident, direct_at, settings.near)
+            near = _NearHits(np.sqrt(patches.area), p_rho, flat_direct, solution.incident, direct_at, settings.near,
+                             back_of=back_of, normal=patches.normal)
             radiance, stderr, g_rays = yield from _gather(engine, Pu, N, rho_p, emit_p, B - p_emit + seen_emit,
-                                                          seen_emit, m, settings.seed, 0.75, 0.97, near)
+                                                          seen_emit, m, settings.seed, 0.75, 0.97, near, back_of)
             rays += g_rays
             if sampler is not None:
                 d, dv = sampler.incident(engine, Pu + N * 1e-5, N, m, np.random.default_rng([settings.seed, 4]))
@@ -294,7 +327,7 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     phases["gather"] = time.perf_counter() - t0
     yield 1.0
     return Radiosity(B, B_err, radiance, stderr, patches, solution, rays, engine.name, settings, phases,
-                     time.perf_counter() - start)
+                     time.perf_counter() - start, 0 if back_of is None else int((back_of >= 0).sum()))
 
 
 def _scaled(steps, lo, hi):
@@ -337,6 +370,8 @@ class _NearHits:
     direct_at: object
     factor: float
     depth: int = 1
+    back_of: np.ndarray = None
+    normal: np.ndarray = None
 
     def close(self, met, front, t, idx):
         return met & front & (t < self.factor * self.size[idx])
@@ -346,8 +381,7 @@ class _NearHits:
         ``X``: its emission seen, plus ``ρ`` times the direct light at ``X`` (one light sample)
         and, ``depth`` > 0, the indirect light at ``X`` from one cosine-weighted ray (whose own
         near hit is re-lit for its direct light only); ``depth`` 0: the patch's flat indirect."""
-        n = engine.normal[q]
-        n = n / np.linalg.norm(n, axis=1, keepdims=True)
+        n = self.normal[q]
         rho = self.rho[q]
         here = self.direct_at(X, n, rng)
         if depth <= 0:
@@ -356,8 +390,7 @@ class _NearHits:
         prim, front, d, t = prim[:, 0], front[:, 0], d[:, 0], t[:, 0]
         met = prim >= 0
         idx = np.where(met, prim, 0)
-        ind = np.where((met & front)[:, None], B[idx], 0.0)
-        ind = np.where((met & ~front)[:, None], p_emit[idx], ind)
+        ind = _seen(met, front, idx, B, p_emit, self.back_of)
         close = self.close(met, front, t, idx)
         if close.any():
             Y = X[close] + 1e-5 * n[close] + t[close, None] * d[close]
@@ -383,7 +416,20 @@ def _direct_at(engine, sampler, lights, centre, scale, settings):
     return direct_at
 
 
-def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None):
+def _seen(met, front, idx, B, p_emit, back_of):
+    """(..., 3): what rays see: ``B`` of the patch met on its front; on a back, its back side's
+    ``B`` when it has one, else the emission (two-sided emitters, as Cycles), else black."""
+    seen = np.where((met & front)[..., None], B[idx], 0.0)
+    back = met & ~front
+    if back_of is not None:
+        bid = back_of[idx]
+        own = back & (bid >= 0)
+        seen = np.where(own[..., None], B[np.where(own, bid, 0)], seen)
+        back &= ~own
+    return np.where(back[..., None], p_emit[idx], seen)
+
+
+def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None, back_of=None):
     """Final gather: ``m`` rays per point seeing ``B`` on fronts and ``p_emit`` on backs; returns
     (radiance, stderr, rays).
 
@@ -406,7 +452,7 @@ def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None):
         prim, front = got[0], got[1]
         met = prim >= 0
         idx = np.where(met, prim, 0)
-        seen = np.where((met & front)[..., None], B[idx], 0.0)
+        seen = _seen(met, front, idx, B, p_emit, back_of)
         if relight:
             d, t = got[2], got[3]
             close = near.close(met, front, t, idx)
@@ -415,8 +461,6 @@ def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None):
                 X = np.broadcast_to(o, d.shape)[close] + t[close][:, None] * d[close]
                 seen[close] = near.radiance(engine, X, idx[close], B, p_emit, np.random.default_rng([seed, 5, c]),
                                             near.depth)
-        back = met & ~front  # the back of an emitter shows its emission (two-sided, as Cycles)
-        seen = np.where(back[..., None], p_emit[idx], seen)
         mean = seen.mean(axis=1)
         L[a:z] = emit_p[a:z] + rho_p[a:z] * mean
         err[a:z] = rho_p[a:z] * np.sqrt(strata_variance(seen))

@@ -20,7 +20,7 @@ import numpy as np
 from ..occlusion.closest import closest_hit
 from ..occlusion.sampler import _directions
 
-__all__ = ["Links", "cast_rays", "form_factors", "form_factor_steps", "patch_points"]
+__all__ = ["Links", "cast_rays", "form_factors", "form_factor_steps", "patch_points", "relink_backs", "merge_links"]
 
 BATCH = 1 << 17  # rays per batch (each batch has its own random stream: thread-order free)
 
@@ -152,10 +152,12 @@ def form_factors(engine, patches, samples, seed=0, offset=1e-5, side=1.0, tag=0)
             return stop.value
 
 
-def form_factor_steps(engine, patches, samples, seed=0, offset=1e-5, side=1.0, tag=0, rows=None, near=0.0):
+def form_factor_steps(engine, patches, samples, seed=0, offset=1e-5, side=1.0, tag=0, rows=None, near=0.0,
+                      back_of=None):
     """Generator form of :func:`form_factors` over the patches ``rows`` (default: all): yields
     the fraction done after every ~``4 BATCH`` rays, returns the :class:`Links` (with the near
-    hits when ``near > 0``)."""
+    hits when ``near > 0``). ``back_of`` ((q,) int64, the engine's triangles): the patch that
+    is the back side of each (-1: none); a ray meeting that back links to it."""
     p, m = len(patches), int(samples)
     rows = np.arange(p) if rows is None else np.asarray(rows, dtype=np.int64)
     off = np.broadcast_to(np.asarray(offset, dtype=np.float64), (p,))
@@ -178,9 +180,14 @@ def form_factor_steps(engine, patches, samples, seed=0, offset=1e-5, side=1.0, t
             near_parts.append((src[close], prim[close], o[close] + t[close][:, None] * d[close]))
         keys.append(src[front] * p + prim[front])
         onback = met & ~front
+        if back_of is not None:
+            bid = back_of[np.where(onback, prim, 0)]
+            to_back = onback & (bid >= 0)
+            keys.append(src[to_back] * p + bid[to_back])
+            onback &= ~to_back
         bkeys.append(src[onback] * p + prim[onback])
         miss[r] = (~met).sum(axis=1) / m
-        back[r] = (met & ~front).sum(axis=1) / m
+        back[r] = onback.sum(axis=1) / m
         yield min(1.0, (a + len(r)) / max(1, len(rows)))
     key, count = np.unique(np.concatenate(keys) if keys else np.zeros(0, np.int64), return_counts=True)
     bkey, bcount = np.unique(np.concatenate(bkeys) if bkeys else np.zeros(0, np.int64), return_counts=True)
@@ -191,3 +198,32 @@ def form_factor_steps(engine, patches, samples, seed=0, offset=1e-5, side=1.0, t
             np.concatenate(x) if near_parts else np.zeros((0,) + shape)
             for x, shape in zip(zip(*near_parts) if near_parts else ((), (), ()), ((), (), (3,))))
     return links
+
+
+def relink_backs(links, back_of, p):
+    """``links`` (of the front patches) over ``p`` patches, the back sides ``back_of`` maps to
+    added: a ray that met a mapped back face becomes a link to that back side."""
+    n = len(links.miss)
+    bid = back_of[links.back_dst]
+    to = bid >= 0
+    src = np.concatenate([links.src, links.back_src[to]])
+    dst = np.concatenate([links.dst, bid[to]])
+    count = np.concatenate([links.count, np.rint(links.back_weight[to] * links.samples).astype(np.int64)])
+    back = links.back.copy()
+    np.subtract.at(back, links.back_src[to], links.back_weight[to])
+    pad = np.zeros(p - n)
+    out = Links(src=src, dst=dst, weight=count / links.samples, count=count, miss=np.concatenate([links.miss, pad]),
+                back=np.concatenate([np.maximum(back, 0.0), pad]), rays=links.rays, samples=links.samples,
+                back_src=links.back_src[~to], back_dst=links.back_dst[~to], back_weight=links.back_weight[~to],
+                near_src=links.near_src, near_dst=links.near_dst, near_point=links.near_point)
+    return out
+
+
+def merge_links(a, b):
+    """The links of two passes over disjoint source patches (the same patch count)."""
+    cat = lambda x, y: None if x is None or y is None else np.concatenate([x, y])  # noqa: E731
+    return Links(src=cat(a.src, b.src), dst=cat(a.dst, b.dst), weight=cat(a.weight, b.weight),
+                 count=cat(a.count, b.count), miss=a.miss + b.miss, back=a.back + b.back, rays=a.rays + b.rays,
+                 samples=a.samples, back_src=cat(a.back_src, b.back_src), back_dst=cat(a.back_dst, b.back_dst),
+                 back_weight=cat(a.back_weight, b.back_weight), near_src=cat(a.near_src, b.near_src),
+                 near_dst=cat(a.near_dst, b.near_dst), near_point=cat(a.near_point, b.near_point))
