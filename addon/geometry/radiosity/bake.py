@@ -92,6 +92,7 @@ class RadiositySettings:
                   (int(self.max_iterations) >= 1, "max iterations must be >= 1", self.max_iterations),
                   (int(self.bounces) >= 0, "bounces must be >= 0 (0: no limit)", self.bounces),
                   (int(self.light_samples) >= 1, "light samples must be >= 1", self.light_samples),
+                  (self.near >= 0, "near must be >= 0 (0: never re-light the gather's near hits)", self.near),
                   (self.engine in ENGINES, f"ray engine must be one of {', '.join(ENGINES)}", self.engine))
         for ok, message, value in checks:
             if not ok:
