@@ -15,7 +15,12 @@ show progress and stop it), returning a :class:`Radiosity`:
 4. *solve*: :func:`.solve.gather` to the tolerance, at most ``max_iterations`` sweeps;
 5. *gather* (at the output points: vertices or texels): ``samples`` rays from each point,
    ``L = E + ρ (mean of the radiance met + E_lights / π)``, so the output is not piecewise
-   constant; its standard error is the spread of the radiance met over ``sqrt(samples)``.
+   constant; a hit closer than ``near`` patch sizes is re-lit at the hit point
+   (:class:`_NearHits`); the standard error is the stratified one of the radiance met
+   (:func:`.emitters.strata_variance`).
+
+Back sides (``two_sided``): the reflecting patches whose backs the form-factor rays met get a
+patch of their own facing the other way, which casts its own rays and is solved with the rest.
 
 Everything runs on the scene mapped to the unit box (as the AO bake), in float64 except the
 rays (float32, the engines').
