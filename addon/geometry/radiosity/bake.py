@@ -15,7 +15,12 @@ show progress and stop it), returning a :class:`Radiosity`:
 4. *solve*: :func:`.solve.gather` to the tolerance, at most ``max_iterations`` sweeps;
 5. *gather* (at the output points: vertices or texels): ``samples`` rays from each point,
    ``L = E + ρ (mean of the radiance met + E_lights / π)``, so the output is not piecewise
-   constant; its standard error is the spread of the radiance met over ``sqrt(samples)``.
+   constant; a hit closer than ``near`` patch sizes is re-lit at the hit point
+   (:class:`_NearHits`); the standard error is the stratified one of the radiance met
+   (:func:`.emitters.strata_variance`).
+
+Back sides (``two_sided``): the reflecting patches whose backs the form-factor rays met get a
+patch of their own facing the other way, which casts its own rays and is solved with the rest.
 
 Everything runs on the scene mapped to the unit box (as the AO bake), in float64 except the
 rays (float32, the engines').
@@ -32,8 +37,8 @@ import numpy as np
 from ..occlusion.ao import BakeCancelled, drive
 from ..occlusion.closest import closest_hit
 from ..occlusion.raycast import ENGINES, make_engine
-from .emitters import EmitterSampler
-from .formfactors import cast_rays, form_factor_steps, patch_points
+from .emitters import EmitterSampler, strata_variance
+from .formfactors import cast_rays, form_factor_steps, merge_links, patch_points, relink_backs
 from .lights import irradiance
 from .patches import split_patches
 from .solve import gather
@@ -60,6 +65,12 @@ class RadiositySettings:
         Final gather at the output points (else their patches' radiance, interpolated).
     light_samples : int
         Points per area light.
+    two_sided : bool
+        Solve the back sides the rays meet as patches of their own (else they are black and
+        their light is counted in ``lost_on_backs``).
+    near : float
+        Final gather: hits nearer than this many patch sizes are lit by a light sample at the
+        hit point instead of their patch's flat direct term (0: never; inf: every hit).
     seed : int
     engine : str
     threads : int
@@ -73,6 +84,8 @@ class RadiositySettings:
     bounces: int = 0
     gather: bool = True
     light_samples: int = 16
+    near: float = 2.0
+    two_sided: bool = True
     seed: int = 0
     engine: str = "auto"
     threads: int = 0
@@ -84,6 +97,7 @@ class RadiositySettings:
                   (int(self.max_iterations) >= 1, "max iterations must be >= 1", self.max_iterations),
                   (int(self.bounces) >= 0, "bounces must be >= 0 (0: no limit)", self.bounces),
                   (int(self.light_samples) >= 1, "light samples must be >= 1", self.light_samples),
+                  (self.near >= 0, "near must be >= 0 (0: never re-light the gather's near hits)", self.near),
                   (self.engine in ENGINES, f"ray engine must be one of {', '.join(ENGINES)}", self.engine))
         for ok, message, value in checks:
             if not ok:
@@ -117,11 +131,12 @@ class Radiosity:
     settings: RadiositySettings
     phases: dict = field(default_factory=dict)
     time_s: float = 0.0
+    back_patches: int = 0
 
     def summary(self):
         s = self.solution
         err = self.stderr if len(self.stderr) else self.patch_stderr
-        return {"patches": len(self.patches), "rays": int(self.rays), "iterations": int(s.iterations),
+        return {"patches": len(self.patches), "back_patches": int(self.back_patches), "rays": int(self.rays), "iterations": int(s.iterations),
                 "residual": float(s.residual), "energy_balance": s.energy_balance,
                 "emitted": float(s.emitted.sum()), "absorbed": float(s.absorbed.sum()),
                 "escaped": float(s.escaped.sum()), "lost_on_backs": float(s.lost.sum()),
@@ -206,8 +221,34 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     # 2. form factors
     t0 = time.perf_counter()
     m = int(settings.samples)
-    links = yield from _scaled(form_factor_steps(engine, patches, m, settings.seed, offset), 0.02, 0.65)
+    links = yield from _scaled(form_factor_steps(engine, patches, m, settings.seed, offset, near=settings.near),
+                               0.02, 0.65)
     rays = links.rays
+    # back sides: the reflecting patches whose backs the rays met get a back side of their own
+    # (a patch facing the other way, the same reflectance and emission), which casts its rays
+    # too; a ray meeting their back then sees it (Cycles shades both sides of every face)
+    front_patches, front_emit = patches, p_emit
+    back_of = None
+    if settings.two_sided and len(links.back_dst):
+        seen = np.unique(links.back_dst)
+        seen = seen[(p_rho[seen] > 0).any(axis=1)]
+        if len(seen):
+            back_of = np.full(p, -1, dtype=np.int64)
+            back_of[seen] = p + np.arange(len(seen))
+            patches = type(patches)(np.concatenate([patches.corners, patches.corners[seen, ::-1]]),
+                                    np.concatenate([patches.triangle, patches.triangle[seen]]),
+                                    np.concatenate([patches.bary, patches.bary[seen]]),
+                                    np.concatenate([patches.area, patches.area[seen]]),
+                                    np.concatenate([patches.normal, -patches.normal[seen]]))
+            p_rho, p_emit = np.concatenate([p_rho, p_rho[seen]]), np.concatenate([p_emit, p_emit[seen]])
+            offset = np.concatenate([offset, offset[seen]])
+            links = relink_backs(links, back_of, len(patches))
+            more = yield from _scaled(form_factor_steps(engine, patches, m, settings.seed, offset, tag=1,
+                                                        rows=np.arange(p, len(patches)), near=settings.near,
+                                                        back_of=back_of), 0.65, 0.7)
+            links = merge_links(links, more)
+            rays += more.rays
+            p = len(patches)
     phases["form_factors"] = time.perf_counter() - t0
 
     # 3. direct terms: light sampling of small emitters, else the emitters' backs seen by the
@@ -216,7 +257,9 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     area_w = patches.area / scale**2
     direct = np.zeros((p, 3))
     direct_var = np.zeros((p, 3))
-    sampler = EmitterSampler(patches, p_emit) if EmitterSampler.worth_it(patches, p_emit) else None
+    # the emitters sampled once (a back side is the same surface, and the sampling is two-sided)
+    sampler = EmitterSampler(front_patches, front_emit) if EmitterSampler.worth_it(front_patches, front_emit) \
+        else None
     rng = np.random.default_rng([settings.seed, 3])
     if sampler is not None:
         on_patch = patch_points(rng, patches.corners, 1)[:, 0]
@@ -234,8 +277,21 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
                          settings.light_samples, settings.seed)
         direct += E_l / math.pi
         rays += p * len(lights) * settings.light_samples
+    # the rays that met a patch close by see the direct light at their hit point, not the
+    # patch's flat mean (see _gather): a correction of the gathered radiance, fixed through
+    # the sweeps, so it joins the direct term (and the energy bookkeeping with it)
+    direct_at = _direct_at(engine, sampler, lights, centre, scale, settings)
+    flat_direct = direct
+    if direct_at is not None and links.near_src is not None and len(links.near_src):
+        q = links.near_dst
+        n_q = patches.normal[q]
+        here = direct_at(links.near_point, n_q, np.random.default_rng([settings.seed, 6]))
+        x = p_rho[q] * (here - flat_direct[q]) / m
+        direct = flat_direct + np.stack([np.bincount(links.near_src, x[:, c], minlength=p) for c in range(3)],
+                                        axis=1)
+        rays += len(q) * (1 if sampler is not None else 0) + len(q) * len(lights) * settings.light_samples
     phases["lights"] = time.perf_counter() - t0
-    yield 0.66
+    yield 0.72
 
     # 4. solve: gathering sweeps
     t0 = time.perf_counter()
@@ -256,8 +312,10 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
         N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
         if settings.gather:
             Pu = (P - centre) * scale
+            near = _NearHits(np.sqrt(patches.area), p_rho, flat_direct, solution.incident, direct_at, settings.near,
+                             back_of=back_of, normal=patches.normal)
             radiance, stderr, g_rays = yield from _gather(engine, Pu, N, rho_p, emit_p, B - p_emit + seen_emit,
-                                                          seen_emit, m, settings.seed, 0.75, 0.97)
+                                                          seen_emit, m, settings.seed, 0.75, 0.97, near, back_of)
             rays += g_rays
             if sampler is not None:
                 d, dv = sampler.incident(engine, Pu + N * 1e-5, N, m, np.random.default_rng([settings.seed, 4]))
@@ -275,7 +333,7 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     phases["gather"] = time.perf_counter() - t0
     yield 1.0
     return Radiosity(B, B_err, radiance, stderr, patches, solution, rays, engine.name, settings, phases,
-                     time.perf_counter() - start)
+                     time.perf_counter() - start, 0 if back_of is None else int((back_of >= 0).sum()))
 
 
 def _scaled(steps, lo, hi):
@@ -299,24 +357,119 @@ def _visibility(engine, centre, scale):
     return visible
 
 
-def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi):
+@dataclass
+class _NearHits:
+    """What the final gather needs to re-light the patches its rays meet close by.
+
+    size : (p,) patch sizes (sqrt of the area); rho, direct, incident : (p, 3) the patches'
+    reflectance, flat direct incident radiance, and whole incident radiance (direct plus
+    gathered); direct_at : callable(X (q, 3), n (q, 3), rng) -> (q, 3), the direct incident
+    radiance at points; factor : a hit nearer than ``factor`` patch sizes is re-lit (0: none,
+    inf: every hit); depth : how many bounces from a re-lit point are traced before the flat
+    patches are read.
+    """
+
+    size: np.ndarray
+    rho: np.ndarray
+    direct: np.ndarray
+    incident: np.ndarray
+    direct_at: object
+    factor: float
+    depth: int = 1
+    back_of: np.ndarray = None
+    normal: np.ndarray = None
+
+    def close(self, met, front, t, idx):
+        return met & front & (t < self.factor * self.size[idx])
+
+    def radiance(self, engine, X, q, B, p_emit, rng, depth=1):
+        """(k, 3): the outgoing radiance (as the gathers see it, ``B``) of patch ``q`` at its points
+        ``X``: its emission seen, plus ``ρ`` times the direct light at ``X`` (one light sample)
+        and, ``depth`` > 0, the indirect light at ``X`` from one cosine-weighted ray (whose own
+        near hit is re-lit for its direct light only); ``depth`` 0: the patch's flat indirect."""
+        n = self.normal[q]
+        rho = self.rho[q]
+        here = self.direct_at(X, n, rng)
+        if depth <= 0:
+            return B[q] - rho * self.direct[q] + rho * here
+        prim, front, d, t = cast_rays(engine, X, n, 1, int(rng.integers(1 << 30)), 1e-5, 7, distances=True)
+        prim, front, d, t = prim[:, 0], front[:, 0], d[:, 0], t[:, 0]
+        met = prim >= 0
+        idx = np.where(met, prim, 0)
+        ind = _seen(met, front, idx, B, p_emit, self.back_of)
+        close = self.close(met, front, t, idx)
+        if close.any():
+            Y = X[close] + 1e-5 * n[close] + t[close, None] * d[close]
+            ind[close] = self.radiance(engine, Y, idx[close], B, p_emit, rng, depth - 1)
+        return B[q] - rho * self.incident[q] + rho * (here + ind)
+
+
+def _direct_at(engine, sampler, lights, centre, scale, settings):
+    """callable(X, n, rng) -> (q, 3): the direct incident radiance at unit-box points X with
+    normals n, by one light sample of the emitters and ``light_samples`` per light (the same
+    estimators as the patches' direct term), or None when there is no direct light."""
+    if sampler is None and not len(lights):
+        return None
+
+    def direct_at(X, n, rng):
+        out = np.zeros((len(X), 3))
+        if sampler is not None:
+            out += sampler.incident(engine, X, n, 1, rng)[0]
+        if len(lights):
+            out += irradiance(lights, X / scale + centre + n * (1e-5 / scale), n, _visibility(engine, centre, scale),
+                              settings.light_samples, int(rng.integers(1 << 30))) / math.pi
+        return out
+    return direct_at
+
+
+def _seen(met, front, idx, B, p_emit, back_of):
+    """(..., 3): what rays see: ``B`` of the patch met on its front; on a back, its back side's
+    ``B`` when it has one, else the emission (two-sided emitters, as Cycles), else black."""
+    seen = np.where((met & front)[..., None], B[idx], 0.0)
+    back = met & ~front
+    if back_of is not None:
+        bid = back_of[idx]
+        own = back & (bid >= 0)
+        seen = np.where(own[..., None], B[np.where(own, bid, 0)], seen)
+        back &= ~own
+    return np.where(back[..., None], p_emit[idx], seen)
+
+
+def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None, back_of=None):
     """Final gather: ``m`` rays per point seeing ``B`` on fronts and ``p_emit`` on backs; returns
-    (radiance, stderr, rays)."""
+    (radiance, stderr, rays).
+
+    ``near`` (:class:`_NearHits`): a front hit closer than ``near.factor`` patch sizes sees its
+    patch's radiance with the patch's flat direct term replaced by the direct light at the hit
+    point itself (one light sample there). Why: a point on a crease (a ceiling vertex on the
+    back wall) sends half its rays into the neighbouring wall within a hair of the crease, where
+    that wall's direct light goes to 0 (the lamp is edge-on), but the flat patch reads its mean:
+    at 1,024 rays this made the Cornell box's crease vertices 0.005 too bright on average (up to
+    0.055), the error floor of the bench; far hits average a patch's variation out.
+    """
     k = len(P)
     L = np.zeros((k, 3))
     err = np.zeros((k, 3))
     per = max(1, (1 << 19) // m)
+    relight = near is not None and near.direct_at is not None and near.factor > 0
     for c, a in enumerate(range(0, k, per)):
         z = min(k, a + per)
-        prim, front, _d = cast_rays(engine, P[a:z], N[a:z], m, seed, 1e-5, (2, c))
+        got = cast_rays(engine, P[a:z], N[a:z], m, seed, 1e-5, (2, c), distances=relight)
+        prim, front = got[0], got[1]
         met = prim >= 0
-        seen = np.where((met & front)[..., None], B[np.where(met, prim, 0)], 0.0)
-        back = met & ~front  # the back of an emitter shows its emission (two-sided, as Cycles)
-        seen = np.where(back[..., None], p_emit[np.where(met, prim, 0)], seen)
+        idx = np.where(met, prim, 0)
+        seen = _seen(met, front, idx, B, p_emit, back_of)
+        if relight:
+            d, t = got[2], got[3]
+            close = near.close(met, front, t, idx)
+            if close.any():
+                o = (P[a:z] + 1e-5 * N[a:z])[:, None, :]
+                X = np.broadcast_to(o, d.shape)[close] + t[close][:, None] * d[close]
+                seen[close] = near.radiance(engine, X, idx[close], B, p_emit, np.random.default_rng([seed, 5, c]),
+                                            near.depth)
         mean = seen.mean(axis=1)
         L[a:z] = emit_p[a:z] + rho_p[a:z] * mean
-        sd = seen.std(axis=1, ddof=1) if m > 1 else np.zeros_like(mean)
-        err[a:z] = rho_p[a:z] * sd / math.sqrt(m)
+        err[a:z] = rho_p[a:z] * np.sqrt(strata_variance(seen))
         yield lo + (hi - lo) * z / k
     return L, err, k * m
 
