@@ -13,6 +13,7 @@ from ..addon.geometry.subdivision import butterfly as bf
 from ..addon.geometry.subdivision import catmull_clark as cc
 from ..addon.geometry.subdivision import doo_sabin as ds
 from ..addon.geometry.subdivision import loop as lp
+from ..addon.geometry.subdivision import partial as selection
 from ..addon.geometry.subdivision.transfer import refine_mesh, refine_vertex_groups
 from ._common import poll_selected_meshes, run_on_selected
 
@@ -36,6 +37,7 @@ class SubdivideSettings:
     tension: float = 1.0 / 16.0
     butterfly_rules: str = "MODIFIED"
     triangulate: bool = False
+    selected_only: bool = False
 
     def check(self):
         if self.scheme not in SCHEMES:
@@ -54,6 +56,10 @@ class SubdivideSettings:
             raise ValueError(f"tension must be a number, got {self.tension}")
         if self.limit and self.levels < 1:
             raise ValueError("the limit option needs at least one level")
+        if self.selected_only and self.scheme not in selection.SCHEMES:
+            raise ValueError(f"{SCHEMES[self.scheme]} can't subdivide the selected faces only: it turns every "
+                             "vertex into a face, so the border with the other faces moves; subdivide the "
+                             "whole mesh, or use Catmull-Clark, Loop or Butterfly for the selection")
         return self
 
 
@@ -71,6 +77,15 @@ def _creases(arrays, topo):
     return ec, vc
 
 
+def _face_creases(arrays, s):
+    """The creases on the face topology's edges (or None), once loose edges are refused."""
+    topo = arrays.topology()
+    if topo.loose_edge_mask.any():
+        raise ValueError(f"{int(topo.loose_edge_mask.sum())} loose edges: {SCHEMES[s.scheme]} here "
+                         "needs faces only (delete loose edges or separate them)")
+    return _creases(arrays, topo) if s.use_creases else (None, None)
+
+
 def refine(arrays, settings):
     """The refinement of ``arrays`` for ``settings`` and the one for its corner data (UVs), which
     is the same scheme without creases on the UV mesh (bpy-free; cached by topology).
@@ -81,11 +96,7 @@ def refine(arrays, settings):
     s = settings
     n, offsets, corners = arrays.n_verts, arrays.offsets, arrays.corners
     if s.scheme in ("CATMULL_CLARK", "LOOP"):
-        topo = arrays.topology()
-        if topo.loose_edge_mask.any():
-            raise ValueError(f"{int(topo.loose_edge_mask.sum())} loose edges: {SCHEMES[s.scheme]} here "
-                             "needs faces only (delete loose edges or separate them)")
-        ec, vc = _creases(arrays, topo) if s.use_creases else (None, None)
+        ec, vc = _face_creases(arrays, s)
     if s.scheme == "CATMULL_CLARK":
         ref = cc.catmull_clark_refinement(n, offsets, corners, s.levels, ec, vc, BOUNDARY[s.boundary], s.limit)
         corner = partial(cc.catmull_clark_refinement, levels=s.levels, boundary="PRESERVE_CORNERS")
@@ -106,6 +117,32 @@ def refine(arrays, settings):
         # UV mesh can't be refined on its own: corner data goes through the refinement's
         # corner-space operator instead (ref.extra['corner_ops'], see doo_sabin's notes)
         corner = None
+    return ref, corner
+
+
+def refine_selected(arrays, settings):
+    """:func:`refine` of the selected faces only (:mod:`..addon.geometry.subdivision.partial`):
+    Edit Mode's face selection (hidden faces never count)."""
+    s = settings
+    flags = arrays.flags
+    selected = np.zeros(arrays.n_faces, bool) if "select_face" not in flags else np.asarray(flags["select_face"], bool)
+    selected = selected & ~np.asarray(flags.get("hide_face", np.zeros(arrays.n_faces, bool)), bool)
+    options, corner_options, ec, vc = {}, {}, None, None
+    if s.scheme in ("CATMULL_CLARK", "LOOP"):
+        ec, vc = _face_creases(arrays, s)
+        options = {"boundary": BOUNDARY[s.boundary], "limit": s.limit}
+        corner_options = {"boundary": "PRESERVE_CORNERS"}
+    if s.scheme == "LOOP":
+        options.update(beta=s.loop_beta, triangulate=s.triangulate)
+        corner_options.update(beta=s.loop_beta, triangulate=s.triangulate)
+    elif s.scheme == "BUTTERFLY":
+        options = {"tension": s.tension, "rules": s.butterfly_rules, "triangulate": s.triangulate}
+        corner_options = dict(options, what="the UV map")
+        options["what"] = "the surface"
+    ref = selection.partial_refinement(arrays.n_verts, arrays.offsets, arrays.corners, selected, s.scheme,
+                                       s.levels, ec, vc, **options)
+    corner = partial(selection.partial_refinement, selected=selected, scheme=s.scheme, levels=s.levels,
+                     geometry=arrays.corners, **corner_options)
     return ref, corner
 
 
@@ -134,7 +171,7 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         arrays = bridge.read_object(obj).validate()
         before = arrays.topology()
         euler_in = arrays.n_verts - before.n_edges + arrays.n_faces
-        ref, corner = refine(arrays, settings)
+        ref, corner = (refine_selected if settings.selected_only else refine)(arrays, settings)
         refined, dropped, split = refine_mesh(arrays, ref, corner, limit=settings.limit,
                                               exclude=CREASES if settings.use_creases else (),
                                               split_fans=settings.scheme in SPLIT_FANS)
@@ -146,7 +183,8 @@ def subdivide_report(obj, settings=SubdivideSettings()):
             active = obj.vertex_groups.active.name if obj.vertex_groups.active else None
             locks = [g.lock_weight for g in obj.vertex_groups]
             vertex_groups = (groups, *refine_vertex_groups(ref, weights, members), active)
-        figures = _error_figures(settings, arrays, refined, ref)
+        figures = _error_figures(settings, *(selection.patch_arrays(arrays, refined, ref) if settings.selected_only
+                                             else (arrays, refined, ref)))
         bridge.replace_object_mesh(obj, refined, vertex_groups=vertex_groups)
         for group, lock in zip(obj.vertex_groups, locks if groups else ()):
             group.lock_weight = lock
@@ -162,6 +200,9 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         "vertex_groups": len(groups),
         "shape_keys": [k.name for k in refined.shape_keys],
     })
+    if settings.selected_only:
+        k = int(ref.extra["patch"].faces.size)
+        report.update(selected_faces=k, scope=f"the {k} selected faces")
     reports.store(obj, report)
     return report
 
@@ -172,7 +213,8 @@ def summary(r):
            f", level change {r['level_change']:.1e}" if r["level_change"] is not None else "")
     split = "".join(f", {name}: islands touching at {k} vertices refined apart"
                     for name, k in r.get("split_corner_vertices", {}).items())
-    return (f"{r['object']}: {SCHEMES[r['scheme']]} x{r['levels']}: {r['faces_in']} -> {r['F']} faces, "
+    scope = f" ({r['selected_faces']} selected faces)" if r.get("selected_faces") and not r.get("edit_mode") else ""
+    return (f"{r['object']}: {SCHEMES[r['scheme']]} x{r['levels']}{scope}: {r['faces_in']} -> {r['F']} faces, "
             f"euler {r['euler_in']} -> {r['euler']}{err}{split}{keys}, {reports.format_time(r['time_s'])}")
 
 
@@ -213,6 +255,10 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
                ("CLASSIC", "Classic", "The plain 8-point stencil everywhere")))
     triangulate: bpy.props.BoolProperty(name="Triangulate", default=False,
                                         description="Fan-triangulate polygons first (Loop and Butterfly need triangles)")
+    selected_only: bpy.props.BoolProperty(
+        name="Selected Faces Only", default=False,
+        description="Subdivide only the selected faces (Edit Mode's face selection), their border held: "
+                    "the faces around gain the new border vertices (Catmull-Clark, Loop, Butterfly)")
 
     poll = classmethod(poll_selected_meshes)
 
@@ -231,11 +277,14 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
             layout.prop(self, "butterfly_rules")
         if self.scheme in ("LOOP", "BUTTERFLY"):
             layout.prop(self, "triangulate")
+        if self.scheme != "DOO_SABIN":
+            layout.prop(self, "selected_only")
 
     def execute(self, context):
         settings = SubdivideSettings(self.scheme, self.levels, self.boundary, self.use_creases,
                                      self.limit and self.scheme in LIMIT_SCHEMES, self.loop_beta,
-                                     self.tension, self.butterfly_rules, self.triangulate)
+                                     self.tension, self.butterfly_rules, self.triangulate,
+                                     self.selected_only)
         return run_on_selected(self, context, lambda obj: subdivide_report(obj, settings), summary)
 
 
