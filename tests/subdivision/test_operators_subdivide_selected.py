@@ -1,0 +1,184 @@
+"""``advgfx.subdivide(selected_only=True)`` in background Blender (issue #20): the selected faces
+refined, their border held, from Edit Mode as an artist does; against Blender's own Subdivision
+Surface modifier on the selection cut out with its border creased 1.0."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import artist_scene as scene
+from artist_scene import MOVE
+
+pytestmark = pytest.mark.bpy
+
+
+def _report(obj):
+    from advanced_graphics_toolkit.addon import reports
+
+    return reports.get(obj, "subdivide")
+
+
+def _faces(mesh):
+    return [tuple(p.vertices) for p in mesh.polygons]
+
+
+def _select_faces(mesh, chosen):
+    for p in mesh.polygons:
+        p.select = bool(chosen[p.index])
+
+
+def _euler(mesh):
+    return len(mesh.vertices) - len(mesh.edges) + len(mesh.polygons)
+
+
+@pytest.mark.parametrize("scheme,options", [("CATMULL_CLARK", {}), ("LOOP", {"triangulate": True}),
+                                            ("BUTTERFLY", {"triangulate": True})])
+def test_one_face_from_edit_mode(blender, scheme, options):
+    import bpy
+
+    obj = scene.cube(bpy)
+    expected = scene.positions(obj.data) + MOVE
+    scene.enter_edit_mode(bpy, obj, select_face=0)
+    assert bpy.ops.advgfx.subdivide(scheme=scheme, levels=2, selected_only=True, **options) == {"FINISHED"}
+    assert obj.mode == "EDIT" and bpy.context.mode == "EDIT_MESH"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    mesh = obj.data
+    # the unflushed edit is used, no cube vertex moved, the cube is still closed
+    np.testing.assert_allclose(scene.positions(mesh)[:8], expected, atol=1e-6)
+    assert _euler(mesh) == 2
+    per_face = 16 if scheme == "CATMULL_CLARK" else 32           # (two triangles for Loop, Butterfly)
+    assert len(mesh.polygons) == per_face + 5
+    # the new faces are selected (as Blender's Subdivide leaves them), nothing else
+    f = scene.flags(mesh)
+    assert f["select_face"].tolist() == [True] * per_face + [False] * 5
+    sides = sorted(len(p.vertices) for p in mesh.polygons[per_face:])
+    assert sides == [4, 7, 7, 7, 7]                               # 3 border points on each side face
+    report = _report(obj)
+    assert report["edit_mode"] is True and report["selected_faces"] == 1
+    assert report["scope"] == "the 1 selected faces"
+
+
+def test_the_patch_is_blenders_subsurf_of_the_selection_with_its_border_creased(blender):
+    """The independent check: cut the selection out as its own mesh, crease its border edges
+    and vertices 1.0, let Blender's Subdivision Surface modifier refine it, and find every one
+    of its points among the patch's."""
+    import bpy
+
+    scene.object_mode(bpy)
+    bpy.ops.mesh.primitive_torus_add(major_segments=16, minor_segments=8)
+    obj = bpy.context.object
+    mesh = obj.data
+    P = scene.positions(mesh)
+    faces = _faces(mesh)
+    centre = np.array([P[list(f)].mean(0) for f in faces])
+    chosen = (centre[:, 0] > 0.3) & (centre[:, 2] > -0.1)
+    _select_faces(mesh, chosen)
+    # the cut-out, border marked
+    used = sorted({v for f, c in zip(faces, chosen) if c for v in f})
+    local = {v: i for i, v in enumerate(used)}
+    others = {v for f, c in zip(faces, chosen) if not c for v in f}
+    cut = bpy.data.meshes.new("Cut")
+    cut.from_pydata(P[used].tolist(), [], [[local[v] for v in f] for f, c in zip(faces, chosen) if c])
+    cut.update()
+    other_edges = {tuple(sorted(e)) for f, c in zip(faces, chosen) if not c for e in zip(f, f[1:] + f[:1])}
+    held_e = [1.0 if tuple(sorted((used[a], used[b]))) in other_edges else 0.0 for a, b in
+              (e.vertices for e in cut.edges)]
+    cut.attributes.new("crease_edge", "FLOAT", "EDGE").data.foreach_set("value", held_e)
+    cut.attributes.new("crease_vert", "FLOAT", "POINT").data.foreach_set(
+        "value", [1.0 if v in others else 0.0 for v in used])
+    cut_obj = bpy.data.objects.new("Cut", cut)
+    bpy.context.scene.collection.objects.link(cut_obj)
+    mod = cut_obj.modifiers.new("ref", "SUBSURF")
+    mod.levels = 2
+    mod.use_limit_surface = False
+    ev = cut_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
+    ref = ev.to_mesh()
+    expected = scene.positions(ref)
+    ev.to_mesh_clear()
+
+    scene.only(bpy, obj)
+    assert bpy.ops.advgfx.subdivide(levels=2, selected_only=True) == {"FINISHED"}
+    k = 16 * int(chosen.sum())
+    out = scene.positions(obj.data)
+    patch = sorted({v for p in obj.data.polygons[:k] for v in p.vertices})
+    assert len(patch) == len(expected)
+    d, _ = cKDTree(out[patch]).query(expected)
+    back, _ = cKDTree(expected).query(out[patch])
+    assert max(d.max(), back.max()) < 1e-5
+    # the rest of the torus did not move, and it is still closed
+    np.testing.assert_allclose(out[sorted(others)], P[sorted(others)], atol=0)
+    assert _euler(obj.data) == 0
+    assert _report(obj)["limit_error"] > 0
+
+
+def test_keys_groups_uvs_and_materials_are_carried(blender):
+    import bpy
+
+    scene.object_mode(bpy)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=6, y_subdivisions=6, size=2)
+    obj = bpy.context.object
+    scene.add_shape_keys(obj)
+    mesh = obj.data
+    for name in ("A", "B"):
+        obj.data.materials.append(bpy.data.materials.new(name))
+    mats = np.arange(len(mesh.polygons)) % 2
+    mesh.polygons.foreach_set("material_index", mats.astype(np.int32))
+    P = scene.positions(mesh)
+    uv_before = scene.read(mesh.uv_layers.active.uv, "vector", 2)
+    chosen = np.zeros(len(mesh.polygons), bool)
+    chosen[[7, 8, 13, 14]] = True
+    _select_faces(mesh, chosen)
+    rest_before = [f for f, c in zip(_faces(mesh), chosen) if not c]
+    rest_uv = [uv_before[p.loop_start:p.loop_start + p.loop_total] for p, c in zip(mesh.polygons, chosen) if not c]
+    scene.only(bpy, obj)
+    assert bpy.ops.advgfx.subdivide(levels=1, selected_only=True) == {"FINISHED"}
+    mesh = obj.data
+    keys = scene.key_positions(mesh)
+    np.testing.assert_allclose(keys["Basis"], scene.positions(mesh), atol=1e-6)
+    np.testing.assert_allclose(keys["Up"] - keys["Basis"], np.tile([0, 0, 0.5], (len(mesh.vertices), 1)), atol=1e-5)
+    np.testing.assert_allclose(scene.positions(mesh)[:len(P)], P, atol=0)
+    group = obj.vertex_groups["top"].index
+    w = [next(g.weight for g in v.groups if g.group == group) for v in mesh.vertices]
+    np.testing.assert_allclose(w, 0.5, atol=1e-6)
+    k = 4 * int(chosen.sum())
+    got = np.zeros(len(mesh.polygons), np.int32)
+    mesh.polygons.foreach_get("material_index", got)
+    assert got.tolist() == np.repeat(mats[chosen], 4).tolist() + mats[~chosen].tolist()
+    # the unselected faces: their corners and UVs as they were, the new border corners between
+    uv = scene.read(mesh.uv_layers.active.uv, "vector", 2)
+    for p, before, before_uv in zip(mesh.polygons[k:], rest_before, rest_uv):
+        old = [i for i, v in enumerate(p.vertices) if v < len(P)]
+        assert [p.vertices[i] for i in old] == list(before)
+        np.testing.assert_allclose(uv[p.loop_start + np.array(old)], before_uv, atol=0)
+    # one UV island: every vertex has one UV on all its corners, across the border too
+    corner_vertex = scene.read(mesh.loops, "vertex_index", 1, np.int32)
+    spread = np.zeros((len(mesh.vertices), 2))
+    first = np.full((len(mesh.vertices), 2), np.nan)
+    for v, t in zip(corner_vertex, uv):
+        first[v] = t if np.isnan(first[v, 0]) else first[v]
+        spread[v] = np.maximum(spread[v], np.abs(t - first[v]))
+    assert spread.max() < 1e-6
+
+
+@pytest.mark.parametrize("setup", ["doo_sabin", "nothing_selected"])
+def test_refusals_leave_the_data_as_it_was(blender, setup):
+    import bpy
+
+    obj = scene.cube(bpy)
+    expected = scene.positions(obj.data) + MOVE
+    scene.enter_edit_mode(bpy, obj, select_face=0)
+    kwargs = {"scheme": "DOO_SABIN"} if setup == "doo_sabin" else {}
+    if setup == "nothing_selected":
+        import bmesh
+
+        bm = bmesh.from_edit_mesh(obj.data)
+        for elem in (*bm.verts, *bm.edges, *bm.faces):
+            elem.select = False
+        bmesh.update_edit_mesh(obj.data)
+    message = "Doo-Sabin can't subdivide the selected faces only" if setup == "doo_sabin" else "no face is selected"
+    with pytest.raises(RuntimeError, match=message):
+        bpy.ops.advgfx.subdivide(levels=1, selected_only=True, **kwargs)
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    np.testing.assert_allclose(scene.positions(obj.data), expected, atol=1e-6)   # the edit, kept
+    assert len(obj.data.polygons) == 6 and scene.flags(obj.data)["select_face"].sum() == int(setup == "doo_sabin")
