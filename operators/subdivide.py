@@ -175,6 +175,9 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         refined, dropped, split = refine_mesh(arrays, ref, corner, limit=settings.limit,
                                               exclude=CREASES if settings.use_creases else (),
                                               split_fans=settings.scheme in SPLIT_FANS)
+        if settings.selected_only:  # the faces left as they were keep their edge data and creases
+            kept = selection.keep_rest_attributes(arrays, refined, ref, [*dropped, *CREASES])
+            dropped = [k for k in dropped if k not in kept]
         # vertex groups: the same operator as positions (names, order, locks, active kept);
         # shape keys went through it inside refine_mesh
         groups, weights, members = bridge.read_vertex_groups(obj)

@@ -123,6 +123,7 @@ def test_keys_groups_uvs_and_materials_are_carried(blender):
         obj.data.materials.append(bpy.data.materials.new(name))
     mats = np.arange(len(mesh.polygons)) % 2
     mesh.polygons.foreach_set("material_index", mats.astype(np.int32))
+    mesh.attributes.new("crease_edge", "FLOAT", "EDGE").data.foreach_set("value", [0.25] * len(mesh.edges))
     P = scene.positions(mesh)
     uv_before = scene.read(mesh.uv_layers.active.uv, "vector", 2)
     chosen = np.zeros(len(mesh.polygons), bool)
@@ -150,6 +151,13 @@ def test_keys_groups_uvs_and_materials_are_carried(blender):
         old = [i for i, v in enumerate(p.vertices) if v < len(P)]
         assert [p.vertices[i] for i in old] == list(before)
         np.testing.assert_allclose(uv[p.loop_start + np.array(old)], before_uv, atol=0)
+    # the creases of the unselected faces' edges are theirs still; used up in the patch
+    crease = scene.read(mesh.attributes["crease_edge"].data, "value", 1)
+    rest_edges = {tuple(sorted(e)) for p in mesh.polygons[k:] for e in zip(p.vertices, p.vertices[1:] + p.vertices[:1])}
+    in_rest = np.array([tuple(sorted(e.vertices)) in rest_edges for e in mesh.edges])
+    np.testing.assert_allclose(crease[in_rest], 0.25)
+    assert in_rest.sum() < len(crease) and not crease[~in_rest].any()
+    assert _report(obj)["dropped_attributes"] == []
     # one UV island: every vertex has one UV on all its corners, across the border too
     corner_vertex = scene.read(mesh.loops, "vertex_index", 1, np.int32)
     spread = np.zeros((len(mesh.vertices), 2))

@@ -248,3 +248,44 @@ def test_a_non_manifold_fin(scheme):
         assert np.bincount(t.edge_face_count).tolist()[3:] == [4]
         got = _invariants(len(X), ref.offsets, ref.corners)
         assert got["euler"] == _invariants(len(V), o, c)["euler"]
+
+
+def test_the_unselected_faces_keep_their_edge_data_and_creases():
+    from addon.geometry.subdivision.partial import keep_rest_attributes
+
+    V, o, c = grid(6)
+    sel = np.zeros(o.size - 1, bool)
+    sel[[6, 7, 12, 18]] = True
+    arrays = MeshArrays(V, o, c)
+    rng = np.random.default_rng(5)
+    crease = rng.random(len(arrays.edges))
+    sharp = rng.random(len(arrays.edges)) < 0.5
+    vcrease = rng.random(len(V))
+    arrays.attributes = {"crease_edge": Attribute("EDGE", "FLOAT", crease),
+                         "sharp_edge": Attribute("EDGE", "BOOLEAN", sharp),
+                         "crease_vert": Attribute("POINT", "FLOAT", vcrease)}
+    ref = partial_refinement(len(V), o, c, sel, "CATMULL_CLARK", 2, crease, vcrease)
+    out, dropped, _ = refine_mesh(arrays, ref, None, exclude=("crease_edge", "crease_vert"))
+    assert dropped == ["sharp_edge"]
+    assert sorted(keep_rest_attributes(arrays, out, ref, ["sharp_edge", "crease_edge", "crease_vert"])) == [
+        "crease_edge", "crease_vert", "sharp_edge"]
+    topo_in, topo_out = Topology(len(V), o, c), Topology(out.n_verts, out.offsets, out.corners)
+    assert np.array_equal(topo_out.edges, out.edges)
+    got_crease = out.attributes["crease_edge"].values
+    got_sharp = out.attributes["sharp_edge"].values
+    k = 16 * int(sel.sum())
+    expected = np.full(len(out.edges), np.nan)
+    for f, parent in enumerate(ref.face_parent[k:], start=k):
+        ring = out.corners[out.offsets[f]:out.offsets[f + 1]]
+        old = np.flatnonzero(ring < len(V))
+        for i, j in zip(old, np.append(old[1:], old[0] + ring.size)):
+            e = topo_in.edge_index(ring[i], ring[j % ring.size])
+            path = ring[np.arange(i, j + 1) % ring.size]
+            expected[topo_out.edge_index(path[:-1], path[1:])] = crease[e]
+            assert (got_sharp[topo_out.edge_index(path[:-1], path[1:])] == sharp[e]).all()
+    rest = ~np.isnan(expected)
+    np.testing.assert_array_equal(got_crease[rest], expected[rest])
+    assert not got_crease[~rest].any() and not got_sharp[~rest].any()   # used up in the patch
+    kept = np.unique(c[~np.repeat(sel, np.diff(o))])
+    np.testing.assert_array_equal(out.attributes["crease_vert"].values[kept], vcrease[kept])
+    assert not np.delete(out.attributes["crease_vert"].values, kept).any()

@@ -50,10 +50,10 @@ from . import loop as lp
 from .refine import Refinement, check_scheme_args
 from .sparse import CSR, OperatorChain
 from .triangles import triangle_topology
-from ..mesh.arrays import MeshArrays, ragged_arange
+from ..mesh.arrays import Attribute, MeshArrays, ragged_arange
 from ..mesh.topology import Topology
 
-__all__ = ["partial_refinement", "Patch", "SCHEMES", "patch_arrays"]
+__all__ = ["partial_refinement", "Patch", "SCHEMES", "patch_arrays", "keep_rest_attributes"]
 
 SCHEMES = ("CATMULL_CLARK", "LOOP", "BUTTERFLY")
 HELD = 1.0  # Blender crease of a held border edge or vertex: sharpness 10, infinitely sharp
@@ -75,6 +75,10 @@ class Patch:
         The selected faces.
     offsets, corners : (k + 1,) int64, (C_p,) int64
         The patch's faces on its own vertices (the refinement's input).
+    border : (H, 2) int64
+        The held edges (input vertices).
+    chains : (H, 2**levels + 1) int64
+        The refined vertices along each held edge, from its first vertex to its second.
     """
 
     refinement: Refinement
@@ -83,6 +87,8 @@ class Patch:
     faces: np.ndarray
     offsets: np.ndarray
     corners: np.ndarray
+    border: np.ndarray
+    chains: np.ndarray
 
 
 def partial_refinement(n_verts, offsets, corners, selected, scheme="CATMULL_CLARK", levels=1,
@@ -216,7 +222,8 @@ def partial_refinement(n_verts, offsets, corners, selected, scheme="CATMULL_CLAR
     limit_op = None
     if patch.limit_op is not None:
         limit_op = _embed(patch.limit_op, n, verts_in)
-    info = Patch(patch, verts_in, out_of_patch, faces, p_off, p_cor)
+    info = Patch(patch, verts_in, out_of_patch, faces, p_off, p_cor, verts_in[held_ends],
+                 out_of_patch[chains])
     return Refinement(n, out_offsets, out_corners, face_parent, OperatorChain(ops), limit_op=limit_op,
                       extra={"limit": patch.extra.get("limit", False), "patch": info})
 
@@ -229,6 +236,64 @@ def patch_arrays(arrays, refined, ref):
     before = MeshArrays(arrays.positions[info.vertices_in], info.offsets, info.corners, name=arrays.name)
     after = MeshArrays(refined.positions[info.vertices_out], p.offsets, p.corners, name=refined.name)
     return before, after, p
+
+
+def keep_rest_attributes(arrays, refined, ref, names):
+    """Carry the attributes ``names`` that a refinement can't interpolate (edge data, creases)
+    where the mesh was left as it was: an edge of the unselected faces keeps its value (each
+    piece of a border edge that of the edge), a vertex outside the patch or on its border its
+    value; the refined patch gets 0 (a crease is used up there, as by the whole-mesh path).
+    ``refined.attributes`` gains them (in ``refined.edges`` order for edge data).
+
+    Parameters
+    ----------
+    arrays, refined : MeshArrays
+        The input and its partial refinement ``ref`` (:func:`partial_refinement`).
+    names : iterable of str
+        Attribute names of ``arrays`` (POINT or EDGE domain; others are ignored).
+
+    Returns
+    -------
+    list of str: the names carried.
+    """
+    info = ref.extra["patch"]
+    n = arrays.n_verts
+    wanted = [k for k in names if k in arrays.attributes and arrays.attributes[k].domain in ("POINT", "EDGE")]
+    if not wanted:
+        return []
+    # the input edge (in arrays.edges order) each refined edge is a piece of, or -1
+    topo_in = Topology(n, arrays.offsets, arrays.corners, extra_edges=arrays.edges)
+    given = np.full(topo_in.n_edges, -1, dtype=np.int64)
+    given[topo_in.edge_index(arrays.edges[:, 0], arrays.edges[:, 1])] = np.arange(len(arrays.edges))
+    out = refined.edges
+    topo_out = Topology(refined.n_verts, refined.offsets, refined.corners, extra_edges=out)
+    parent = np.full(len(out), -1, dtype=np.int64)
+    old = (out[:, 0] < n) & (out[:, 1] < n)      # patch edges all reach a new vertex
+    idx = topo_in.edge_index(out[old, 0], out[old, 1])
+    parent[np.flatnonzero(old)[idx >= 0]] = given[idx[idx >= 0]]
+    if info.chains.shape[1] > 2:
+        border = given[topo_in.edge_index(info.border[:, 0], info.border[:, 1])]
+        pieces = topo_out.edge_index(info.chains[:, :-1].ravel(), info.chains[:, 1:].ravel())
+        at = np.full(topo_out.n_edges, -1, dtype=np.int64)
+        at[topo_out.edge_index(out[:, 0], out[:, 1])] = np.arange(len(out))
+        parent[at[pieces]] = np.repeat(border, info.chains.shape[1] - 1)
+    kept_vertex = np.ones(n, dtype=bool)       # outside the patch, or on an unselected face
+    kept_vertex[info.vertices_in] = False
+    rest = np.ones(arrays.n_faces, dtype=bool)
+    rest[info.faces] = False
+    kept_vertex[arrays.corners[np.repeat(rest, np.diff(arrays.offsets))]] = True
+    carried = []
+    for name in wanted:
+        attr = arrays.attributes[name]
+        size = refined.n_verts if attr.domain == "POINT" else len(out)
+        values = np.zeros((size,) + attr.values.shape[1:], dtype=attr.values.dtype)
+        if attr.domain == "POINT":
+            values[:n][kept_vertex] = attr.values[kept_vertex]
+        else:
+            values[parent >= 0] = attr.values[parent[parent >= 0]]
+        refined.attributes[name] = Attribute(attr.domain, attr.data_type, values)
+        carried.append(name)
+    return carried
 
 
 # -- the border -----------------------------------------------------------------------------
