@@ -188,6 +188,8 @@ def subdivide_report(obj, settings=SubdivideSettings()):
             vertex_groups = (groups, *refine_vertex_groups(ref, weights, members), active)
         figures = _error_figures(settings, *(selection.patch_arrays(arrays, refined, ref) if settings.selected_only
                                              else (arrays, refined, ref)))
+        if settings.selected_only and figures["level_change"] is not None:   # the next level holds the border too
+            figures["level_change"] = selection.level_change(refined.positions, ref)
         bridge.replace_object_mesh(obj, refined, vertex_groups=vertex_groups)
         for group, lock in zip(obj.vertex_groups, locks if groups else ()):
             group.lock_weight = lock

@@ -31,8 +31,8 @@ def _euler(mesh):
     return len(mesh.vertices) - len(mesh.edges) + len(mesh.polygons)
 
 
-@pytest.mark.parametrize("scheme,options", [("CATMULL_CLARK", {}), ("LOOP", {"triangulate": True}),
-                                            ("BUTTERFLY", {"triangulate": True})])
+@pytest.mark.parametrize("scheme,options", [("CATMULL_CLARK", {}), ("CATMULL_CLARK", {"limit": True}),
+                                            ("LOOP", {"triangulate": True}), ("BUTTERFLY", {"triangulate": True})])
 def test_one_face_from_edit_mode(blender, scheme, options):
     import bpy
 
@@ -56,6 +56,9 @@ def test_one_face_from_edit_mode(blender, scheme, options):
     report = _report(obj)
     assert report["edit_mode"] is True and report["selected_faces"] == 1
     assert report["scope"] == "the 1 selected faces"
+    # the error figures are the patch's: a flat square, on its limit surface already or moved there
+    figure = "level_change" if scheme == "BUTTERFLY" else "limit_offset" if options.get("limit") else "limit_error"
+    assert report[figure] is not None and report[figure] < 1e-6
 
 
 def test_the_patch_is_blenders_subsurf_of_the_selection_with_its_border_creased(blender):

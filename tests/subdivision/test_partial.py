@@ -289,3 +289,42 @@ def test_the_unselected_faces_keep_their_edge_data_and_creases():
     kept = np.unique(c[~np.repeat(sel, np.diff(o))])
     np.testing.assert_array_equal(out.attributes["crease_vert"].values[kept], vcrease[kept])
     assert not np.delete(out.attributes["crease_vert"].values, kept).any()
+
+
+@pytest.mark.parametrize("scheme", ["CATMULL_CLARK", "LOOP"])
+def test_the_limit_option_keeps_the_border_and_the_rest(scheme):
+    """Pushed onto the limit surface, the held border stays straight and the rest in place;
+    the patch's refined vertices are those of its refinement's own limit step."""
+    V, o, c = _surface(scheme)
+    sel = _checker(o, seed=4)
+    ref = partial_refinement(len(V), o, c, sel, scheme, 2, limit=True)
+    X, X0 = ref.apply(V), ref.apply(V, limit=False)
+    face = np.repeat(np.arange(o.size - 1), np.diff(o))
+    fixed = np.unique(c[~sel[face]])
+    np.testing.assert_array_equal(X[fixed], V[fixed])
+    info = ref.extra["patch"]
+    np.testing.assert_allclose(X[info.chains], X0[info.chains], atol=1e-12)   # straight, evenly cut
+    moved = np.linalg.norm(X - X0, axis=1)
+    assert moved.max() > 1e-3
+    np.testing.assert_allclose(X[info.vertices_out], info.refinement.apply(V[info.vertices_in], limit=True),
+                               atol=1e-13)
+
+
+def test_butterfly_level_change_is_what_the_next_level_does():
+    """The reported figure against one more level of the same selection, measured directly."""
+    from addon.geometry.subdivision.partial import level_change
+
+    V, o, c = _surface("BUTTERFLY")
+    V = V * [1.0, 1.0, 1.5]
+    sel = _checker(o, seed=9, share=0.6)
+    for levels in (1, 2):
+        ref = partial_refinement(len(V), o, c, sel, "BUTTERFLY", levels)
+        nxt = partial_refinement(len(V), o, c, sel, "BUTTERFLY", levels + 1)
+        patch = ref.apply(V)[ref.extra["patch"].vertices_out]
+        edges = ref.extra["patch"].refinement.extra["topology"].edges
+        new = nxt.apply(V)[nxt.extra["patch"].vertices_out[len(patch):]]
+        assert len(new) == len(edges)
+        d = np.linalg.norm(new - patch[edges].mean(axis=1), axis=1).max()
+        expected = d / np.linalg.norm(np.ptp(patch, axis=0))
+        assert expected > 1e-4
+        assert abs(level_change(ref.apply(V), ref) - expected) < 1e-12

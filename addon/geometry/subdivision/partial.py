@@ -53,7 +53,7 @@ from .triangles import triangle_topology
 from ..mesh.arrays import Attribute, MeshArrays, ragged_arange
 from ..mesh.topology import Topology
 
-__all__ = ["partial_refinement", "Patch", "SCHEMES", "patch_arrays", "keep_rest_attributes"]
+__all__ = ["partial_refinement", "Patch", "SCHEMES", "patch_arrays", "keep_rest_attributes", "level_change"]
 
 SCHEMES = ("CATMULL_CLARK", "LOOP", "BUTTERFLY")
 HELD = 1.0  # Blender crease of a held border edge or vertex: sharpness 10, infinitely sharp
@@ -333,19 +333,42 @@ def _butterfly_held(n, offsets, corners, levels, held, tension=1.0 / 16.0, rules
     face_parent = tri_parent if tri_parent is not None else np.arange(topo.n_faces, dtype=np.int64)
     ops = []
     for _ in range(levels):
-        S, child, _ = bf._level(topo, float(tension), rules, child=True, stencil=False)
-        k = topo.n_verts
-        e = np.flatnonzero(held)
-        ends = topo.edges[e]
-        S = _replace_rows(S, k + e, ends, 0.5)
-        held = np.zeros(child.n_edges, dtype=bool)
-        held[child.edge_index(ends[:, 0], k + e)] = True
-        held[child.edge_index(k + e, ends[:, 1])] = True
+        S, child, held = _held_level(topo, tension, rules, held)
         ops.append(S)
         topo = child
         face_parent = np.repeat(face_parent, 4)
     return Refinement(n, topo.offsets, topo.corners, face_parent, OperatorChain(ops),
-                      extra={"topology": topo, "tension": float(tension), "rules": rules})
+                      extra={"topology": topo, "tension": float(tension), "rules": rules, "held": held})
+
+
+def _held_level(topo, tension, rules, held):
+    """One Butterfly level (operator, child) with the points of the ``held`` edges at their
+    midpoints, and the held halves of the child's edges."""
+    S, child, _ = bf._level(topo, float(tension), rules, child=True, stencil=False)
+    k = topo.n_verts
+    e = np.flatnonzero(held)
+    ends = topo.edges[e]
+    S = _replace_rows(S, k + e, ends, 0.5)
+    child_held = np.zeros(child.n_edges, dtype=bool)
+    child_held[child.edge_index(ends[:, 0], k + e)] = True
+    child_held[child.edge_index(k + e, ends[:, 1])] = True
+    return S, child, child_held
+
+
+def level_change(V_refined, ref, diagonal=None):
+    """Butterfly's :func:`.butterfly.level_change` of a partial refinement ``ref``: how far the
+    next level (border held) moves the patch's new points off its current surface, relative to
+    the bounding-box diagonal of the patch (unless ``diagonal`` is given)."""
+    info = ref.extra["patch"]
+    p = info.refinement
+    V = np.asarray(V_refined, dtype=np.float64)[info.vertices_out]
+    topo = p.extra["topology"]
+    S, _, _ = _held_level(topo, p.extra["tension"], p.extra["rules"], p.extra["held"])
+    mid = V[topo.edges].mean(axis=1)
+    if diagonal is None:
+        diagonal = float(np.linalg.norm(V.max(0) - V.min(0))) if len(V) else 0.0
+    d = np.linalg.norm((S @ V)[topo.n_verts:] - mid, axis=1).max() if len(mid) else 0.0
+    return float(d / diagonal) if diagonal > 0 else float(d)
 
 
 def _replace_rows(S, rows, cols, weight):
