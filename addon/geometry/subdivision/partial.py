@@ -437,15 +437,16 @@ def _split_held_fans(topo, verts_in, held_corner):
 def _embed(S, n, verts_in):
     """A patch-level operator (N', N) in the global numbering: (n + N' - n_p, n + N - n_p),
     the input vertices outside the patch carried as they are (a vertex split into several
-    patch vertices, all held, takes the row of its first copy)."""
+    patch vertices, all held, takes the row of its first copy). Rows are gathered, columns
+    renumbered: no sort."""
     n_p = verts_in.size
-    first = np.zeros(n_p, dtype=bool)
-    first[np.unique(verts_in, return_index=True)[1]] = True
-    r = S.row_of_entry
-    keep = (r >= n_p) | first[np.minimum(r, max(n_p - 1, 0))]
-    rows = _to_global(r[keep], n, verts_in)
-    cols = _to_global(S.indices[keep], n, verts_in)
+    cols = n + S.shape[1] - n_p
+    moved = CSR(S.indptr, _to_global(S.indices, n, verts_in), S.data, (S.shape[0], cols))
     outside = np.setdiff1d(np.arange(n, dtype=np.int64), verts_in)
-    return CSR.from_coo(np.concatenate([rows, outside]), np.concatenate([cols, outside]),
-                        np.concatenate([S.data[keep], np.ones(outside.size)]),
-                        (n + S.shape[0] - n_p, n + S.shape[1] - n_p))
+    carried = CSR(np.arange(outside.size + 1, dtype=np.int64), outside, np.ones(outside.size), (outside.size, cols))
+    source = np.empty(n + S.shape[0] - n_p, dtype=np.int64)
+    uniq, first = np.unique(verts_in, return_index=True)
+    source[uniq] = first
+    source[outside] = S.shape[0] + np.arange(outside.size)
+    source[n:] = np.arange(n_p, S.shape[0])
+    return CSR.vstack([moved, carried]).take_rows(source)
