@@ -175,57 +175,63 @@ def partial_refinement(n_verts, offsets, corners, selected, scheme="CATMULL_CLAR
     out_of_patch = _to_global(np.arange(patch.n_verts, dtype=np.int64), n, verts_in)
     n_out = n + patch.n_verts - n_p
     held_ends = ptopo.edges[held_e]
-    chains = _border_chains(patch.ops.ops, held_ends)
-    # held edges by their input vertices, to find an unselected face's side among them
-    keys = _pair_keys(verts_in[held_ends[:, 0]], verts_in[held_ends[:, 1]], n)
-    by_key = np.argsort(keys)
-
-    # the unselected faces, each held side gaining the points of its border chain
+    border = verts_in[held_ends]
+    chains = out_of_patch[_border_chains(patch.ops.ops, held_ends)]
     rest = np.flatnonzero(~selected)
-    uc = ragged_arange(offsets[rest], sizes[rest])
-    m = 2 ** levels - 1
-    hs = uc[held_side[uc]]
-    inserted = np.empty((hs.size, m), dtype=np.int64)
-    fresh = np.zeros(hs.size, dtype=bool)
-    if hs.size and m:
-        u0, u1 = corners[hs], corners[topo.corner_next[hs]]
-        want = _pair_keys(u0, u1, n)
-        pos = by_key[np.minimum(np.searchsorted(keys[by_key], want), max(keys.size - 1, 0))] if keys.size else want
-        fresh = ~(keys[pos] == want) if keys.size else np.ones(hs.size, dtype=bool)
-        found = ~fresh             # (fresh: a value mesh cut on the border, interpolated below)
-        row = pos[found]
-        inner = out_of_patch[chains[row][:, 1:-1]]
-        forward = verts_in[held_ends[row, 0]] == u0[found]
-        inserted[found] = np.where(forward[:, None], inner, inner[:, ::-1])
-        k = int(fresh.sum())
-        if k:
-            inserted[fresh] = n_out + np.arange(k * m, dtype=np.int64).reshape(k, m)
-            t = np.arange(1, m + 1) / (m + 1.0)
-            rows = np.repeat(inserted[fresh].ravel(), 2)
-            cols = np.stack([np.repeat(u0[fresh], m), np.repeat(u1[fresh], m)], axis=1).ravel()
-            vals = np.stack([np.tile(1.0 - t, k), np.tile(t, k)], axis=1).ravel()
-            keep = np.arange(n_out)
-            ops.append(CSR.from_coo(np.concatenate([keep, rows]), np.concatenate([keep, cols]),
-                                    np.concatenate([np.ones(n_out), vals]), (n_out + k * m, n_out)))
-    count = np.ones(uc.size, dtype=np.int64)
-    count[held_side[uc]] += m
-    start = np.cumsum(count) - count
-    rest_corners = np.empty(int(count.sum()), dtype=np.int64)
-    rest_corners[start] = corners[uc]
-    if m:
-        rest_corners[(start[held_side[uc]][:, None] + np.arange(1, m + 1)).ravel()] = inserted.ravel()
-    rest_sizes = np.add.reduceat(count, np.cumsum(sizes[rest]) - sizes[rest]) if rest.size else count[:0]
-
+    rest_sizes, rest_corners, interpolated = _rest_faces(topo, rest, held_side, levels, n_out, border, chains)
+    if interpolated is not None:
+        ops.append(interpolated)
     out_offsets = np.concatenate([patch.offsets, patch.offsets[-1] + np.cumsum(rest_sizes)])
     out_corners = np.concatenate([out_of_patch[patch.corners], rest_corners])
     face_parent = np.concatenate([faces[patch.face_parent], rest])
     limit_op = None
     if patch.limit_op is not None:
         limit_op = _embed(patch.limit_op, n, verts_in)
-    info = Patch(patch, verts_in, out_of_patch, faces, p_off, p_cor, verts_in[held_ends],
-                 out_of_patch[chains])
+    info = Patch(patch, verts_in, out_of_patch, faces, p_off, p_cor, border, chains)
     return Refinement(n, out_offsets, out_corners, face_parent, OperatorChain(ops), limit_op=limit_op,
                       extra={"limit": patch.extra.get("limit", False), "patch": info})
+
+
+def _rest_faces(topo, rest, held_side, levels, n_out, border, chains):
+    """The unselected faces ``rest`` with the points of the held edges inserted along their
+    held sides: ``(sizes, corners, op)``. A side whose held edge the patch does not have (a value
+    mesh cut there, a seam) gets new vertices interpolated along it, ``op`` (None when there are
+    none) appending them to the ``n_out`` refined vertices."""
+    offsets, corners = topo.offsets, topo.corners
+    sizes = topo.face_sizes[rest]
+    uc = ragged_arange(offsets[rest], sizes)
+    m = 2 ** levels - 1
+    side = held_side[uc]
+    hs = uc[side]
+    inserted = np.empty((hs.size, m), dtype=np.int64)
+    op = None
+    if hs.size and m:
+        u0, u1 = corners[hs], corners[topo.corner_next[hs]]
+        keys = _pair_keys(border[:, 0], border[:, 1], topo.n_verts)
+        by_key = np.argsort(keys)
+        want = _pair_keys(u0, u1, topo.n_verts)
+        row = by_key[np.minimum(np.searchsorted(keys[by_key], want), max(keys.size - 1, 0))] if keys.size else want
+        found = keys[row] == want if keys.size else np.zeros(hs.size, dtype=bool)
+        inner = chains[row[found]][:, 1:-1]
+        forward = border[row[found], 0] == u0[found]
+        inserted[found] = np.where(forward[:, None], inner, inner[:, ::-1])
+        k = int((~found).sum())
+        if k:
+            inserted[~found] = n_out + np.arange(k * m, dtype=np.int64).reshape(k, m)
+            t = np.arange(1, m + 1) / (m + 1.0)
+            keep = np.arange(n_out)
+            rows = np.concatenate([keep, np.repeat(inserted[~found].ravel(), 2)])
+            cols = np.concatenate([keep, np.stack([np.repeat(u0[~found], m), np.repeat(u1[~found], m)], 1).ravel()])
+            vals = np.concatenate([np.ones(n_out), np.stack([np.tile(1.0 - t, k), np.tile(t, k)], 1).ravel()])
+            op = CSR.from_coo(rows, cols, vals, (n_out + k * m, n_out))
+    count = 1 + m * side
+    start = np.cumsum(count) - count
+    out = np.empty(int(count.sum()), dtype=np.int64)
+    out[start] = corners[uc]
+    if m:
+        out[(start[side][:, None] + np.arange(1, m + 1)).ravel()] = inserted.ravel()
+    out_sizes = np.add.reduceat(count, np.cumsum(sizes) - sizes) if rest.size else count[:0]
+    return out_sizes, out, op
 
 
 def patch_arrays(arrays, refined, ref):
