@@ -328,3 +328,31 @@ def test_butterfly_level_change_is_what_the_next_level_does():
         expected = d / np.linalg.norm(np.ptp(patch, axis=0))
         assert expected > 1e-4
         assert abs(level_change(ref.apply(V), ref) - expected) < 1e-12
+
+
+def test_butterfly_on_faces_that_touch_at_a_vertex_only():
+    """Two selected fans meeting at one vertex make a pinched patch; Butterfly (which needs a
+    manifold mesh) refines it with that held vertex split per fan, fixed where it is."""
+    V, o, c = _surface("BUTTERFLY")
+    t = Topology(len(V), o, c)
+    v = 5
+    fan = t.corner_face[c == v]
+    tri = c.reshape(-1, 3)
+    pair = next((f, g) for f in fan for g in fan if set(tri[f]) & set(tri[g]) == {v})
+    sel = np.zeros(o.size - 1, bool)
+    sel[list(pair)] = True                   # two triangles around v sharing only v
+    ref = partial_refinement(len(V), o, c, sel, "BUTTERFLY", 2)
+    patch = ref.extra["patch"]
+    assert np.count_nonzero(patch.vertices_in == v) == 2
+    X = ref.apply(V)
+    np.testing.assert_array_equal(X[:len(V)], V)
+    got = _invariants(len(X), ref.offsets, ref.corners)
+    assert got == dict(_invariants(len(V), o, c), euler=0) and got["max_edge_faces"] == 2
+    assert ref.n_faces == 32 + o.size - 3
+
+
+def test_butterfly_refuses_a_non_manifold_selection_with_its_reason():
+    V = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [1, 1, 1]], float)
+    V, o, c = mesh(V, [[0, 1, 2], [1, 0, 3], [0, 1, 4], [1, 5, 2]])
+    with pytest.raises(ValueError, match="selected faces.*edges with more than two faces"):
+        partial_refinement(len(V), o, c, np.array([True, True, True, False]), "BUTTERFLY", 1, what="the surface")

@@ -331,7 +331,7 @@ def _butterfly_held(n, offsets, corners, levels, held, tension=1.0 / 16.0, rules
     """Butterfly levels (as :func:`.butterfly.butterfly_refinement`) with the points of the
     ``held`` edges (of the input faces' edges) at their midpoints on every level."""
     topo, tri_parent = triangle_topology(n, offsets, corners, triangulate, who="Butterfly subdivision")
-    bf._check_manifold(topo, tri_parent, what)
+    bf._check_manifold(topo, tri_parent, f"{what} (its selected faces, their vertices and faces counted among them)")
     if tri_parent is not None:    # the held edges among the triangles' (diagonals are inside)
         e0 = Topology(n, offsets, corners).edges[held]
         held = np.zeros(topo.n_edges, dtype=bool)
@@ -426,11 +426,14 @@ def _pair_keys(a, b, n):
 
 def _split_held_fans(topo, verts_in, held_corner):
     """``(verts_in, corners)`` of the patch with each held vertex that has several fans of
-    faces split into one vertex per fan (the copies after the others)."""
+    faces meeting there only (no edge of more than two faces at it) split into one vertex per
+    fan (the copies after the others)."""
     n = topo.n_verts
     split = np.zeros(n, dtype=bool)
     split[topo.corners[held_corner]] = True
     split &= topo.vertex_fans > 1
+    # only fans that touch at the vertex alone (an edge of three faces stays, and is refused)
+    split[topo.edges[(topo.edge_face_count > 2) | ~topo.edge_is_consistent].ravel()] = False
     if not split.any():
         return verts_in, topo.corners
     key = np.where(split[topo.corners], n + topo.corner_fan, topo.corners)
