@@ -207,7 +207,7 @@ def subdivide_report(obj, settings=SubdivideSettings()):
     })
     if settings.selected_only:
         k = int(ref.extra["patch"].faces.size)
-        report.update(selected_faces=k, scope=f"the {k} selected faces")
+        report.update(selected_faces=k, scope=f"the {k} selected face{'s' * (k != 1)}")
     reports.store(obj, report)
     return report
 
@@ -218,7 +218,7 @@ def summary(r):
            f", level change {r['level_change']:.1e}" if r["level_change"] is not None else "")
     split = "".join(f", {name}: islands touching at {k} vertices refined apart"
                     for name, k in r.get("split_corner_vertices", {}).items())
-    scope = f" ({r['selected_faces']} selected faces)" if r.get("selected_faces") and not r.get("edit_mode") else ""
+    scope = f" ({r['scope']})" if r.get("selected_faces") and not r.get("edit_mode") else ""
     return (f"{r['object']}: {SCHEMES[r['scheme']]} x{r['levels']}{scope}: {r['faces_in']} -> {r['F']} faces, "
             f"euler {r['euler_in']} -> {r['euler']}{err}{split}{keys}, {reports.format_time(r['time_s'])}")
 

@@ -55,7 +55,7 @@ def test_one_face_from_edit_mode(blender, scheme, options):
     assert sides == [4, 7, 7, 7, 7]                               # 3 border points on each side face
     report = _report(obj)
     assert report["edit_mode"] is True and report["selected_faces"] == 1
-    assert report["scope"] == "the 1 selected faces"
+    assert report["scope"] == "the 1 selected face"
     # the error figures are the patch's: a flat square, on its limit surface already or moved there
     figure = "level_change" if scheme == "BUTTERFLY" else "limit_offset" if options.get("limit") else "limit_error"
     assert report[figure] is not None and report[figure] < 1e-6
@@ -111,7 +111,11 @@ def test_the_patch_is_blenders_subsurf_of_the_selection_with_its_border_creased(
     # the rest of the torus did not move, and it is still closed
     np.testing.assert_allclose(out[sorted(others)], P[sorted(others)], atol=0)
     assert _euler(obj.data) == 0
-    assert _report(obj)["limit_error"] > 0
+    report = _report(obj)
+    assert report["limit_error"] > 0 and report["selected_faces"] == int(chosen.sum())
+    from advanced_graphics_toolkit.operators.subdivide import summary
+
+    assert f"x2 (the {int(chosen.sum())} selected faces): {len(faces)} -> {len(obj.data.polygons)} faces" in summary(report)
 
 
 def test_keys_groups_uvs_and_materials_are_carried(blender):
