@@ -197,3 +197,23 @@ def test_refusals_leave_the_data_as_it_was(blender, setup):
     bpy.ops.object.mode_set(mode="OBJECT")
     np.testing.assert_allclose(scene.positions(obj.data), expected, atol=1e-6)   # the edit, kept
     assert len(obj.data.polygons) == 6 and scene.flags(obj.data)["select_face"].sum() == int(setup == "doo_sabin")
+
+
+def test_hidden_faces_stay_hidden_and_are_never_refined(blender):
+    import bmesh
+    import bpy
+
+    obj = scene.cube(bpy)
+    scene.enter_edit_mode(bpy, obj, select_face=0)
+    bm = bmesh.from_edit_mesh(obj.data)
+    bm.faces.ensure_lookup_table()
+    neighbour = next(f for f in bm.faces if f.index != 0 and set(f.verts) & set(bm.faces[0].verts))
+    hidden = neighbour.index
+    neighbour.hide_set(True)
+    bmesh.update_edit_mesh(obj.data)
+    assert bpy.ops.advgfx.subdivide(levels=1, selected_only=True) == {"FINISHED"}
+    bpy.ops.object.mode_set(mode="OBJECT")
+    f = scene.flags(obj.data)
+    assert len(obj.data.polygons) == 4 + 5 and f["select_face"].sum() == 4
+    assert f["hide_face"].tolist() == [False] * 4 + [i == hidden for i in range(6) if i != 0]
+    assert len(obj.data.polygons[4 + hidden - 1].vertices) == 5    # it gained the border point
