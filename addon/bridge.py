@@ -32,12 +32,12 @@ def read_mesh(mesh, name=None):
     ``position`` (read as :attr:`MeshArrays.positions`) and string attributes.
     """
     n, E, F, C = len(mesh.vertices), len(mesh.edges), len(mesh.polygons), len(mesh.loops)
-    positions = _get(mesh.vertices, "co", np.float32, 3 * n).reshape(n, 3).astype(np.float64)
+    positions = _geometry_get(mesh, "positions", 3 * n).reshape(n, 3).astype(np.float64)
     offsets = np.empty(F + 1, dtype=np.int64)
     offsets[:F] = _get(mesh.polygons, "loop_start", np.int32, F)
     offsets[F] = C
-    corners = _get(mesh.loops, "vertex_index", np.int32, C).astype(np.int64)
-    edges = _get(mesh.edges, "vertices", np.int32, 2 * E).reshape(E, 2).astype(np.int64)
+    corners = _geometry_get(mesh, "corners", C).astype(np.int64)
+    edges = _geometry_get(mesh, "edges", 2 * E).reshape(E, 2).astype(np.int64)
     sizes = {"POINT": n, "EDGE": E, "FACE": F, "CORNER": C}
     attributes = {}
     for attr in mesh.attributes:
@@ -56,14 +56,64 @@ def read_mesh(mesh, name=None):
         active_color=colors.active_color_name or None,
         name=name or mesh.name,
         shape_keys=shape_keys, key_settings=key_settings,
-        flags={flag: _get(_flag_collection(mesh, flag), flag.split("_")[0], bool, sizes[FLAGS[flag]])
-               for flag in FLAGS},
+        flags={flag: _flag_get(mesh, flag, sizes[FLAGS[flag]]) for flag in FLAGS},
     )
 
 
 def _flag_collection(mesh, flag):
     return {"POINT": mesh.vertices, "EDGE": mesh.edges, "FACE": mesh.polygons}[FLAGS[flag]]
 
+
+# The mesh's own arrays as Blender 4.x+ stores them: generic attributes whose ``foreach_get`` /
+# ``foreach_set`` copy the whole buffer at once, where the RNA element collections
+# (``vertices.co``, ``edges.vertices``, ``loops.vertex_index``, ``vertices.select``...) go through
+# one getter or setter call per element: measured on a 393k-face mesh, 8 ms against 170 ms for
+# the positions and 6 ms against 640 ms for the corner edges (Blender 5.3). Each entry:
+# attribute name, its property, buffer type, and the element collection property used where
+# the attribute is absent (an empty mesh, or another layout).
+_GEOMETRY = {
+    "positions": ("position", "vector", np.float32, "vertices", "co"),
+    "edges": (".edge_verts", "value", np.int32, "edges", "vertices"),
+    "corners": (".corner_vert", "value", np.int32, "loops", "vertex_index"),
+    "corner_edges": (".corner_edge", "value", np.int32, "loops", "edge_index"),
+}
+_FLAG_ATTRIBUTES = {"select_vert": ".select_vert", "hide_vert": ".hide_vert", "select_edge": ".select_edge",
+                    "hide_edge": ".hide_edge", "select_face": ".select_poly", "hide_face": ".hide_poly"}
+
+
+def _geometry_get(mesh, what, count):
+    name, prop, dtype, collection, element_prop = _GEOMETRY[what]
+    attr = mesh.attributes.get(name)
+    if attr is not None and count:
+        return _get(attr.data, prop, dtype, count)
+    return _get(getattr(mesh, collection), element_prop, dtype, count)
+
+
+def _geometry_set(mesh, what, values):
+    name, prop, dtype, collection, element_prop = _GEOMETRY[what]
+    attr = mesh.attributes.get(name)
+    _set(attr.data if attr is not None else getattr(mesh, collection), prop if attr is not None else element_prop,
+         values, dtype)
+
+
+def _flag_get(mesh, flag, count):
+    """A selection or hidden flag: its boolean attribute (absent: all False, as Blender reads it)."""
+    attr = mesh.attributes.get(_FLAG_ATTRIBUTES[flag])
+    if attr is None or attr.data_type != "BOOLEAN" or attr.domain != FLAGS[flag]:
+        return (_get(_flag_collection(mesh, flag), flag.split("_")[0], bool, count) if attr is not None
+                else np.zeros(count, dtype=bool))
+    return _get(attr.data, "value", bool, count)
+
+
+def _flag_set(mesh, flag, values):
+    name, domain = _FLAG_ATTRIBUTES[flag], FLAGS[flag]
+    attr = mesh.attributes.get(name) or mesh.attributes.new(name, "BOOLEAN", domain)
+    if attr.name == name and attr.data_type == "BOOLEAN" and attr.domain == domain:
+        _set(attr.data, "value", values, bool)
+        return
+    if attr.name != name:  # another layout (the name is not Blender's flag): through the elements
+        mesh.attributes.remove(attr)
+    _set(_flag_collection(mesh, flag), flag.split("_")[0], values, bool)
 
 
 def read_object(obj, evaluated=False, depsgraph=None):
@@ -105,20 +155,20 @@ def write_mesh(arrays: MeshArrays, name=None, attributes=None, corner_edge=None)
     mesh = bpy.data.meshes.new(name or arrays.name)
     try:
         mesh.vertices.add(arrays.n_verts)
-        _set(mesh.vertices, "co", arrays.positions, np.float32)
         mesh.edges.add(len(arrays.edges))
-        _set(mesh.edges, "vertices", arrays.edges, np.int32)
         mesh.loops.add(len(arrays.corners))
-        _set(mesh.loops, "vertex_index", arrays.corners, np.int32)
-        _set(mesh.loops, "edge_index", corner_edge, np.int32)
         mesh.polygons.add(arrays.n_faces)
+        _geometry_set(mesh, "positions", arrays.positions)
+        _geometry_set(mesh, "edges", arrays.edges)
+        _geometry_set(mesh, "corners", arrays.corners)
+        _geometry_set(mesh, "corner_edges", corner_edge)
         _set(mesh.polygons, "loop_start", arrays.offsets[:-1], np.int32)
         names = arrays.attributes.keys() if attributes is None else attributes
         for attr_name in names:
             _write_attribute(mesh, arrays, attr_name)
         for flag, values in arrays.flags.items():
             if values.any():  # Blender stores no attribute for an all-False flag
-                _set(_flag_collection(mesh, flag), flag.split("_")[0], values, bool)
+                _flag_set(mesh, flag, values)
         if arrays.active_uv and arrays.active_uv in mesh.uv_layers:
             mesh.uv_layers.active = mesh.uv_layers[arrays.active_uv]
         if arrays.active_color and arrays.active_color in mesh.color_attributes:
