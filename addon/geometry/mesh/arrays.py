@@ -90,6 +90,10 @@ class MeshArrays:
         the settings of the key itself (``use_relative``, ``eval_time``).
     flags : dict of str -> (m,) bool
         Edit Mode selection and hidden state (names and domains in :data:`FLAGS`).
+    corner_edge : (C,) int64, optional
+        Index into :attr:`edges` of the edge from each corner to the next, when whoever built
+        the arrays already knows it (a refinement's own topology): trusted as given by
+        :meth:`corner_edge_in_mesh_order`, which otherwise derives it (a sort of all corners).
     """
 
     positions: np.ndarray
@@ -105,6 +109,7 @@ class MeshArrays:
     shape_keys: list = field(default_factory=list)
     key_settings: dict = field(default_factory=dict)
     flags: dict = field(default_factory=dict)
+    corner_edge: np.ndarray | None = None
 
     def __post_init__(self):
         self.positions = np.asarray(self.positions, dtype=np.float64).reshape(-1, 3)
@@ -113,6 +118,10 @@ class MeshArrays:
         if self.edges is None:
             self.edges = Topology(len(self.positions), self.offsets, self.corners).edges
         self.edges = np.asarray(self.edges, dtype=np.int64).reshape(-1, 2)
+        if self.corner_edge is not None:
+            self.corner_edge = np.asarray(self.corner_edge, dtype=np.int64)
+            if self.corner_edge.shape != self.corners.shape:
+                raise ValueError(f"corner_edge has {self.corner_edge.size} values for {self.corners.size} corners")
 
     @property
     def n_verts(self):
@@ -161,6 +170,8 @@ class MeshArrays:
         ValueError
             If a face side has no edge in :attr:`edges`, or :attr:`edges` has duplicates.
         """
+        if self.corner_edge is not None:
+            return self.corner_edge
         topo = self.topology()
         sorted_of_given = topo.edge_index(self.edges[:, 0], self.edges[:, 1])
         if len(np.unique(sorted_of_given)) != len(self.edges):

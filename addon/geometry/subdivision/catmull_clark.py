@@ -146,8 +146,48 @@ def limit_error(V_refined, ref, diagonal=None):
         ``ref.apply(V, limit=False)``.
     ref : Refinement from :func:`catmull_clark_refinement` with ``levels >= 1``.
     """
-    L = ref.limit_op if ref.limit_op is not None else _limit_operator_of(ref)
-    return limit_distance(L, V_refined, diagonal)
+    if ref.limit_op is not None:
+        return limit_distance(ref.limit_op, V_refined, diagonal)
+    V = np.asarray(V_refined, dtype=np.float64)
+    if diagonal is None:
+        diagonal = float(np.linalg.norm(V.max(0) - V.min(0))) if len(V) else 0.0
+    d = np.sqrt(np.einsum("ij,ij->i", *(2 * (_limit_offsets(ref, V),)))).max() if len(V) else 0.0
+    return float(d / diagonal) if diagonal > 0 else float(d)
+
+
+def _limit_offsets(ref, V):
+    """``L @ V - V`` for the last level's limit masks ``L`` (:func:`_limit_operator`), applied
+    locally: a smooth vertex whose faces close consistently around it is summed over its
+    corners (its edge neighbour is the next corner, its diagonal the one after), the others
+    (creases, corners, boundaries, odd fans; few after one level) through their mask rows."""
+    topo, es, vs = ref.extra["topology"], ref.extra["edge_sharpness"], ref.extra["vertex_sharpness"]
+    n, corners = topo.n_verts, topo.corners
+    if topo.n_faces and np.any(topo.face_sizes != 4):
+        raise ValueError("limit masks need an all-quad mesh (refine at least one level)")
+    smooth, _ = _limit_rules(topo, es, vs)
+    clean = smooth & (np.bincount(corners, minlength=n) == topo.vertex_degree)
+    if not ref.extra.get("manifold"):   # (refining keeps a manifold, oriented mesh one)
+        edges, ce = topo.edges, topo.corner_edge
+        side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
+        clean[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
+    val = np.maximum(topo.vertex_degree, 1).astype(np.float64)
+    _, w_edge, w_diag = smooth_limit_weights(val)
+    w_edge, w_diag = np.where(clean, w_edge, 0.0), np.where(clean, w_diag, 0.0)
+    c = slice(None) if clean.all() else np.flatnonzero(clean[corners])
+    v = corners[c]
+    nx = topo.corner_next[c]
+    edge_nb, diag_nb = corners[nx], corners[topo.corner_next[nx]]
+    # per column: sums over the corners of the edge neighbours and of the diagonals
+    XT = np.ascontiguousarray(V.T)
+    out = np.empty((n, V.shape[1]))
+    for k, x in enumerate(XT):
+        out[:, k] = (w_edge * np.bincount(v, weights=x[edge_nb], minlength=n)
+                     + w_diag * np.bincount(v, weights=x[diag_nb], minlength=n)
+                     - (w_edge + w_diag) * val * x)
+    sp = np.flatnonzero(~clean)
+    if sp.size:
+        out[sp] = (_limit_operator(topo, es, vs, local=True, only=~clean) @ V)[sp] - V[sp]
+    return out
 
 
 # -- construction -----------------------------------------------------------------------------
@@ -181,7 +221,7 @@ def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False):
                                          csr=True).ops.ops, [st.shape for st in stencils])
     ref = Refinement(n, topo.offsets, topo.corners, face_parent, chain,
                      extra={"edge_sharpness": es, "vertex_sharpness": vs, "topology": topo,
-                            "limit": bool(limit)}, stencils=stencils, nonnegative=True)
+                            "limit": bool(limit), "manifold": manifold}, stencils=stencils, nonnegative=True)
     if limit:
         ref.limit_op = _exact_limit_operator(topo, es, vs, boundary, manifold)
     return ref
@@ -546,17 +586,23 @@ def _edge_rows(topo, sel, soft, face_w, w_end, c1, c2, f1, f2, m):
     return CSR(indptr, ind, dat, (k, topo.n_verts))
 
 
-def _limit_operator(topo, es, vs, local=False):
+def _limit_rules(topo, es, vs):
+    """(smooth, crease) vertex masks of the limit rules (:func:`_limit_operator`)."""
+    rule = _rules(topo, es, vs)
+    n_faces_at = np.bincount(topo.corners, minlength=topo.n_verts)
+    smooth = (rule == _SMOOTH) & (topo.vertex_degree != 2) & (n_faces_at > 0)
+    return smooth, rule == _CREASE
+
+
+def _limit_operator(topo, es, vs, local=False, only=None):
     """Limit-position masks of every vertex of a quad mesh (OpenSubdiv PrimvarRefiner::Limit):
-    a CSR, or with ``local`` the unassembled :class:`.sparse.Masks`."""
+    a CSR, or with ``local`` the unassembled :class:`.sparse.Masks`; with ``only`` (n,) bool
+    the rows of those vertices alone (the others empty)."""
     if topo.n_faces and np.any(topo.face_sizes != 4):
         raise ValueError("limit masks need an all-quad mesh (refine at least one level)")
     n = topo.n_verts
-    rule = _rules(topo, es, vs)
-    n_faces_at = np.bincount(topo.corners, minlength=n)
+    smooth, crease = _limit_rules(topo, es, vs)
     valence = topo.vertex_degree.astype(np.float64)
-    smooth = (rule == _SMOOTH) & (topo.vertex_degree != 2) & (n_faces_at > 0)
-    crease = rule == _CREASE
     val = np.maximum(valence, 1.0)
     w_self, w_edge, w_diag = smooth_limit_weights(val)
     self_w = np.where(smooth, w_self, np.where(crease, CREASE_LIMIT_WEIGHTS[0], 1.0))
@@ -565,16 +611,17 @@ def _limit_operator(topo, es, vs, local=False):
     is_end = np.repeat(es > 0, 2)
     edge_w = np.where(smooth[own], w_edge[own], 0.0) + np.where(crease[own] & is_end, CREASE_LIMIT_WEIGHTS[1], 0.0)
     c = np.flatnonzero(smooth[topo.corners])
+    rows_self = np.arange(n)
+    if only is not None:
+        rows_self = np.flatnonzero(only)
+        keep = only[own]
+        own, other, edge_w = own[keep], other[keep], edge_w[keep]
+        c = c[only[topo.corners[c]]]
+        self_w = self_w[rows_self]
     vc = topo.corners[c]
     diag = topo.corners[topo.corner_next[topo.corner_next[c]]]
-    rows = np.concatenate([np.arange(n), own, vc])
-    cols = np.concatenate([np.arange(n), other, diag])
+    rows = np.concatenate([rows_self, own, vc])
+    cols = np.concatenate([rows_self, other, diag])
     vals = np.concatenate([self_w, edge_w, w_diag[vc]])
     masks = Masks(rows, cols, vals, (n, n))
     return masks if local else masks.csr()
-
-
-def _limit_operator_of(ref):
-    """The last level's limit masks, applied locally (the reported error needs no CSR)."""
-    return _limit_operator(ref.extra["topology"], ref.extra["edge_sharpness"], ref.extra["vertex_sharpness"],
-                           local=True)

@@ -101,7 +101,7 @@ def doo_sabin_refinement(n_verts, offsets, corners, levels=1, cache=True):
             corner_ops.append(Sc.take_rows(topo.corners))  # parent corners -> child corners
             parent = np.where(fp >= 0, parent[np.maximum(fp, 0)], -1)
         return Refinement(int(n_verts), topo.offsets, topo.corners, parent, OperatorChain(ops),
-                          extra={"corner_ops": OperatorChain(corner_ops)})
+                          extra={"corner_ops": OperatorChain(corner_ops), "topology": topo})
 
     return scheme_refinement(build, cache, "doo_sabin", int(n_verts), offsets, corners, levels)
 

@@ -416,8 +416,7 @@ def corner_topology(offsets, corners, values, split_fans=False):
     if values.shape[0] != corners.size:
         raise ValueError(f"expected one value per corner ({corners.size}), got {values.shape[0]}")
     keyed = np.concatenate([corners[:, None].astype(np.float64), values], axis=1)
-    uniq, value_index = np.unique(keyed, axis=0, return_inverse=True)
-    value_index = value_index.reshape(-1).astype(np.int64)
+    uniq, value_index = _unique_rows(keyed)
     split = 0
     if split_fans and corners.size:
         value_topo = Topology(len(uniq), offsets, value_index)
@@ -429,6 +428,21 @@ def corner_topology(offsets, corners, values, split_fans=False):
             parent[fan] = value_index
             uniq, value_index = uniq[parent], fan
     return uniq[:, 1:], value_index, split
+
+
+def _unique_rows(a):
+    """``np.unique(a, axis=0, return_inverse=True)`` (same rows, order and inverse) by one
+    lexicographic sort, several times faster than numpy's structured-row unique."""
+    if not len(a):
+        return a.copy(), np.zeros(0, dtype=np.int64)
+    order = np.lexsort(a.T[::-1])
+    rows = a[order]
+    first = np.empty(len(rows), dtype=bool)
+    first[0] = True
+    np.any(rows[1:] != rows[:-1], axis=1, out=first[1:])
+    inverse = np.empty(len(rows), dtype=np.int64)
+    inverse[order] = np.cumsum(first) - 1
+    return rows[first], inverse
 
 
 def refine_corner_values(refiner, offsets, corners, values, split_fans=False, **options):

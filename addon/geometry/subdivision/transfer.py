@@ -26,7 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..mesh.arrays import Attribute, MeshArrays, ShapeKey
+from ..mesh.arrays import FLAGS, Attribute, MeshArrays, ShapeKey
+from ..mesh.topology import Topology
 from .refine import corner_topology
 
 
@@ -107,8 +108,14 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
         else:
             values = np.array(flat, dtype=np.float64)
         attributes[attr_name] = Attribute("CORNER", attr.data_type, values.reshape((-1,) + attr.values.shape[1:]))
+    # the refined edges come from the refinement's own last topology (built while refining), so
+    # neither the arrays nor the writer sort the refined corners again
+    topo = ref.extra.get("topology")
+    if topo is None or topo.n_corners != len(ref.corners) or topo.n_verts != len(positions):
+        topo = Topology(len(positions), ref.offsets, ref.corners)
     refined = MeshArrays(
         positions=positions, offsets=ref.offsets, corners=ref.corners,
+        edges=topo.edges, corner_edge=topo.corner_edge,
         attributes=attributes,
         uv_maps=[u for u in arrays.uv_maps if u in attributes],
         active_uv=arrays.active_uv if arrays.active_uv in attributes else None,
@@ -161,6 +168,8 @@ def refine_flags(refined, face_parent, flags):
     """
     if not flags:
         return {}
+    if not any(np.any(v) for v in flags.values()):   # nothing selected or hidden: nor is any child
+        return {name: np.zeros(refined.domain_size(domain), dtype=bool) for name, domain in FLAGS.items()}
     parent = np.asarray(face_parent, dtype=np.int64)
     has_parent = parent >= 0
 
@@ -173,16 +182,22 @@ def refine_flags(refined, face_parent, flags):
 
     hide_face = inherited("hide_face")
     select_face = inherited("select_face") & ~hide_face
-    face_of_corner = np.repeat(np.arange(refined.n_faces), np.diff(refined.offsets))
+    corner_face = np.repeat(np.arange(refined.n_faces), np.diff(refined.offsets))
     corner_edge = refined.corner_edge_in_mesh_order()
     out = {"select_face": select_face, "hide_face": hide_face}
+    hidden_corner = hide_face[corner_face] if hide_face.any() else None
+    selected_corner = select_face[corner_face]
     for kind, index, size in (("vert", refined.corners, refined.n_verts),
                               ("edge", corner_edge, len(refined.edges))):
-        faces = np.bincount(index, minlength=size)
-        visible = np.bincount(index, weights=~hide_face[face_of_corner], minlength=size)
-        selected = np.bincount(index, weights=select_face[face_of_corner], minlength=size)
-        out[f"hide_{kind}"] = (faces > 0) & (visible == 0)
-        out[f"select_{kind}"] = selected > 0
+        # (boolean scatters: an element is marked when any of its corners is)
+        selected = np.zeros(size, dtype=bool)
+        selected[index[selected_corner]] = True
+        hidden = np.zeros(size, dtype=bool)
+        if hidden_corner is not None:
+            hidden[index] = True                       # has a face ...
+            hidden[index[~hidden_corner]] = False      # ... and none of them visible
+        out[f"hide_{kind}"] = hidden
+        out[f"select_{kind}"] = selected
     return out
 
 
