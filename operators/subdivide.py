@@ -36,6 +36,7 @@ class SubdivideSettings:
     tension: float = 1.0 / 16.0
     butterfly_rules: str = "MODIFIED"
     triangulate: bool = False
+    error_figures: bool = True
 
     def check(self):
         if self.scheme not in SCHEMES:
@@ -71,9 +72,10 @@ def _creases(arrays, topo):
     return ec, vc
 
 
-def refine(arrays, settings):
+def refine(arrays, settings, topo=None):
     """The refinement of ``arrays`` for ``settings`` and the one for its corner data (UVs), which
-    is the same scheme without creases on the UV mesh (bpy-free; cached by topology).
+    is the same scheme without creases on the UV mesh (bpy-free; cached by topology). ``topo``:
+    ``arrays.topology()`` when the caller has it already.
 
     Butterfly's rules need a manifold UV mesh, which is pinched where islands touch at a point:
     its corner data is refined with such points split, one copy per island (:data:`SPLIT_FANS`,
@@ -81,14 +83,16 @@ def refine(arrays, settings):
     s = settings
     n, offsets, corners = arrays.n_verts, arrays.offsets, arrays.corners
     if s.scheme in ("CATMULL_CLARK", "LOOP"):
-        topo = arrays.topology()
+        topo = topo or arrays.topology()
         if topo.loose_edge_mask.any():
             raise ValueError(f"{int(topo.loose_edge_mask.sum())} loose edges: {SCHEMES[s.scheme]} here "
                              "needs faces only (delete loose edges or separate them)")
         ec, vc = _creases(arrays, topo) if s.use_creases else (None, None)
     if s.scheme == "CATMULL_CLARK":
-        ref = cc.catmull_clark_refinement(n, offsets, corners, s.levels, ec, vc, BOUNDARY[s.boundary], s.limit)
-        corner = partial(cc.catmull_clark_refinement, levels=s.levels, boundary="PRESERVE_CORNERS")
+        ref = cc.catmull_clark_refinement(n, offsets, corners, s.levels, ec, vc, BOUNDARY[s.boundary], s.limit,
+                                          topology=topo)
+        corner = partial(cc.catmull_clark_refinement, levels=s.levels, boundary="PRESERVE_CORNERS",
+                         child_edges=False)
     elif s.scheme == "LOOP":
         ref = lp.loop_refinement(n, offsets, corners, s.levels, s.loop_beta, ec, vc, BOUNDARY[s.boundary],
                                  s.limit, s.triangulate)
@@ -112,14 +116,14 @@ def refine(arrays, settings):
 def _error_figures(settings, arrays, refined, ref):
     """``limit_error`` (Catmull-Clark, Loop) or ``level_change`` (Butterfly) of the result."""
     figures = {"limit_error": None, "limit_offset": None, "level_change": None}
-    if settings.levels < 1:
+    if settings.levels < 1 or not settings.error_figures:
         return figures
     module = LIMIT_SCHEMES.get(settings.scheme)
     if module is not None:
         # with the limit option the result lies on the limit surface: what remains is 0, and
         # the distance the control points were moved is reported as limit_offset
         control = ref.apply(arrays.positions, limit=False) if settings.limit else refined.positions
-        diagonal = float(np.linalg.norm(np.ptp(control, axis=0)))
+        diagonal = float(np.linalg.norm(control.max(axis=0) - control.min(axis=0)))
         err = module.limit_error(control, ref, diagonal)
         figures.update(limit_error=0.0 if settings.limit else err, limit_offset=err if settings.limit else None)
     elif settings.scheme == "BUTTERFLY":
@@ -128,13 +132,20 @@ def _error_figures(settings, arrays, refined, ref):
 
 
 def subdivide_report(obj, settings=SubdivideSettings()):
-    """Subdivide ``obj``'s mesh in place (after the whole result is computed) and report."""
+    """Subdivide ``obj``'s mesh in place (after the whole result is computed) and report.
+
+    The report's ``phase_s`` splits ``time_s`` into ``read`` (the mesh and its topology),
+    ``refine`` (the topology steps), ``apply`` (positions and every carried attribute: UVs,
+    colours, shape keys, vertex groups, flags), ``error`` (the error figures) and ``write``."""
     settings.check()
+    phases = {}
     with reports.stopwatch() as elapsed:
         arrays = bridge.read_object(obj).validate()
         before = arrays.topology()
         euler_in = arrays.n_verts - before.n_edges + arrays.n_faces
-        ref, corner = refine(arrays, settings)
+        phases["read"] = elapsed()
+        ref, corner = refine(arrays, settings, before)
+        phases["refine"] = elapsed()
         refined, dropped, split = refine_mesh(arrays, ref, corner, limit=settings.limit,
                                               exclude=CREASES if settings.use_creases else (),
                                               split_fans=settings.scheme in SPLIT_FANS)
@@ -146,10 +157,15 @@ def subdivide_report(obj, settings=SubdivideSettings()):
             active = obj.vertex_groups.active.name if obj.vertex_groups.active else None
             locks = [g.lock_weight for g in obj.vertex_groups]
             vertex_groups = (groups, *refine_vertex_groups(ref, weights, members), active)
+        phases["apply"] = elapsed()
         figures = _error_figures(settings, arrays, refined, ref)
+        phases["error"] = elapsed()
         bridge.replace_object_mesh(obj, refined, vertex_groups=vertex_groups)
         for group, lock in zip(obj.vertex_groups, locks if groups else ()):
             group.lock_weight = lock
+        phases["write"] = elapsed()
+    marks = list(phases.values())
+    phase_s = {name: round(t - (marks[i - 1] if i else 0.0), 6) for i, (name, t) in enumerate(phases.items())}
     report = reports.base_report(OP, obj.name, (refined.n_verts, len(refined.edges), refined.n_faces), elapsed())
     report.update({
         "scheme": settings.scheme, "levels": int(settings.levels), "boundary": settings.boundary,
@@ -161,6 +177,7 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         "split_corner_vertices": split,
         "vertex_groups": len(groups),
         "shape_keys": [k.name for k in refined.shape_keys],
+        "phase_s": phase_s,
     })
     reports.store(obj, report)
     return report
@@ -213,6 +230,10 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
                ("CLASSIC", "Classic", "The plain 8-point stencil everywhere")))
     triangulate: bpy.props.BoolProperty(name="Triangulate", default=False,
                                         description="Fan-triangulate polygons first (Loop and Butterfly need triangles)")
+    error_figures: bpy.props.BoolProperty(
+        name="Error Figures", default=True,
+        description="Report the limit error (Catmull-Clark, Loop) or the level change (Butterfly); "
+                    "off saves their cost, 10-30% of a run (scripts/bench_operators.py)")
 
     poll = classmethod(poll_selected_meshes)
 
@@ -231,11 +252,13 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
             layout.prop(self, "butterfly_rules")
         if self.scheme in ("LOOP", "BUTTERFLY"):
             layout.prop(self, "triangulate")
+        if self.scheme != "DOO_SABIN":
+            layout.prop(self, "error_figures")
 
     def execute(self, context):
         settings = SubdivideSettings(self.scheme, self.levels, self.boundary, self.use_creases,
                                      self.limit and self.scheme in LIMIT_SCHEMES, self.loop_beta,
-                                     self.tension, self.butterfly_rules, self.triangulate)
+                                     self.tension, self.butterfly_rules, self.triangulate, self.error_figures)
         return run_on_selected(self, context, lambda obj: subdivide_report(obj, settings), summary)
 
 
@@ -265,11 +288,14 @@ def cli_family():
                             help="Butterfly: Zorin's rules where they apply, or the plain 8-point stencil")
         parser.add_argument("--triangulate", action="store_true",
                             help="fan-triangulate polygons first (Loop, Butterfly)")
+        parser.add_argument("--no-error", action="store_true",
+                            help="skip the error figures (limit_error, level_change are then null)")
 
     def run(obj, args):
         settings = SubdivideSettings(args.scheme.upper().replace("-", "_"), args.levels,
                                      args.boundary.upper(), not args.no_creases, args.limit,
-                                     args.beta.upper(), args.tension, args.rules.upper(), args.triangulate)
+                                     args.beta.upper(), args.tension, args.rules.upper(), args.triangulate,
+                                     not args.no_error)
         return subdivide_report(obj, settings)
 
     return OP, "Catmull-Clark, Doo-Sabin, Loop and Butterfly subdivision", add_arguments, run

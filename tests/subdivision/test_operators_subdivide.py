@@ -207,3 +207,26 @@ def test_cli_subdivide(tmp_path):
     assert code == 2 and "triangles" in err
     code, lines, err = run("subdivide", "--scheme", "loop", "--triangulate", torus)
     assert code == 0 and lines[0]["F"] == 32 * 2 * 4
+
+
+def test_error_figures_can_be_skipped_and_change_nothing_else(blender):
+    """``error_figures=False`` leaves the report's figures empty and the mesh exactly as with them;
+    the phases of ``time_s`` add up to it."""
+    import bpy
+    from advanced_graphics_toolkit.addon import reports
+
+    results = []
+    for figures in (True, False):
+        bpy.ops.mesh.primitive_cube_add()
+        obj = bpy.context.object
+        bpy.ops.advgfx.subdivide(levels=2, error_figures=figures)
+        r = reports.get(obj, "subdivide")
+        uv = np.zeros(len(obj.data.loops) * 2, np.float32)
+        obj.data.uv_layers.active.uv.foreach_get("vector", uv)
+        results.append((positions(obj.data), uv, r))
+        bpy.data.objects.remove(obj)
+    (P1, uv1, r1), (P2, uv2, r2) = results
+    assert np.array_equal(P1, P2) and np.array_equal(uv1, uv2)
+    assert 0 < r1["limit_error"] < 0.1 and r2["limit_error"] is None
+    assert set(r1["phase_s"]) == {"read", "refine", "apply", "error", "write"}
+    assert sum(r1["phase_s"].values()) <= r1["time_s"] * 1.001 + 1e-6

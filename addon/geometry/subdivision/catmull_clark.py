@@ -111,10 +111,17 @@ def catmull_clark(V, offsets, corners, levels=1, edge_crease=None, vertex_crease
 
 
 def catmull_clark_refinement(n_verts, offsets, corners, levels=1, edge_crease=None,
-                             vertex_crease=None, boundary="ALL", limit=False, cache=True):
+                             vertex_crease=None, boundary="ALL", limit=False, cache=True,
+                             topology=None, child_edges=True):
     """Topology step of Catmull-Clark: refined faces and the per-level operators (cached).
 
-    Parameters are those of :func:`catmull_clark` (``n_verts`` instead of positions).
+    Parameters are those of :func:`catmull_clark` (``n_verts`` instead of positions), and:
+
+    topology : Topology, optional
+        The input faces' topology when the caller has built it already (shared, not rebuilt).
+    child_edges : bool
+        False when only the refined faces and values are wanted (face-corner data): the last
+        level's edges are then derived only if someone asks ``ref.extra['topology']``.
 
     Returns
     -------
@@ -130,7 +137,8 @@ def catmull_clark_refinement(n_verts, offsets, corners, levels=1, edge_crease=No
     ec, vc = check_creases(edge_crease, vertex_crease)
 
     def build():
-        return _build(int(n_verts), offsets, corners, levels, ec, vc, boundary, limit)
+        return _build(int(n_verts), offsets, corners, levels, ec, vc, boundary, limit,
+                      topology=topology, child_edges=child_edges)
 
     return scheme_refinement(build, cache, "catmull_clark", int(n_verts), offsets, corners, levels,
                              ec, vc, boundary, bool(limit))
@@ -173,17 +181,17 @@ def _limit_offsets(ref, V):
     val = np.maximum(topo.vertex_degree, 1).astype(np.float64)
     _, w_edge, w_diag = smooth_limit_weights(val)
     w_edge, w_diag = np.where(clean, w_edge, 0.0), np.where(clean, w_diag, 0.0)
-    c = slice(None) if clean.all() else np.flatnonzero(clean[corners])
-    v = corners[c]
-    nx = topo.corner_next[c]
-    edge_nb, diag_nb = corners[nx], corners[topo.corner_next[nx]]
-    # per column: sums over the corners of the edge neighbours and of the diagonals
+    # all quads: a corner's edge neighbour is the next corner of its face, its diagonal the one
+    # after (columns rolled in place, no gather through corner_next)
+    quads = corners.reshape(-1, 4)
+    edge_nb, diag_nb = quads[:, [1, 2, 3, 0]].ravel(), quads[:, [2, 3, 0, 1]].ravel()
+    we, wd = w_edge[corners], w_diag[corners]
     XT = np.ascontiguousarray(V.T)
     out = np.empty((n, V.shape[1]))
     for k, x in enumerate(XT):
-        out[:, k] = (w_edge * np.bincount(v, weights=x[edge_nb], minlength=n)
-                     + w_diag * np.bincount(v, weights=x[diag_nb], minlength=n)
-                     - (w_edge + w_diag) * val * x)
+        part = we * x[edge_nb]
+        part += wd * x[diag_nb]
+        out[:, k] = np.bincount(corners, weights=part, minlength=n) - (w_edge + w_diag) * val * x
     sp = np.flatnonzero(~clean)
     if sp.size:
         out[sp] = (_limit_operator(topo, es, vs, local=True, only=~clean) @ V)[sp] - V[sp]
@@ -191,10 +199,12 @@ def _limit_offsets(ref, V):
 
 
 # -- construction -----------------------------------------------------------------------------
-def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False):
+def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False, topology=None, child_edges=True):
     """The refinement; without ``csr`` its CSR levels are a :class:`LazyChain` (assembled by
     running this again with ``csr=True`` the first time they are asked for)."""
-    topo = Topology(n, offsets, corners)
+    topo = topology
+    if topo is None or topo.n_verts != n or topo.n_corners != corners.size:
+        topo = Topology(n, offsets, corners)
     _vertex_fans_by_walking(topo)
     E = topo.n_edges
     check_crease_shapes(ec, vc, E, n)
@@ -209,7 +219,8 @@ def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False):
     for level in range(levels):
         if level and not manifold:
             es, vs = _sharpen_topological(topo, es, vs, boundary)
-        S, child, es, vs, st = _refine_level(topo, es, vs, csr=csr)
+        S, child, es, vs, st = _refine_level(topo, es, vs, csr=csr,
+                                             lazy=not child_edges and level == levels - 1)
         ops.append(S)
         stencils.append(st)
         face_parent = face_parent[topo.corner_face]
@@ -279,6 +290,17 @@ def _half_positions(topo):
     return pos.ravel(), start
 
 
+def _child_quads(topo):
+    """(offsets, (C, 4) quads, child vertex count) of one Catmull-Clark split."""
+    n, E, C = topo.n_verts, topo.n_edges, topo.n_corners
+    quads = np.empty((C, 4), dtype=np.int64)
+    quads[:, 0] = topo.corners
+    quads[:, 1] = n + topo.corner_edge
+    quads[:, 2] = n + E + topo.corner_face
+    quads[:, 3] = quads[topo.corner_prev, 1]
+    return np.arange(0, 4 * C + 1, 4, dtype=np.int64), quads, n + E + topo.n_faces
+
+
 def _child_topology(topo, slot_out=None, slot_in=None, halves=None, dup=None):
     """Quads of one Catmull-Clark split and their edges, derived from the parent's edges.
 
@@ -291,13 +313,7 @@ def _child_topology(topo, slot_out=None, slot_in=None, halves=None, dup=None):
     n, E, C = topo.n_verts, topo.n_edges, topo.n_corners
     ce, cf, prv = topo.corner_edge, topo.corner_face, topo.corner_prev
     v = topo.corners
-    quads = np.empty((C, 4), dtype=np.int64)
-    quads[:, 0] = v
-    quads[:, 1] = n + ce
-    quads[:, 2] = n + E + cf
-    quads[:, 3] = quads[prv, 1]
-    offsets = np.arange(0, 4 * C + 1, 4, dtype=np.int64)
-    n_child = n + E + topo.n_faces
+    offsets, quads, n_child = _child_quads(topo)
     edges = topo.edges
     eoffs, eorder = topo.edge_corners
     efc = topo.edge_face_count
@@ -334,11 +350,12 @@ def _child_topology(topo, slot_out=None, slot_in=None, halves=None, dup=None):
     return Topology.from_edges(n_child, offsets, quads.ravel(), child_edges, cedge.ravel())
 
 
-def _refine_level(topo, es, vs, csr=True):
+def _refine_level(topo, es, vs, csr=True, lazy=False):
     """One Catmull-Clark level: (operator, child topology, child edge/vertex sharpness, stencil).
 
     With ``csr=False`` the operator is not assembled (None is returned in its place): the
-    stencil then carries only the exact rows of its special vertices and edges.
+    stencil then carries only the exact rows of its special vertices and edges. With ``lazy``
+    the child topology derives its edges only when asked (the same edges).
 
     The CSR is assembled directly in row order (vertex points, edge points, face points),
     each row's structure being known: a face point's row is its corners; an edge point's row
@@ -445,10 +462,18 @@ def _refine_level(topo, es, vs, csr=True):
                        c_lo, c_hi, fix, fix_rows, ce)
 
     dup = bool(np.any((efc == 2) & (f1 == f2))) if efc.max(initial=0) <= 2 else None
-    child = _child_topology(topo, slot_out, slot_in, halves, dup)
+    if lazy and halves is not None and dup is False and not np.any(edges[:, 0] == edges[:, 1]):
+        # the edges _child_topology would derive are the sorted unique face sides: leave them
+        # to the child's own (lazy) topology, for refinements whose last level only needs faces
+        offsets, quads, _ = _child_quads(topo)
+        child = Topology(n_child, offsets, quads.ravel())
+        n_child_edges = 2 * E + C
+    else:
+        child = _child_topology(topo, slot_out, slot_in, halves, dup)
+        n_child_edges = child.n_edges
     # child sharpness: halves of a parent edge inherit s - 1; face-interior edges are smooth
-    child_es = np.zeros(child.n_edges)
-    if halves is not None and child.n_edges == 2 * E + C:
+    child_es = np.zeros(n_child_edges)
+    if halves is not None and n_child_edges == 2 * E + C:
         child_es[halves[0]] = np.repeat(ces, 2)      # the halves (v, n + e) of every edge e
     else:
         cedges = child.edges
