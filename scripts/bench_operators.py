@@ -17,8 +17,8 @@ with the refinement cache cleared (a first click, not a re-run). Beside it, in t
 
 Meshes: a subdivided default cube with its UV map (64 and 128 quads along each side: 24,576
 and 98,304 quads), with and without semi-sharp creases (0.7) on the cube's twelve edges;
-icospheres of 81,920 triangles (with UVs); a 104,544-quad cube for curvature, invariants and AO;
-a 20,480-triangle icosphere for fracture; eight metaballs.
+icospheres of 81,920 triangles (with UVs) for Loop and Butterfly; a 104,544-quad cube for
+curvature, invariants and AO; a 20,480-triangle icosphere for fracture; eight metaballs.
 
 Prints one markdown table (ratios: ``op / kernel`` and ``op / peer``; below 1.0 the operator
 is faster) and optionally writes it to ``--out``.
@@ -402,13 +402,14 @@ def main(argv=None):
         else:
             bench_catmull_clark(table, (64, 128), lambda k: (1, 2, 3), repeat)
     if "triangles" in only:
-        bench_triangle_schemes(table, 5 if args.quick else 6, (1,) if args.quick else (1, 2), repeat)
+        # (Blender's subdivisions=7: 81,920 triangles; 5: 5,120)
+        bench_triangle_schemes(table, 5 if args.quick else 7, (1,) if args.quick else (1, 2), repeat)
     if "doo_sabin" in only:
         bench_doo_sabin(table, (1,) if args.quick else (1, 2), repeat)
     if "attributes" in only:
         bench_attributes_families(table, 40 if args.quick else 132, repeat, 16)
     if "fracture" in only:
-        bench_fracture(table, 4 if args.quick else 5, 20, repeat)
+        bench_fracture(table, 4 if args.quick else 6, 20, repeat)
     if "metaballs" in only:
         bench_metaballs(table, 0.1 if args.quick else 0.03, repeat)
     text = table.markdown()
