@@ -111,10 +111,17 @@ def catmull_clark(V, offsets, corners, levels=1, edge_crease=None, vertex_crease
 
 
 def catmull_clark_refinement(n_verts, offsets, corners, levels=1, edge_crease=None,
-                             vertex_crease=None, boundary="ALL", limit=False, cache=True):
+                             vertex_crease=None, boundary="ALL", limit=False, cache=True,
+                             topology=None, child_edges=True):
     """Topology step of Catmull-Clark: refined faces and the per-level operators (cached).
 
-    Parameters are those of :func:`catmull_clark` (``n_verts`` instead of positions).
+    Parameters are those of :func:`catmull_clark` (``n_verts`` instead of positions), and:
+
+    topology : Topology, optional
+        The input faces' topology when the caller has built it already (shared, not rebuilt).
+    child_edges : bool
+        False when only the refined faces and values are wanted (face-corner data): the last
+        level's edges are then derived only if someone asks ``ref.extra['topology']``.
 
     Returns
     -------
@@ -130,7 +137,8 @@ def catmull_clark_refinement(n_verts, offsets, corners, levels=1, edge_crease=No
     ec, vc = check_creases(edge_crease, vertex_crease)
 
     def build():
-        return _build(int(n_verts), offsets, corners, levels, ec, vc, boundary, limit)
+        return _build(int(n_verts), offsets, corners, levels, ec, vc, boundary, limit,
+                      topology=topology, child_edges=child_edges)
 
     return scheme_refinement(build, cache, "catmull_clark", int(n_verts), offsets, corners, levels,
                              ec, vc, boundary, bool(limit))
@@ -146,15 +154,57 @@ def limit_error(V_refined, ref, diagonal=None):
         ``ref.apply(V, limit=False)``.
     ref : Refinement from :func:`catmull_clark_refinement` with ``levels >= 1``.
     """
-    L = ref.limit_op if ref.limit_op is not None else _limit_operator_of(ref)
-    return limit_distance(L, V_refined, diagonal)
+    if ref.limit_op is not None:
+        return limit_distance(ref.limit_op, V_refined, diagonal)
+    V = np.asarray(V_refined, dtype=np.float64)
+    if diagonal is None:
+        diagonal = float(np.linalg.norm(V.max(0) - V.min(0))) if len(V) else 0.0
+    d = np.sqrt(np.einsum("ij,ij->i", *(2 * (_limit_offsets(ref, V),)))).max() if len(V) else 0.0
+    return float(d / diagonal) if diagonal > 0 else float(d)
+
+
+def _limit_offsets(ref, V):
+    """``L @ V - V`` for the last level's limit masks ``L`` (:func:`_limit_operator`), applied
+    locally: a smooth vertex whose faces close consistently around it is summed over its
+    corners (its edge neighbour is the next corner, its diagonal the one after), the others
+    (creases, corners, boundaries, odd fans; few after one level) through their mask rows."""
+    topo, es, vs = ref.extra["topology"], ref.extra["edge_sharpness"], ref.extra["vertex_sharpness"]
+    n, corners = topo.n_verts, topo.corners
+    if topo.n_faces and np.any(topo.face_sizes != 4):
+        raise ValueError("limit masks need an all-quad mesh (refine at least one level)")
+    smooth, _ = _limit_rules(topo, es, vs)
+    clean = smooth & (np.bincount(corners, minlength=n) == topo.vertex_degree)
+    if not ref.extra.get("manifold"):   # (refining keeps a manifold, oriented mesh one)
+        edges, ce = topo.edges, topo.corner_edge
+        side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
+        clean[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
+    val = np.maximum(topo.vertex_degree, 1).astype(np.float64)
+    _, w_edge, w_diag = smooth_limit_weights(val)
+    w_edge, w_diag = np.where(clean, w_edge, 0.0), np.where(clean, w_diag, 0.0)
+    # all quads: a corner's edge neighbour is the next corner of its face, its diagonal the one
+    # after (columns rolled in place, no gather through corner_next)
+    quads = corners.reshape(-1, 4)
+    edge_nb, diag_nb = quads[:, [1, 2, 3, 0]].ravel(), quads[:, [2, 3, 0, 1]].ravel()
+    we, wd = w_edge[corners], w_diag[corners]
+    XT = np.ascontiguousarray(V.T)
+    out = np.empty((n, V.shape[1]))
+    for k, x in enumerate(XT):
+        part = we * x[edge_nb]
+        part += wd * x[diag_nb]
+        out[:, k] = np.bincount(corners, weights=part, minlength=n) - (w_edge + w_diag) * val * x
+    sp = np.flatnonzero(~clean)
+    if sp.size:
+        out[sp] = (_limit_operator(topo, es, vs, local=True, only=~clean) @ V)[sp] - V[sp]
+    return out
 
 
 # -- construction -----------------------------------------------------------------------------
-def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False):
+def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False, topology=None, child_edges=True):
     """The refinement; without ``csr`` its CSR levels are a :class:`LazyChain` (assembled by
     running this again with ``csr=True`` the first time they are asked for)."""
-    topo = Topology(n, offsets, corners)
+    topo = topology
+    if topo is None or topo.n_verts != n or topo.n_corners != corners.size:
+        topo = Topology(n, offsets, corners)
     _vertex_fans_by_walking(topo)
     E = topo.n_edges
     check_crease_shapes(ec, vc, E, n)
@@ -169,7 +219,8 @@ def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False):
     for level in range(levels):
         if level and not manifold:
             es, vs = _sharpen_topological(topo, es, vs, boundary)
-        S, child, es, vs, st = _refine_level(topo, es, vs, csr=csr)
+        S, child, es, vs, st = _refine_level(topo, es, vs, csr=csr,
+                                             lazy=not child_edges and level == levels - 1)
         ops.append(S)
         stencils.append(st)
         face_parent = face_parent[topo.corner_face]
@@ -181,7 +232,7 @@ def _build(n, offsets, corners, levels, ec, vc, boundary, limit, csr=False):
                                          csr=True).ops.ops, [st.shape for st in stencils])
     ref = Refinement(n, topo.offsets, topo.corners, face_parent, chain,
                      extra={"edge_sharpness": es, "vertex_sharpness": vs, "topology": topo,
-                            "limit": bool(limit)}, stencils=stencils, nonnegative=True)
+                            "limit": bool(limit), "manifold": manifold}, stencils=stencils, nonnegative=True)
     if limit:
         ref.limit_op = _exact_limit_operator(topo, es, vs, boundary, manifold)
     return ref
@@ -239,6 +290,17 @@ def _half_positions(topo):
     return pos.ravel(), start
 
 
+def _child_quads(topo):
+    """(offsets, (C, 4) quads, child vertex count) of one Catmull-Clark split."""
+    n, E, C = topo.n_verts, topo.n_edges, topo.n_corners
+    quads = np.empty((C, 4), dtype=np.int64)
+    quads[:, 0] = topo.corners
+    quads[:, 1] = n + topo.corner_edge
+    quads[:, 2] = n + E + topo.corner_face
+    quads[:, 3] = quads[topo.corner_prev, 1]
+    return np.arange(0, 4 * C + 1, 4, dtype=np.int64), quads, n + E + topo.n_faces
+
+
 def _child_topology(topo, slot_out=None, slot_in=None, halves=None, dup=None):
     """Quads of one Catmull-Clark split and their edges, derived from the parent's edges.
 
@@ -251,13 +313,7 @@ def _child_topology(topo, slot_out=None, slot_in=None, halves=None, dup=None):
     n, E, C = topo.n_verts, topo.n_edges, topo.n_corners
     ce, cf, prv = topo.corner_edge, topo.corner_face, topo.corner_prev
     v = topo.corners
-    quads = np.empty((C, 4), dtype=np.int64)
-    quads[:, 0] = v
-    quads[:, 1] = n + ce
-    quads[:, 2] = n + E + cf
-    quads[:, 3] = quads[prv, 1]
-    offsets = np.arange(0, 4 * C + 1, 4, dtype=np.int64)
-    n_child = n + E + topo.n_faces
+    offsets, quads, n_child = _child_quads(topo)
     edges = topo.edges
     eoffs, eorder = topo.edge_corners
     efc = topo.edge_face_count
@@ -294,11 +350,12 @@ def _child_topology(topo, slot_out=None, slot_in=None, halves=None, dup=None):
     return Topology.from_edges(n_child, offsets, quads.ravel(), child_edges, cedge.ravel())
 
 
-def _refine_level(topo, es, vs, csr=True):
+def _refine_level(topo, es, vs, csr=True, lazy=False):
     """One Catmull-Clark level: (operator, child topology, child edge/vertex sharpness, stencil).
 
     With ``csr=False`` the operator is not assembled (None is returned in its place): the
-    stencil then carries only the exact rows of its special vertices and edges.
+    stencil then carries only the exact rows of its special vertices and edges. With ``lazy``
+    the child topology derives its edges only when asked (the same edges).
 
     The CSR is assembled directly in row order (vertex points, edge points, face points),
     each row's structure being known: a face point's row is its corners; an edge point's row
@@ -405,10 +462,18 @@ def _refine_level(topo, es, vs, csr=True):
                        c_lo, c_hi, fix, fix_rows, ce)
 
     dup = bool(np.any((efc == 2) & (f1 == f2))) if efc.max(initial=0) <= 2 else None
-    child = _child_topology(topo, slot_out, slot_in, halves, dup)
+    if lazy and halves is not None and dup is False and not np.any(edges[:, 0] == edges[:, 1]):
+        # the edges _child_topology would derive are the sorted unique face sides: leave them
+        # to the child's own (lazy) topology, for refinements whose last level only needs faces
+        offsets, quads, _ = _child_quads(topo)
+        child = Topology(n_child, offsets, quads.ravel())
+        n_child_edges = 2 * E + C
+    else:
+        child = _child_topology(topo, slot_out, slot_in, halves, dup)
+        n_child_edges = child.n_edges
     # child sharpness: halves of a parent edge inherit s - 1; face-interior edges are smooth
-    child_es = np.zeros(child.n_edges)
-    if halves is not None and child.n_edges == 2 * E + C:
+    child_es = np.zeros(n_child_edges)
+    if halves is not None and n_child_edges == 2 * E + C:
         child_es[halves[0]] = np.repeat(ces, 2)      # the halves (v, n + e) of every edge e
     else:
         cedges = child.edges
@@ -546,17 +611,23 @@ def _edge_rows(topo, sel, soft, face_w, w_end, c1, c2, f1, f2, m):
     return CSR(indptr, ind, dat, (k, topo.n_verts))
 
 
-def _limit_operator(topo, es, vs, local=False):
+def _limit_rules(topo, es, vs):
+    """(smooth, crease) vertex masks of the limit rules (:func:`_limit_operator`)."""
+    rule = _rules(topo, es, vs)
+    n_faces_at = np.bincount(topo.corners, minlength=topo.n_verts)
+    smooth = (rule == _SMOOTH) & (topo.vertex_degree != 2) & (n_faces_at > 0)
+    return smooth, rule == _CREASE
+
+
+def _limit_operator(topo, es, vs, local=False, only=None):
     """Limit-position masks of every vertex of a quad mesh (OpenSubdiv PrimvarRefiner::Limit):
-    a CSR, or with ``local`` the unassembled :class:`.sparse.Masks`."""
+    a CSR, or with ``local`` the unassembled :class:`.sparse.Masks`; with ``only`` (n,) bool
+    the rows of those vertices alone (the others empty)."""
     if topo.n_faces and np.any(topo.face_sizes != 4):
         raise ValueError("limit masks need an all-quad mesh (refine at least one level)")
     n = topo.n_verts
-    rule = _rules(topo, es, vs)
-    n_faces_at = np.bincount(topo.corners, minlength=n)
+    smooth, crease = _limit_rules(topo, es, vs)
     valence = topo.vertex_degree.astype(np.float64)
-    smooth = (rule == _SMOOTH) & (topo.vertex_degree != 2) & (n_faces_at > 0)
-    crease = rule == _CREASE
     val = np.maximum(valence, 1.0)
     w_self, w_edge, w_diag = smooth_limit_weights(val)
     self_w = np.where(smooth, w_self, np.where(crease, CREASE_LIMIT_WEIGHTS[0], 1.0))
@@ -565,16 +636,17 @@ def _limit_operator(topo, es, vs, local=False):
     is_end = np.repeat(es > 0, 2)
     edge_w = np.where(smooth[own], w_edge[own], 0.0) + np.where(crease[own] & is_end, CREASE_LIMIT_WEIGHTS[1], 0.0)
     c = np.flatnonzero(smooth[topo.corners])
+    rows_self = np.arange(n)
+    if only is not None:
+        rows_self = np.flatnonzero(only)
+        keep = only[own]
+        own, other, edge_w = own[keep], other[keep], edge_w[keep]
+        c = c[only[topo.corners[c]]]
+        self_w = self_w[rows_self]
     vc = topo.corners[c]
     diag = topo.corners[topo.corner_next[topo.corner_next[c]]]
-    rows = np.concatenate([np.arange(n), own, vc])
-    cols = np.concatenate([np.arange(n), other, diag])
+    rows = np.concatenate([rows_self, own, vc])
+    cols = np.concatenate([rows_self, other, diag])
     vals = np.concatenate([self_w, edge_w, w_diag[vc]])
     masks = Masks(rows, cols, vals, (n, n))
     return masks if local else masks.csr()
-
-
-def _limit_operator_of(ref):
-    """The last level's limit masks, applied locally (the reported error needs no CSR)."""
-    return _limit_operator(ref.extra["topology"], ref.extra["edge_sharpness"], ref.extra["vertex_sharpness"],
-                           local=True)
