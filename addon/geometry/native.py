@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats"]
 
-VERSION = 5  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
+VERSION = 6  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
 
 # every entry point and its C signature: a library that lacks one is refused whole
@@ -30,6 +30,7 @@ _SIGNATURES = {
     "advgfx_normals_spacing": [_I64, _I64] + [_PTR] * 5,
     "advgfx_finish_normals_spacing": [_I64] + [_PTR] * 3,
     "advgfx_ao_trace": [_PTR, _PTR, _I64, _I64, ctypes.c_int] + [_PTR] * 7 + [ctypes.c_float, _PTR],
+    "advgfx_ao_trace_footprint": [_PTR, _PTR, _I64, _I64, ctypes.c_int] + [_PTR] * 10 + [ctypes.c_float, _PTR],
     "advgfx_round_stats": [_I64, _I64, _I64] + [_PTR] * 3,
     "advgfx_occluded8": [_PTR, _PTR, _I64, _I64] + [_PTR] * 7 + [ctypes.c_float, _PTR],
 }
@@ -146,11 +147,15 @@ def occluded8(function, scene, origins, directions, tfar):
     return out.view(bool)
 
 
-def ao_trace(function, scene, m, N, O, tfar, turn, net=None, words=None, jitter=None, strata=None):
+def ao_trace(function, scene, m, N, O, tfar, turn, net=None, words=None, jitter=None, strata=None,
+             footprint=None):
     """(n, m) int8, 1 where a ray is unoccluded: the ``m`` AO rays of every point made (as
     ``occlusion._direction_block`` makes them, from the same random words) and traced through
     ``rtcOccluded8`` in one C call. Sobol: ``net`` (2, m) uint32, ``words`` (2, 2, n) uint32;
-    jitter: ``jitter`` (2, n, m) float32 uniforms, ``strata`` (2m + 2,) float32."""
+    jitter: ``jitter`` (2, n, m) float32 uniforms, ``strata`` (2m + 2,) float32.
+    ``footprint``: ``(D, B, fwords)`` to jitter every ray over its texel (``D`` (n, 4, 3) float64
+    dP/dx, dP/dy, dN/dx, dN/dy; ``B`` (n, 3, 3) float64 b, db/dx, db/dy; ``fwords`` (n,) uint32:
+    see ``occlusion.sampler._footprint_offsets``), ABI 6."""
     N = np.ascontiguousarray(N, dtype=np.float64)
     O = np.ascontiguousarray(O, dtype=np.float64)
     turn = np.ascontiguousarray(turn, dtype=np.float64)
@@ -169,11 +174,18 @@ def ao_trace(function, scene, m, N, O, tfar, turn, net=None, words=None, jitter=
         if jitter.shape != (2, n, m) or strata.shape != (2 * m + 2,):
             raise ValueError("jitter or strata of the wrong shape")
     f = np.empty((n, m), dtype=np.int8)
-    _load().advgfx_ao_trace(function, scene, n, m, int(sobol),
-                            net.ctypes.data if sobol else None, words.ctypes.data if sobol else None,
-                            None if sobol else jitter.ctypes.data, None if sobol else strata.ctypes.data,
-                            turn.ctypes.data, N.ctypes.data, O.ctypes.data,
-                            float(tfar) if np.isfinite(tfar) else float("inf"), f.ctypes.data)
+    args = (function, scene, n, m, int(sobol),
+            net.ctypes.data if sobol else None, words.ctypes.data if sobol else None,
+            None if sobol else jitter.ctypes.data, None if sobol else strata.ctypes.data,
+            turn.ctypes.data, N.ctypes.data, O.ctypes.data)
+    t = float(tfar) if np.isfinite(tfar) else float("inf")
+    if footprint is None:
+        _load().advgfx_ao_trace(*args, t, f.ctypes.data)
+        return f
+    D, B, fw = (np.ascontiguousarray(a, dtype=d) for a, d in zip(footprint, (np.float64, np.float64, np.uint32)))
+    if D.shape != (n, 4, 3) or B.shape != (n, 3, 3) or fw.shape != (n,):
+        raise ValueError("texel footprints of the wrong shape")
+    _load().advgfx_ao_trace_footprint(*args, D.ctypes.data, B.ctypes.data, fw.ctypes.data, t, f.ctypes.data)
     return f
 
 

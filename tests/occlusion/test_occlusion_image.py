@@ -98,23 +98,81 @@ def _ground_plane(L=6.0, n_side=6):
     return V, offsets, corners, uv
 
 
+def _texel_means(texels, uv, corners, L, poly, grid=16):
+    """The oracle of a texel bake: the exact AO (1 - the square's form factor) averaged over
+    the part of each texel's square inside its UV triangle (``grid`` x ``grid`` midpoints, the
+    triangle test by edge signs), as Cycles defines a baked texel; and the AO at the centres."""
+    size = texels.size
+    j, i = np.divmod(texels.index, size)
+    t = (np.arange(grid) + 0.5) / grid - 0.5
+    sub = np.stack(np.meshgrid(t, t, indexing="xy"), -1).reshape(-1, 2)
+    CT = corner_triangles(np.arange(0, len(corners) + 1, 3))
+    ao = lambda q: 1 - polygon_form_factor(np.array([*(q - 0.5) * L, 0.0]), UP, poly)  # noqa: E731
+    means, centres = [], []
+    for k in range(len(texels.index)):
+        c = (np.array([i[k], j[k]]) + 0.5) / size
+        q = c + sub / size
+        q = q[_inside(uv[CT[texels.triangle[k]]], q)]
+        means.append(np.mean([ao(x) for x in q]))
+        centres.append(ao(c))
+    return np.array(means), np.array(centres)
+
+
 def test_plane_under_a_square_through_the_image_matches_the_closed_form():
-    L, half, h, size = 6.0, 1.0, 0.8, 24
-    V, offsets, corners, uv = _ground_plane(L)
+    # a coarse image of a plane under a low square: the AO bends sharply across a texel, so
+    # the texel *mean* (Cycles' definition, what we bake) and the value at the texel's centre
+    # (what we baked before) are told apart by many standard errors
+    L, half, h, size = 6.0, 1.0, 0.3, 8
+    V, offsets, corners, uv = _ground_plane(L, 2)  # triangles of 4 x 4 texels
     roof = square(half, h)
-    texels, res = texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=[roof],
-                                          settings=AOSettings(samples=2048, seed=4))
-    assert len(texels.index) == size * size  # the layout covers every texel
-    # texel (i, j) sits at world (x, y) = (uv - 1/2) L
-    P = np.column_stack([(_centres(size)[texels.index] - 0.5) * L, np.zeros(len(texels.index))])
     poly = [[-half, -half, h], [half, -half, h], [half, half, h], [-half, half, h]]
-    exact = np.array([1 - polygon_form_factor(p, UP, poly) for p in P])
-    assert np.all(np.abs(res.ao - exact) <= 4.5 * res.stderr + 2e-3), np.abs(res.ao - exact).max()
-    z = (res.ao - exact)[res.stderr > 0] / res.stderr[res.stderr > 0]
+    texels, res = texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=[roof],
+                                          settings=AOSettings(samples=4096, seed=4))
+    assert len(texels.index) == size * size  # the layout covers every texel
+    mean, centre = _texel_means(texels, uv, corners, L, poly)
+    assert np.all(np.abs(res.ao - mean) <= 4.5 * res.stderr + 2e-3), np.abs(res.ao - mean).max()
+    z = (res.ao - mean)[res.stderr > 0] / res.stderr[res.stderr > 0]
     assert np.mean(z ** 2) < 1.5  # and as a whole the errors are as reported (or smaller)
-    assert exact.min() < 0.5 < exact.max()  # the texels see the square very differently
+    assert np.abs(centre - mean).max() > 0.03 and np.abs(res.ao - centre).max() > 10 * res.stderr.max()
+    # footprint=False: the value at each centre
+    _, at = texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=[roof],
+                                    settings=AOSettings(samples=4096, seed=4), footprint=False)
+    assert np.all(np.abs(at.ao - centre) <= 4.5 * at.stderr + 2e-3), np.abs(at.ao - centre).max()
     ao, stderr, covered, filled = ao_image(texels, res, margin=4)
     assert covered.all() and np.allclose(ao.ravel()[texels.index], res.ao)
+
+
+def test_reported_texel_error_is_the_spread_over_seeds():
+    # the per-texel standard error against the actual spread of 16 independent bakes
+    L, half, h, size = 6.0, 1.0, 0.5, 12
+    V, offsets, corners, uv = _ground_plane(L)
+    for samples in (64, 256):
+        runs = [texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=[square(half, h)],
+                                        settings=AOSettings(samples=samples, seed=100 + k))[1] for k in range(16)]
+        ao = np.array([r.ao for r in runs])
+        reported = np.sqrt((np.array([r.stderr for r in runs]) ** 2).mean())
+        actual = np.sqrt(ao.var(axis=0, ddof=1).mean())
+        assert 1 / 1.5 < reported / actual < 1.5, (samples, reported, actual)
+
+
+def test_footprint_rays_native_and_numpy_agree():
+    from addon.geometry import native
+
+    if not native.available():
+        pytest.skip(f"native kernels not loaded: {native._STATE['why']}")
+    L, size = 6.0, 16
+    V, offsets, corners, uv = _ground_plane(L)
+    for sampler in ("sobol", "jitter"):
+        out = []
+        for on in (True, False):
+            old = native.use_native(on)
+            try:
+                out.append(texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=[square(1.0, 0.4)],
+                                                   settings=AOSettings(samples=64, sampler=sampler))[1])
+            finally:
+                native.use_native(old)
+        # the same rays, up to float rounding of a few of them
+        assert np.mean(out[0].ao == out[1].ao) > 0.99 and np.abs(out[0].ao - out[1].ao).max() <= 2 / 64
 
 
 def test_islands_get_a_margin_in_the_image_and_uncovered_texels_stay_open():

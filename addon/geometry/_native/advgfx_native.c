@@ -11,7 +11,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#define ADVGFX_NATIVE_VERSION 5
+#define ADVGFX_NATIVE_VERSION 6
 
 int advgfx_native_version(void) { return ADVGFX_NATIVE_VERSION; }
 
@@ -228,9 +228,92 @@ static void advgfx_sincos_quarter(float t, float *s, float *c)
     *c = 1.0f + t2 * (-0.5f + t2 * (1.0f / 24.0f + t2 * (-1.0f / 720.0f + t2 * (1.0f / 40320.0f))));
 }
 
+void advgfx_ao_trace_footprint(void *fn, void *scene, int64_t n, int64_t m, int sobol,
+                               const uint32_t *net, const uint32_t *words, const float *jit,
+                               const float *strata, const double *turn, const double *N,
+                               const double *O, const double *foot, const double *bary,
+                               const uint32_t *fwords, float tfar, int8_t *f);
+
 void advgfx_ao_trace(void *fn, void *scene, int64_t n, int64_t m, int sobol,
                      const uint32_t *net, const uint32_t *words, const float *jit, const float *strata,
                      const double *turn, const double *N, const double *O, float tfar, int8_t *f)
+{
+    advgfx_ao_trace_footprint(fn, scene, n, m, sobol, net, words, jit, strata, turn, N, O,
+                              NULL, NULL, NULL, tfar, f);
+}
+
+/* Per point of an AO round, from f (n, m) in {0, 1} (sample s in stratum (s / k2, s % k2) of
+ * the k1 x k2 grid, both even): the unoccluded count and the variance of the mean from the
+ * 2 x 2-block contrasts c = f00 - f01 - f10 + f11, sum c^2 / m^2 (occlusion._round_variance). */
+void advgfx_round_stats(int64_t n, int64_t k1, int64_t k2, const int8_t *f, int64_t *hits, double *var)
+{
+    const int64_t m = k1 * k2;
+    const double inv = 1.0 / ((double)m * (double)m);
+    for (int64_t i = 0; i < n; ++i) {
+        const int8_t *g = f + i * m;
+        int64_t h = 0, c2 = 0;
+        for (int64_t s = 0; s < m; ++s) h += g[s];
+        for (int64_t r = 0; r < k1; r += 2)
+            for (int64_t c = 0; c < k2; c += 2) {
+                const int d = g[r * k2 + c] - g[r * k2 + c + 1] - g[(r + 1) * k2 + c] + g[(r + 1) * k2 + c + 1];
+                c2 += d * d;
+            }
+        hits[i] = h;
+        var[i] = (double)c2 * inv;
+    }
+}
+
+/* ==== ABI 6 (added for the image target): AO rays jittered over each texel's footprint ====
+ *
+ * Cycles bakes a texel as the mean over its footprint (integrator_init_from_bake jitters the
+ * barycentric coordinates by up to half a texel along the UV differentials, retrying up to 10
+ * times while the point falls outside the texel's triangle, else keeping the centre), not at its
+ * centre. Ray j of point i starts at O + ox dP/dx + oy dP/dy, about the normal N + ox dN/dx +
+ * oy dN/dy (normalised), with (ox, oy) in [-1/2, 1/2)^2 drawn from advgfx_foot_hash(fwords[i] +
+ * 2 (j + m t)) and (+1) at try t until the barycentric coordinates b + ox db/dx + oy db/dy are
+ * all > 0 (occlusion/sampler.py _footprint_offsets draws the same numbers).
+ *   foot (n, 4, 3): dP/dx, dP/dy, dN/dx, dN/dy per texel (x, y in texels); N (n, 3) unit at the
+ *   centre, and dN in its units; bary (n, 3, 3): b, db/dx, db/dy; fwords (n) the hash seeds.
+ * foot == NULL: every ray from O about N (advgfx_ao_trace). */
+static uint32_t advgfx_foot_hash(uint32_t x)      /* "lowbias32" (C. Wellons, hash-prospector) */
+{
+    x ^= x >> 16; x *= 0x7FEB352Du; x ^= x >> 15; x *= 0x846CA68Bu; x ^= x >> 16;
+    return x;
+}
+
+static void advgfx_foot_offset(const double *b, uint32_t word, int64_t j, int64_t m, double *ox, double *oy)
+{
+    for (int64_t t = 0; t < 10; ++t) {
+        const uint32_t key = word + (uint32_t)(2 * (j + m * t));
+        const double x = (double)((float)(advgfx_foot_hash(key) >> 8) * 5.9604644775390625e-08f - 0.5f);
+        const double y = (double)((float)(advgfx_foot_hash(key + 1u) >> 8) * 5.9604644775390625e-08f - 0.5f);
+        if (b[0] + x * b[3] + y * b[6] > 0.0 && b[1] + x * b[4] + y * b[7] > 0.0 && b[2] + x * b[5] + y * b[8] > 0.0) {
+            *ox = x; *oy = y;
+            return;
+        }
+    }
+    *ox = 0.0; *oy = 0.0;                              /* a sliver of a triangle: its centre */
+}
+
+static void advgfx_turned_frame(const double *n, double c, double s, float *e0, float *e1, float *e2)
+{
+    const double x = n[0], y = n[1], z = n[2];
+    const double sign = z >= 0.0 ? 1.0 : -1.0;
+    const double a = -1.0 / (sign + z), b = x * y * a;
+    const double T[3] = {1.0 + sign * x * x * a, sign * b, -sign * x};
+    const double B[3] = {b, sign + y * y * a, -y};
+    for (int k = 0; k < 3; ++k) {
+        e0[k] = (float)(c * T[k] + s * B[k]);
+        e1[k] = (float)(c * B[k] - s * T[k]);
+        e2[k] = (float)n[k];
+    }
+}
+
+void advgfx_ao_trace_footprint(void *fn, void *scene, int64_t n, int64_t m, int sobol,
+                               const uint32_t *net, const uint32_t *words, const float *jit,
+                               const float *strata, const double *turn, const double *N,
+                               const double *O, const double *foot, const double *bary,
+                               const uint32_t *fwords, float tfar, int8_t *f)
 {
     advgfx_occluded8_fn occluded = (advgfx_occluded8_fn)fn;
     advgfx_ray8 r;
@@ -239,20 +322,25 @@ void advgfx_ao_trace(void *fn, void *scene, int64_t n, int64_t m, int sobol,
     int64_t first = 0;                                  /* flat index of the packet's first ray */
     const float quarter_pi = 0.78539816339744831f;
     for (int64_t i = 0; i < n; ++i) {
-        const double x = N[3 * i], y = N[3 * i + 1], z = N[3 * i + 2];
-        const double sign = z >= 0.0 ? 1.0 : -1.0;
-        const double a = -1.0 / (sign + z), b = x * y * a;
-        const double T[3] = {1.0 + sign * x * x * a, sign * b, -sign * x};
-        const double B[3] = {b, sign + y * y * a, -y};
         const double c = cos(turn[i]), s = sin(turn[i]);
         float e0[3], e1[3], e2[3];
-        for (int k = 0; k < 3; ++k) {
-            e0[k] = (float)(c * T[k] + s * B[k]);
-            e1[k] = (float)(c * B[k] - s * T[k]);
-        }
-        e2[0] = (float)x; e2[1] = (float)y; e2[2] = (float)z;
-        const float ox = (float)O[3 * i], oy = (float)O[3 * i + 1], oz = (float)O[3 * i + 2];
+        advgfx_turned_frame(N + 3 * i, c, s, e0, e1, e2);
+        float ox = (float)O[3 * i], oy = (float)O[3 * i + 1], oz = (float)O[3 * i + 2];
         for (int64_t j = 0; j < m; ++j) {
+            if (foot) {
+                const double *D = foot + 12 * i;
+                double fx, fy, q[3];
+                advgfx_foot_offset(bary + 9 * i, fwords[i], j, m, &fx, &fy);
+                ox = (float)(O[3 * i] + fx * D[0] + fy * D[3]);
+                oy = (float)(O[3 * i + 1] + fx * D[1] + fy * D[4]);
+                oz = (float)(O[3 * i + 2] + fx * D[2] + fy * D[5]);
+                for (int k = 0; k < 3; ++k) q[k] = N[3 * i + k] + fx * D[6 + k] + fy * D[9 + k];
+                const double len = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
+                if (len > 1e-300) {
+                    q[0] /= len; q[1] /= len; q[2] /= len;
+                    advgfx_turned_frame(q, c, s, e0, e1, e2);
+                }
+            }
             float u, v;
             if (sobol) {
                 u = advgfx_owen(net[j], words[0 * n + i], words[2 * n + i]);
@@ -291,26 +379,5 @@ void advgfx_ao_trace(void *fn, void *scene, int64_t n, int64_t m, int sobol,
         for (int q = fill; q < ADVGFX_PACKET; ++q) valid[q] = 0;
         occluded(valid, scene, &r, 0);
         for (int q = 0; q < fill; ++q) f[first + q] = r.tfar[q] >= 0.0f;
-    }
-}
-
-/* Per point of an AO round, from f (n, m) in {0, 1} (sample s in stratum (s / k2, s % k2) of
- * the k1 x k2 grid, both even): the unoccluded count and the variance of the mean from the
- * 2 x 2-block contrasts c = f00 - f01 - f10 + f11, sum c^2 / m^2 (occlusion._round_variance). */
-void advgfx_round_stats(int64_t n, int64_t k1, int64_t k2, const int8_t *f, int64_t *hits, double *var)
-{
-    const int64_t m = k1 * k2;
-    const double inv = 1.0 / ((double)m * (double)m);
-    for (int64_t i = 0; i < n; ++i) {
-        const int8_t *g = f + i * m;
-        int64_t h = 0, c2 = 0;
-        for (int64_t s = 0; s < m; ++s) h += g[s];
-        for (int64_t r = 0; r < k1; r += 2)
-            for (int64_t c = 0; c < k2; c += 2) {
-                const int d = g[r * k2 + c] - g[r * k2 + c + 1] - g[(r + 1) * k2 + c] + g[(r + 1) * k2 + c + 1];
-                c2 += d * d;
-            }
-        hits[i] = h;
-        var[i] = (double)c2 * inv;
     }
 }

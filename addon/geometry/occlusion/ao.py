@@ -181,7 +181,7 @@ def _warm_engine(P, V, T, settings):
     return box, engine
 
 
-def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=None):
+def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=None, footprint=None):
     """Generator form of :func:`ambient_occlusion`: yields the fraction done, returns the result.
 
     Drive it with ``next`` (a modal operator does one step per timer event); the
@@ -216,6 +216,12 @@ def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=No
     if spacing is None:
         spacing = np.full(n, _mean_edge((V - centre) * scale, T) / scale if len(T) else extent * 1e-3)
     spacing = np.asarray(spacing, dtype=np.float64) * scale
+    if footprint is not None:  # positions into the unit box, normal changes relative to |N|
+        D, B = (np.asarray(a, dtype=np.float64) for a in footprint)
+        if D.shape != (n, 4, 3) or B.shape != (n, 3, 3):
+            raise ValueError(f"texel footprints of shape {D.shape}, {B.shape} for {n} points")
+        D = np.concatenate([D[:, :2] * scale, D[:, 2:] / np.where(shaded, length, 1.0)[:, None, None]], axis=1)
+        footprint = (D, B)
     usable = np.isfinite(spacing) & (spacing > 0)
     if not usable.all():  # (the mean edge costs a pass over every triangle: only when needed)
         spacing = np.where(usable, spacing, _mean_edge((V - centre) * scale, T) if len(T) else 1e-3)
@@ -251,7 +257,8 @@ def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=No
             per_batch = -(-len(todo) // n_chunks)
             chunks = [todo[i:i + per_batch] for i in range(0, len(todo), per_batch)]
             job = lambda c: (_chunk, engine, settings.seed, round_, c, Nn[chunks[c]],  # noqa: E731
-                             Pn[chunks[c]] + offset[chunks[c], None] * Nn[chunks[c]], m, tfar, settings.sampler)
+                             Pn[chunks[c]] + offset[chunks[c], None] * Nn[chunks[c]], m, tfar, settings.sampler,
+                             None if footprint is None else (footprint[0][chunks[c]], footprint[1][chunks[c]]))
             pending = deque()
             ahead = 2 * workers if pool is not None and len(chunks) > 1 else 0
             for c, idx in enumerate(chunks):
@@ -297,7 +304,7 @@ def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=No
                      settings=settings)
 
 
-def ambient_occlusion(P, N, V, T, settings=None, spacing=None, progress=None, prepared=None):
+def ambient_occlusion(P, N, V, T, settings=None, spacing=None, progress=None, prepared=None, footprint=None):
     """Ambient occlusion at points ``P`` with normals ``N`` under the triangles ``V[T]``.
 
     Parameters
@@ -318,6 +325,12 @@ def ambient_occlusion(P, N, V, T, settings=None, spacing=None, progress=None, pr
         the bake with :class:`BakeCancelled`.
     prepared : optional
         The unit box and engine built ahead by :func:`_warm_engine` for these arguments.
+    footprint : ((n, 4, 3) float64, (n, 3, 3) float64), optional
+        Texel footprints (the image target): per point dP/dx, dP/dy, dN/dx, dN/dy (x, y in
+        texels; ``dN`` in the units of ``N``) and the barycentric coordinates ``b``, ``db/dx``,
+        ``db/dy`` in its triangle. Each ray then starts at its own uniform point of the texel
+        within the triangle, as Cycles bakes a texel (:func:`.sampler._footprint_offsets`), so
+        the estimate is the texel's mean AO rather than its centre's.
 
     Returns
     -------
@@ -332,7 +345,7 @@ def ambient_occlusion(P, N, V, T, settings=None, spacing=None, progress=None, pr
     >>> bool(abs(res.ao[0] - 0.445) < 4 * res.stderr[0] + 1e-3)  # open sky minus the square
     True
     """
-    return drive(ambient_occlusion_steps(P, N, V, T, settings, spacing, prepared), progress)
+    return drive(ambient_occlusion_steps(P, N, V, T, settings, spacing, prepared, footprint), progress)
 
 
 def drive(steps, progress=None):

@@ -231,37 +231,45 @@ def _direction_block(rng, N, m, d, sampler="jitter"):
     np.matmul(frame, local, out=d.transpose(1, 0, 2))
 
 
-def _chunk(engine, seed, round_, chunk, N, O, m, tfar, sampler="jitter"):
+def _chunk(engine, seed, round_, chunk, N, O, m, tfar, sampler="jitter", footprint=None):
     """Trace one batch: ``m`` rays from each origin ``O`` about its normal ``N``.
 
     Each batch has its own random stream, so results do not depend on the order (or the
     thread) the batches are made in. Returns the unoccluded count and the round variance of
-    every point.
+    every point. ``footprint``: ``(D, B)`` of these points (:func:`_footprint_offsets`): every
+    ray then starts at its own point of the point's texel.
     """
     rng = np.random.default_rng([seed, round_, chunk])
     kind = _sampler_of(sampler, m)
+    # the origins' spread over a texel is independent of the net: the net's gain (which only the
+    # directions have) is taken at its square root there (measured: docs/occlusion.md)
+    gain = (_sobol_gain(m) ** (1.0 if footprint is None else 0.5)) if kind == "sobol" else 1.0
     packets = getattr(engine, "_packets", None)
     if packets is not None and engine.back_faces and native.available():
-        f = _native_chunk(rng, packets, N, O, m, tfar, kind)
+        f = _native_chunk(rng, packets, N, O, m, tfar, kind, footprint)
         k1, k2 = _grid(m)
         if k1 % 2 == 0 and k2 % 2 == 0:
             ok, var = native.round_stats(f, k1, k2)
-            return ok, var / _sobol_gain(m) ** 2 if kind == "sobol" else var
+            return ok, var / gain ** 2
     else:
-        d = _directions(rng, N, m, sampler)
-        o = np.empty_like(d)
-        o.reshape(3, len(N), m)[...] = O.T.astype(np.float32)[:, :, None]
+        if footprint is None:
+            d = _directions(rng, N, m, sampler)
+            o = np.empty_like(d)
+            o.reshape(3, len(N), m)[...] = O.T.astype(np.float32)[:, :, None]
+        else:
+            o, d = _footprint_rays(rng, N, O, m, kind, *footprint)
         occluded = engine.trace(o.T, d.T, tfar)
         f = np.logical_not(occluded).view(np.int8).reshape(len(N), m)
-    return f.sum(axis=1), _round_variance(f, m, kind)
+    return f.sum(axis=1), _round_variance(f, m) / gain ** 2
 
 
-def _native_chunk(rng, packets, N, O, m, tfar, kind):
+def _native_chunk(rng, packets, N, O, m, tfar, kind, footprint=None):
     """:func:`_chunk`'s rays made and traced by the native kernel (:func:`.native.ao_trace`),
-    from the same random words, drawn block by block as :func:`_directions` draws them."""
+    from the same random words, drawn block by block as :func:`_directions` (and
+    :func:`_footprint_rays`) draw them."""
     n = len(N)
     step = max(1, DIRECTION_BLOCK // m)
-    words, jitter, turns = [], [], []
+    words, jitter, turns, fwords = [], [], [], []
     for i in range(0, n, step):
         nb = min(n, i + step) - i
         if kind == "sobol":
@@ -269,13 +277,102 @@ def _native_chunk(rng, packets, N, O, m, tfar, kind):
         else:
             jitter.append(rng.random((2, nb, m), dtype=np.float32))
         turns.append(rng.random(nb) * (2 * np.pi))
+        if footprint is not None:
+            fwords.append(rng.integers(0, 1 << 32, size=nb, dtype=np.uint32))
     turn = np.concatenate(turns)
+    foot = None if footprint is None else (footprint[0], footprint[1], np.concatenate(fwords))
     if kind == "sobol":
         return native.ao_trace(*packets, m, N, O, tfar, turn, net=_sobol_net(m),
-                               words=np.concatenate(words, axis=2))
+                               words=np.concatenate(words, axis=2), footprint=foot)
     a0, b0, sa, sb = _strata(m)
     strata = np.concatenate([a0, b0, np.array([sa, sb], dtype=np.float32)])
-    return native.ao_trace(*packets, m, N, O, tfar, turn, jitter=np.concatenate(jitter, axis=1), strata=strata)
+    return native.ao_trace(*packets, m, N, O, tfar, turn, jitter=np.concatenate(jitter, axis=1), strata=strata,
+                           footprint=foot)
+
+
+# -- texel footprints (the image target) -------------------------------------------------------
+def _lowbias32(x):
+    """C. Wellons' "lowbias32" integer hash of a uint32 array (the native kernel's, bit for bit)."""
+    x = x ^ (x >> np.uint32(16))
+    x *= np.uint32(0x7FEB352D)
+    x ^= x >> np.uint32(15)
+    x *= np.uint32(0x846CA68B)
+    x ^= x >> np.uint32(16)
+    return x
+
+
+FOOTPRINT_TRIES = 10  # as Cycles' bake_jitter_barycentric, then the texel's centre
+
+
+def _footprint_offsets(B, fwords, m):
+    """(2, n, m) float64 offsets in texels of every ray's origin from its texel's centre.
+
+    As Cycles bakes a texel (``integrator_init_from_bake``): a uniform point of the texel
+    ``[-1/2, 1/2)^2``, drawn again (up to 10 tries, then the centre) while it falls outside the
+    texel's triangle, i.e. while some barycentric coordinate ``b + ox db/dx + oy db/dy`` is not
+    positive. ``B`` (n, 3, 3): rows ``b``, ``db/dx``, ``db/dy``; ``fwords`` (n,) uint32 seeds;
+    try ``t`` of ray ``j`` hashes ``fwords + 2 (j + m t)`` (and +1).
+    """
+    n = len(B)
+    j = np.arange(m, dtype=np.int64)
+    out = np.zeros((2, n, m))
+    done = np.zeros((n, m), dtype=bool)
+    b, bx, by = (B[:, r, :, None] for r in range(3))  # (n, 3, 1)
+    with np.errstate(over="ignore"):
+        for t in range(FOOTPRINT_TRIES):
+            key = fwords[:, None] + (2 * (j + m * t)).astype(np.uint32)[None, :]
+            xy = [(_lowbias32(key + np.uint32(k)) >> np.uint32(8)).astype(np.float32) * np.float32(2.0 ** -24)
+                  - np.float32(0.5) for k in (0, 1)]
+            x, y = (v.astype(np.float64) for v in xy)
+            inside = np.ones((n, m), dtype=bool)
+            for k in range(3):
+                inside &= b[:, k] + x * bx[:, k] + y * by[:, k] > 0.0
+            take = inside & ~done
+            out[0][take], out[1][take] = x[take], y[take]
+            done |= inside
+            if done.all():
+                break
+    return out
+
+
+def _footprint_rays(rng, N, O, m, kind, D, B):
+    """(3, n * m) float32 origins and directions of :func:`_chunk`'s rays jittered over each
+    point's texel (the numpy twin of the native kernel's footprint rays, same random words):
+    ray ``j`` of point ``i`` starts at ``O + ox dP/dx + oy dP/dy`` about the normal
+    ``N + ox dN/dx + oy dN/dy`` (normalised), ``(ox, oy)`` from :func:`_footprint_offsets`.
+    ``D`` (n, 4, 3): dP/dx, dP/dy, dN/dx, dN/dy; ``B`` (n, 3, 3)."""
+    n = len(N)
+    org = np.empty((3, n * m), dtype=np.float32)
+    out = np.empty((3, n * m), dtype=np.float32)
+    step = max(1, DIRECTION_BLOCK // m)
+    for i in range(0, n, step):
+        j = min(n, i + step)
+        a, b = _square_points(rng, j - i, m, kind)
+        turn = rng.random(j - i) * (2 * np.pi)
+        fw = rng.integers(0, 1 << 32, size=j - i, dtype=np.uint32)
+        ox, oy = _footprint_offsets(B[i:j], fw, m)
+        Dl = D[i:j, :, None, :]  # (nb, 4, 1, 3)
+        Ob = O[i:j, None, :]
+        org[:, i * m:j * m] = (Ob + ox[..., None] * Dl[:, 0] + oy[..., None] * Dl[:, 1]).reshape(-1, 3).T
+        q = N[i:j, None, :] + ox[..., None] * Dl[:, 2] + oy[..., None] * Dl[:, 3]  # (nb, m, 3)
+        length = np.sqrt(q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1] + q[..., 2] * q[..., 2])
+        good = length > 1e-300
+        q = np.where(good[..., None], q / np.where(good, length, 1.0)[..., None],
+                     np.broadcast_to(N[i:j, None, :], q.shape))
+        Tg, Bg = _frames(q.reshape(-1, 3))
+        c, s = (np.repeat(f(turn), m)[:, None] for f in (np.cos, np.sin))
+        e0 = (c * Tg + s * Bg).astype(np.float32)
+        e1 = (c * Bg - s * Tg).astype(np.float32)
+        e2 = q.reshape(-1, 3).astype(np.float32)
+        x, y = np.empty((2, j - i, m), dtype=np.float32)
+        _concentric_disk(a, b, (x, y))
+        z = np.sqrt(np.maximum(np.float32(1) - (x * x + y * y), np.float32(0)))
+        x, y, z = (v.reshape(-1, 1) for v in (x, y, z))
+        d = e0 * x
+        d += e1 * y
+        d += e2 * z
+        out[:, i * m:j * m] = d.T
+    return org, out
 
 
 # Sobol rounds: how much smaller the net's standard error is than the block contrast says (its

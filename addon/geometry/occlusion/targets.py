@@ -85,12 +85,18 @@ def _check_size(size):
 
 
 def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), settings=None, sharp_faces=None,
-                            matrix=None, progress=None, steps=False):
+                            matrix=None, progress=None, steps=False, footprint=True):
     """Per-texel ambient occlusion through a UV map: the texels covered by the mesh's UV layout.
 
     Every texel whose centre lies in a UV triangle gets the world position and the interpolated
     shading normal of the surface point it maps to, and the same estimator as the vertices
     (stratified, adaptive, with its standard error). See :func:`ao_image` for the picture.
+
+    With ``footprint`` (the default) a texel's value is its *mean* AO over the part of its
+    square that lies in its triangle, as Cycles bakes it: every ray starts at its own point of
+    the texel (position and smooth normal interpolated there). Without, the AO at its centre
+    (docs/occlusion.md, "Texel convention": the two differ by up to 0.05 where the AO bends
+    sharply across a texel, e.g. at contact creases).
 
     Parameters
     ----------
@@ -105,6 +111,8 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
         As in :func:`vertex_ambient_occlusion`.
     sharp_faces : (F,) bool, optional
         Flat-shaded faces (their texels use the face normal).
+    footprint : bool
+        Texel means (Cycles' convention) instead of values at the texel centres.
     steps : bool
         Return ``(texels, generator)`` instead of ``(texels, Occlusion)``.
 
@@ -158,10 +166,33 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
         Vs.append(OV)
         Ts.append(np.asarray(OT, dtype=np.int64).reshape(-1, 3) + base)
         base += len(OV)
+    foot = _footprints(uv[ct] * size, W[corners[ct]], N[ct], texels.bary) if footprint else None
     args = (P, Nt, np.vstack(Vs), np.vstack(Ts), settings, spacing)
     if steps:
-        return texels, ambient_occlusion_steps(*args)
-    return texels, ambient_occlusion(*args, progress=progress)
+        return texels, ambient_occlusion_steps(*args, footprint=foot)
+    return texels, ambient_occlusion(*args, progress=progress, footprint=foot)
+
+
+def _footprints(Q, X, N, bary):
+    """Texel footprints for :func:`.ao.ambient_occlusion`: ``(D, B)``.
+
+    ``Q`` (k, 3, 2) the texel's triangle in texel units, ``X`` (k, 3, 3) its world corners,
+    ``N`` (k, 3, 3) their normals, ``bary`` (k, 3). A step ``(dx, dy)`` in the image moves the
+    barycentric coordinates by ``J^-1 (dx, dy)`` (``J`` the 2 x 2 matrix of the UV edges
+    ``Q1 - Q0``, ``Q2 - Q0``), hence the point and the interpolated normal by the same weights
+    of the corners. Returns ``D`` (k, 4, 3): dP/dx, dP/dy, dN/dx, dN/dy; ``B`` (k, 3, 3): rows
+    ``b``, ``db/dx``, ``db/dy``.
+    """
+    J = np.stack([Q[:, 1] - Q[:, 0], Q[:, 2] - Q[:, 0]], axis=2)  # columns: dQ/db1, dQ/db2
+    det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]       # non-zero: rasterized triangles
+    inv = np.stack([np.stack([J[:, 1, 1], -J[:, 0, 1]], axis=1),
+                    np.stack([-J[:, 1, 0], J[:, 0, 0]], axis=1)], axis=1) / det[:, None, None]
+    db = np.zeros((len(Q), 2, 3))  # [x or y, corner]
+    db[:, :, 1:] = inv.transpose(0, 2, 1)
+    db[:, :, 0] = -db[:, :, 1] - db[:, :, 2]
+    D = np.concatenate([np.einsum("kac,kcj->kaj", db, X), np.einsum("kac,kcj->kaj", db, N)], axis=1)
+    B = np.concatenate([bary[:, None, :], db], axis=1)
+    return D, B
 
 
 def ao_image(texels, result, margin=8):
