@@ -171,7 +171,10 @@ def image_filepath(obj, path="", several=False):
     stem, ext = os.path.splitext(path)
     if several:  # one file path for several objects: keep them apart
         stem = f"{stem}_{bpy.path.clean_name(obj.name)}"
-    return stem + (ext if ext.lower() == ".png" else ext + ".png" if ext else ".png")
+    return stem + (ext if ext.lower() in IMAGE_FORMATS else ext + ".png" if ext else ".png")
+
+
+IMAGE_FORMATS = {".png": "PNG", ".exr": "OPEN_EXR"}  # by the file's extension
 
 
 def write_image(obj, texels, result, image, uv_name, several=False):
@@ -182,10 +185,12 @@ def write_image(obj, texels, result, image, uv_name, several=False):
         raise ValueError(f"cannot save the AO image: directory {os.path.dirname(path)} does not exist")
     pixels = np.ones(ao.shape + (4,), dtype=np.float32)
     pixels[..., :3] = ao[..., None]
-    img = bridge.write_image(f"{obj.name}_AO", pixels, float_buffer=image.float_buffer)
+    fmt = IMAGE_FORMATS[os.path.splitext(path)[1].lower()] if path is not None else "PNG"
+    float_buffer = image.float_buffer or fmt == "OPEN_EXR"  # an EXR holds floats
+    img = bridge.write_image(f"{obj.name}_AO", pixels, float_buffer=float_buffer)
     if path is not None:
         img.filepath_raw = path
-        img.file_format = "PNG"
+        img.file_format = fmt
         img.save()
     else:
         img.pack()
@@ -193,7 +198,7 @@ def write_image(obj, texels, result, image, uv_name, several=False):
         _wire_material(obj, img, uv_name)
     return {"image": img.name, "image_path": path, "image_size": image.size, "margin": image.margin,
             "texels": int(covered.sum()), "texels_margin": int((filled & ~covered).sum()),
-            "texels_overlapping": int(texels.overlapping), "float_buffer": bool(image.float_buffer)}
+            "texels_overlapping": int(texels.overlapping), "float_buffer": bool(float_buffer)}
 
 
 def _wire_material(obj, img, uv_name):
@@ -374,7 +379,8 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
         description="Float image (saved as a 16-bit PNG) instead of 8-bit")
     image_path: bpy.props.StringProperty(
         name="Image Path", default="", subtype="FILE_PATH",
-        description="PNG file or directory for the image (empty: <object>_AO.png next to the .blend)")
+        description="PNG or OpenEXR (.exr) file, or directory, for the image (empty: <object>_AO.png "
+                    "next to the .blend)")
     use_material: bpy.props.BoolProperty(
         name="Add to Material", default=True,
         description="Add the image to the object's material as an image texture node")
@@ -554,8 +560,8 @@ def cli_family():
         parser.add_argument("--float", action="store_true",
                             help="image target: float image, saved as 16-bit PNG (default 8-bit)")
         parser.add_argument("--image-path", default="",
-                            help="image target: PNG file or directory (default: <object>_AO.png next to "
-                                 "the -o output, else next to the input)")
+                            help="image target: PNG or OpenEXR (.exr) file, or directory (default: "
+                                 "<object>_AO.png next to the -o output, else next to the input)")
         parser.add_argument("--occluders", choices=("self", "scene"), default="scene",
                             help="what casts occlusion (default: every mesh of the file)")
         parser.add_argument("--seed", type=int, default=0)

@@ -71,6 +71,22 @@ def test_image_bake_matches_the_closed_form_per_texel(blender, tmp_path):
     assert len(mat.node_tree.nodes) == 4 and len(ground.data.materials) == 1
 
 
+def test_an_exr_path_saves_a_float_openexr(blender, tmp_path):
+    import bpy
+    from advanced_graphics_toolkit.addon import reports
+
+    ground, _roof = _plane_under_square(bpy)
+    exr = tmp_path / "ground_ao.exr"
+    assert bpy.ops.advgfx.bake_ao(target="IMAGE", image_size=16, samples=64, image_path=str(exr)) == {"FINISHED"}
+    report = reports.get(ground, "bake_ao")
+    assert report["image_path"] == str(exr) and report["float_buffer"] and exr.read_bytes()[:4] == b"v/1\x01"
+    ao = _load_png(bpy, exr)  # any format Blender reads
+    baked = np.empty(16 * 16 * 4, dtype=np.float32)
+    bpy.data.images[report["image"]].pixels.foreach_get(baked)
+    assert np.allclose(ao, baked.reshape(16, 16, 4)[..., 0], atol=1e-3)  # half floats on disk
+    assert 0.3 < ao.min() < ao.max() <= 1.0
+
+
 def test_margin_extends_islands_in_the_saved_png(blender, tmp_path):
     import bpy
 
