@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Per-vertex ambient occlusion: ours vs Cycles' vertex-colour AO bake vs pymeshlab's Embree AO.
+"""Ambient occlusion: ours vs Cycles' AO bake (vertex colours, or an image) vs pymeshlab's Embree AO.
 
 Scene: Suzanne with a Subdivision Surface modifier (level 3) applied, 31,658 vertices, smooth
 shaded, on an 8 m ground plane. Error: mean absolute difference to a 4,096-ray cosine-weighted
@@ -7,6 +7,14 @@ reference (ours, another seed) on every 50th vertex. Prints a markdown table and
 log-log plot of error against time (``docs/occlusion_bench.png``).
 
     python scripts/bench_occlusion.py [--quick] [--samples 16,64,256,1024] [--numpy]
+    python scripts/bench_occlusion.py --image 512 [--image 2048]   (the image target, below)
+
+``--image S``: the AO *map* of issue 21, end to end, ``bpy.ops.advgfx.bake_ao(target='IMAGE')``
+against ``bpy.ops.object.bake(type='AO')`` into an S x S float image (its setup included: the
+image, the material's active image node). Scene: Suzanne subdivided twice (7,872 faces, smooth
+shaded), Smart UV Project (island margin 0.02), on a 10 x 10 plane; AO distance 10, margin 0.
+Error = mean |AO - Cycles at ``--reference-samples``| over the texels both bake (the reference
+is cached in the temporary directory: minutes to make). Cycles' adaptive sampling is off.
 
 pymeshlab runs in a subprocess (pymeshlab and bpy each ship Embree and cannot share a process
 in the wrong import order; a subprocess also keeps its threads off our timings), waiting while
@@ -135,6 +143,203 @@ def plot(rows, path):
     print(f"bench: wrote {path}", file=sys.stderr)
 
 
+
+def build_image_scene():
+    """Suzanne subdivided twice (7,872 faces, smooth), Smart UV Project (margin 0.02), on a 10 x 10
+    plane; the Suzanne object selected and active."""
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.mesh.primitive_monkey_add(size=2, location=(0, 0, 1))
+    suzanne = bpy.context.object
+    mod = suzanne.modifiers.new("subsurf", "SUBSURF")
+    mod.levels = 2
+    bpy.ops.object.modifier_apply(modifier=mod.name)
+    bpy.ops.object.shade_smooth()
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.uv.smart_project(island_margin=0.02)
+    bpy.ops.object.mode_set(mode="OBJECT")
+    bpy.ops.mesh.primitive_plane_add(size=10)
+    plane = bpy.context.object
+    _select_only(suzanne)
+    return suzanne, plane
+
+
+def _select_only(obj):
+    bpy.ops.object.select_all(action="DESELECT")
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+
+
+def _image_pixels(img, size):
+    buf = np.empty(size * size * 4, dtype=np.float32)
+    img.pixels.foreach_get(buf)
+    return buf.reshape(size, size, 4)[..., 0].astype(np.float64)
+
+
+def cycles_image_bake(obj, samples, size, distance):
+    """(seconds, (size, size) AO) of Cycles' AO bake into a float image, timed with its setup
+    (the image, the material's active image texture node) as a user does it."""
+    import addon_utils
+
+    addon_utils.enable("cycles")
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    scene.cycles.samples = samples
+    scene.cycles.use_adaptive_sampling = False
+    scene.cycles.use_denoising = False
+    if scene.world is None:
+        scene.world = bpy.data.worlds.new("World")
+    scene.world.light_settings.distance = distance
+    _select_only(obj)
+    t = time.perf_counter()
+    old = bpy.data.images.get("cycles_ao")
+    if old is not None:
+        bpy.data.images.remove(old)
+    img = bpy.data.images.new("cycles_ao", size, size, float_buffer=True, alpha=False)
+    img.colorspace_settings.name = "Non-Color"
+    mat = obj.active_material
+    if mat is None:
+        mat = bpy.data.materials.new("bake")
+        obj.data.materials.append(mat)
+    if mat.node_tree is None:
+        mat.use_nodes = True
+    nodes = mat.node_tree.nodes
+    node = nodes.get("cycles_ao") or nodes.new("ShaderNodeTexImage")
+    node.name, node.image = "cycles_ao", img
+    nodes.active = node
+    bpy.ops.object.bake(type="AO", margin=0, use_clear=True)
+    ao = _image_pixels(img, size)
+    return time.perf_counter() - t, ao
+
+
+def ours_image_bake(obj, size, distance, path, **kw):
+    """(seconds, (size, size) AO, report) of ``bpy.ops.advgfx.bake_ao(target='IMAGE')``."""
+    from advanced_graphics_toolkit.addon import reports
+    from advanced_graphics_toolkit.addon.geometry.occlusion.raycast import clear_engine_cache
+
+    _select_only(obj)
+    clear_engine_cache()
+    t = time.perf_counter()
+    bpy.ops.advgfx.bake_ao(target="IMAGE", image_size=size, margin=0, max_distance=distance, float_buffer=True,
+                           image_path=path, use_material=False, **kw)
+    dt = time.perf_counter() - t
+    report = reports.get(obj, "bake_ao")
+    return dt, _image_pixels(bpy.data.images[report["image"]], size), report
+
+
+def _cached_reference(obj, samples, size, distance, fresh=False):
+    cache = Path(tempfile.gettempdir()) / "advgfx_bench"
+    cache.mkdir(exist_ok=True)
+    v = ".".join(map(str, bpy.app.version))
+    f = cache / f"cycles_ao_suzanne_{size}_{samples}_d{distance:g}_b{v}.npy"
+    if f.exists() and not fresh:
+        return np.load(f)
+    t = time.perf_counter()
+    _, ao = cycles_image_bake(obj, samples, size, distance)
+    print(f"bench: Cycles reference {samples} samples at {size}: {time.perf_counter() - t:.0f} s", file=sys.stderr)
+    np.save(f, ao)
+    return ao
+
+
+def _time_at(points, error):
+    """Time at ``error`` interpolated log-log along (error, time) points, or None out of range."""
+    pts = sorted(points)
+    if len(pts) < 2 or not pts[0][0] <= error <= pts[-1][0]:
+        return None
+    e, t = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.exp(np.interp(np.log(error), e, t)))
+
+
+def image_bench(args, size):
+    """The image target against Cycles' image bake at one size: rows, then the equal-error ratios."""
+    distance = 10.0
+    suzanne, _plane = build_image_scene()
+    ref = _cached_reference(suzanne, args.reference_samples, size, distance, args.fresh_reference)
+    tmp = tempfile.TemporaryDirectory()
+    path = str(Path(tmp.name) / "ao.exr")
+    rows = []
+
+    def error(ao):
+        return float(np.abs(ao - ref)[both].mean())
+
+    ours_specs = [dict(samples=s) for s in args.image_samples] + [
+        dict(samples=args.image_cap, tolerance=t) for t in args.image_tolerances]
+    cycles_samples = [s for s in (16, 64, 256) if size <= 512 or s <= 64]
+    runs = []
+    for spec in ours_specs:
+        best = None
+        for _ in range(max(1, args.repeat)):
+            dt, ao, report = ours_image_bake(suzanne, size, distance, path, **spec)
+            best = (dt, ao, report) if best is None or dt < best[0] else best
+        runs.append((spec, best))
+    # the texels both bake: ours (margin 0: the others stay exactly 1) and Cycles' (> 0)
+    both = np.any([ao < 1.0 for _, (_, ao, _) in runs], axis=0) & (ref > 0)
+    for spec, (dt, ao, report) in runs:
+        label = f"tol {spec['tolerance']} (cap {spec['samples']})" if "tolerance" in spec else str(spec["samples"])
+        rows.append(dict(method="ours" if "tolerance" not in spec else "ours adaptive", label=label,
+                         rays=report["rays"], time=dt, error=error(ao), stderr=report["stderr_mean"]))
+        print(f"bench: ours {label}: {dt:.2f} s, error {rows[-1]['error']:.4f}", file=sys.stderr)
+    for s in cycles_samples:
+        dt, ao = cycles_image_bake(suzanne, s, size, distance)
+        rows.append(dict(method="Cycles", label=str(s), rays=s * int(both.sum()), time=dt, error=error(ao),
+                         stderr=float("nan")))
+        print(f"bench: Cycles {s}: {dt:.2f} s, error {rows[-1]['error']:.4f}", file=sys.stderr)
+    tmp.cleanup()
+    return rows, int(both.sum())
+
+
+def image_honesty(size=512, pick_every=40, seeds=16, samples=(64, 256)):
+    """Reported / actual per-texel standard error on every ``pick_every``-th texel of the bench
+    scene, over ``seeds`` independent bakes (root mean square of the reported error over the
+    spread of the estimate), through the kernel with the operator's arrays."""
+    from advanced_graphics_toolkit.addon import bridge
+    from advanced_graphics_toolkit.addon.geometry.occlusion.ao import AOSettings
+    from advanced_graphics_toolkit.addon.geometry.occlusion.targets import texel_ambient_occlusion
+
+    suzanne, plane = build_image_scene()
+    a = bridge.read_object(suzanne, evaluated=True)
+    others = [world_arrays([plane])]
+    out = {}
+    for s in samples:
+        runs = [texel_ambient_occlusion(a.positions, a.offsets, a.corners, a.attributes[a.active_uv].values, size,
+                                        others, AOSettings(samples=s, seed=500 + k, max_distance=10.0),
+                                        matrix=np.array(suzanne.matrix_world))[1] for k in range(seeds)]
+        ao = np.array([r.ao[::pick_every] for r in runs])
+        reported = np.array([r.stderr[::pick_every] for r in runs]) ** 2
+        out[s] = float(np.sqrt(reported.mean(axis=0).sum() / ao.var(axis=0, ddof=1).sum()))
+    return out
+
+
+def image_main(args):
+    pkg = _loader.load_package()
+    pkg.register()
+    for size in args.image:
+        rows, n = image_bench(args, size)
+        print(f"\n{size} x {size} image, {n:,} texels both bake; error = mean |AO - Cycles at "
+              f"{args.reference_samples} samples|\n")
+        print("| method | samples | rays | time (s) | error | reported stderr (mean) |")
+        print("|---|---:|---:|---:|---:|---:|")
+        for r in rows:
+            print(f"| {r['method']} | {r['label']} | {r['rays']:,} | {r['time']:.2f} | {r['error']:.4f} | "
+                  f"{r['stderr']:.4f} |")
+        print("\n| Cycles samples | Cycles time (s) | Cycles error | ours time at that error (s), fixed samples "
+              "| Cycles / ours | ours adaptive at that error (s) | Cycles / ours adaptive |")
+        print("|---:|---:|---:|---:|---:|---:|---:|")
+        for c in [r for r in rows if r["method"] == "Cycles"]:
+            cells = [c["label"], f"{c['time']:.2f}", f"{c['error']:.4f}"]
+            for method in ("ours", "ours adaptive"):
+                t = _time_at([(r["error"], r["time"]) for r in rows if r["method"] == method], c["error"])
+                cells += ["out of range", "-"] if t is None else [f"{t:.3f}", f"{c['time'] / t:.2f}x"]
+            print("| " + " | ".join(cells) + " |")
+    if args.honesty:
+        h = image_honesty()
+        print("\nReported / actual per-texel standard error (every 40th texel at 512, 16 seeds): "
+              + ", ".join(f"{s} rays {v:.2f}" for s, v in h.items()))
+    pkg.unregister()
+    return 0
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--samples", default="16,64,256,1024")
@@ -143,7 +348,20 @@ def main(argv=None):
     parser.add_argument("--plot", default=str(ROOT / "docs" / "occlusion_bench.png"))
     parser.add_argument("--repeat", type=int, default=3,
                         help="ours and pymeshlab: best of this many runs (Cycles: one run)")
+    parser.add_argument("--image", type=int, action="append", default=[],
+                        help="the image target at this size (repeatable: --image 512 --image 2048)")
+    parser.add_argument("--reference-samples", type=int, default=4096, help="image: Cycles' reference samples")
+    parser.add_argument("--fresh-reference", action="store_true", help="image: bake the reference again")
+    parser.add_argument("--image-samples", default="16,64,256", help="image: our fixed sample counts")
+    parser.add_argument("--image-tolerances", default="", help="image: our adaptive tolerances (with --image-cap)")
+    parser.add_argument("--image-cap", type=int, default=1024, help="image: the adaptive runs' sample cap")
+    parser.add_argument("--honesty", action="store_true", help="image: reported / actual standard error")
     args = parser.parse_args(argv)
+    if args.image:
+        args.image_samples = [int(s) for s in args.image_samples.split(",") if s]
+        args.image_tolerances = [float(t) for t in args.image_tolerances.split(",") if t]
+        args.repeat = min(args.repeat, 2)
+        return image_main(args)
     samples = [16, 64] if args.quick else [int(s) for s in args.samples.split(",")]
 
     pkg = _loader.load_package()

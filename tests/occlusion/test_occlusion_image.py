@@ -160,19 +160,23 @@ def test_footprint_rays_native_and_numpy_agree():
 
     if not native.available():
         pytest.skip(f"native kernels not loaded: {native._STATE['why']}")
-    L, size = 6.0, 16
-    V, offsets, corners, uv = _ground_plane(L)
-    for sampler in ("sobol", "jitter"):
+    # a flat plane (the centre's frame for every ray) and a smooth-shaded ridge (a frame a ray)
+    plane = _ground_plane(6.0)
+    ridge = (np.array([[-1, -1, 0], [0, -1, 1], [1, -1, 0], [-1, 1, 0], [0, 1, 1], [1, 1, 0]], float),
+             np.array([0, 4, 8]), np.array([0, 1, 4, 3, 1, 2, 5, 4]),
+             np.array([[0, 0], [0.5, 0], [0.5, 1], [0, 1], [0.5, 0], [1, 0], [1, 1], [0.5, 1]], float))
+    for (V, offsets, corners, uv), sampler in ((plane, "sobol"), (plane, "jitter"), (ridge, "sobol")):
         out = []
         for on in (True, False):
             old = native.use_native(on)
             try:
-                out.append(texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=[square(1.0, 0.4)],
+                out.append(texel_ambient_occlusion(V, offsets, corners, uv, 16, occluders=[square(1.0, 1.4)],
                                                    settings=AOSettings(samples=64, sampler=sampler))[1])
             finally:
                 native.use_native(old)
         # the same rays, up to float rounding of a few of them
         assert np.mean(out[0].ao == out[1].ao) > 0.99 and np.abs(out[0].ao - out[1].ao).max() <= 2 / 64
+        assert 0.05 < out[0].ao.std()  # the occluder shades the texels differently
 
 
 def test_islands_get_a_margin_in_the_image_and_uncovered_texels_stay_open():

@@ -326,17 +326,19 @@ void advgfx_ao_trace_footprint(void *fn, void *scene, int64_t n, int64_t m, int 
         float e0[3], e1[3], e2[3];
         advgfx_turned_frame(N + 3 * i, c, s, e0, e1, e2);
         float ox = (float)O[3 * i], oy = (float)O[3 * i + 1], oz = (float)O[3 * i + 2];
+        const double *D = foot ? foot + 12 * i : NULL;
+        int bend = 0;                                   /* the normal varies over the texel */
+        for (int k = 6; D && k < 12; ++k) bend |= D[k] != 0.0;
         for (int64_t j = 0; j < m; ++j) {
-            if (foot) {
-                const double *D = foot + 12 * i;
+            if (D) {
                 double fx, fy, q[3];
                 advgfx_foot_offset(bary + 9 * i, fwords[i], j, m, &fx, &fy);
                 ox = (float)(O[3 * i] + fx * D[0] + fy * D[3]);
                 oy = (float)(O[3 * i + 1] + fx * D[1] + fy * D[4]);
                 oz = (float)(O[3 * i + 2] + fx * D[2] + fy * D[5]);
                 for (int k = 0; k < 3; ++k) q[k] = N[3 * i + k] + fx * D[6 + k] + fy * D[9 + k];
-                const double len = sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]);
-                if (len > 1e-300) {
+                const double len = bend ? sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]) : 0.0;
+                if (len > 1e-300) {   /* (a flat texel, dN = 0: the centre's frame) */
                     q[0] /= len; q[1] /= len; q[2] /= len;
                     advgfx_turned_frame(q, c, s, e0, e1, e2);
                 }

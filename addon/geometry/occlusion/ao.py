@@ -181,6 +181,27 @@ def _warm_engine(P, V, T, settings):
     return box, engine
 
 
+class _Footprints:
+    """Texel footprints (see :func:`ambient_occlusion`) kept per triangle, gathered per batch."""
+
+    def __init__(self, D, dB, which, bary, scale, length, n):
+        D, dB = np.asarray(D, dtype=np.float64), np.asarray(dB, dtype=np.float64)
+        self.which = np.asarray(which, dtype=np.int64)
+        self.bary = np.asarray(bary, dtype=np.float64)
+        if D.shape[1:] != (4, 3) or dB.shape != (len(D), 2, 3) or self.which.shape != (n,) \
+                or self.bary.shape != (n, 3) or (n and not 0 <= self.which.min() <= self.which.max() < len(D)):
+            raise ValueError(f"texel footprints do not fit {n} points")
+        self.D = np.concatenate([D[:, :2] * scale, D[:, 2:]], axis=1)  # positions into the unit box
+        self.dB, self.length = dB, length
+
+    def of(self, idx):
+        """``(D, B)`` of the points ``idx``: (k, 4, 3) with dN relative to |N|, (k, 3, 3)."""
+        t = self.which[idx]
+        D = self.D[t]
+        D[:, 2:] /= self.length[idx, None, None]
+        return D, np.concatenate([self.bary[idx, None], self.dB[t]], axis=1)
+
+
 def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=None, footprint=None):
     """Generator form of :func:`ambient_occlusion`: yields the fraction done, returns the result.
 
@@ -216,12 +237,8 @@ def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=No
     if spacing is None:
         spacing = np.full(n, _mean_edge((V - centre) * scale, T) / scale if len(T) else extent * 1e-3)
     spacing = np.asarray(spacing, dtype=np.float64) * scale
-    if footprint is not None:  # positions into the unit box, normal changes relative to |N|
-        D, B = (np.asarray(a, dtype=np.float64) for a in footprint)
-        if D.shape != (n, 4, 3) or B.shape != (n, 3, 3):
-            raise ValueError(f"texel footprints of shape {D.shape}, {B.shape} for {n} points")
-        D = np.concatenate([D[:, :2] * scale, D[:, 2:] / np.where(shaded, length, 1.0)[:, None, None]], axis=1)
-        footprint = (D, B)
+    if footprint is not None:
+        footprint = _Footprints(*footprint, scale=scale, length=np.where(shaded, length, 1.0), n=n)
     usable = np.isfinite(spacing) & (spacing > 0)
     if not usable.all():  # (the mean edge costs a pass over every triangle: only when needed)
         spacing = np.where(usable, spacing, _mean_edge((V - centre) * scale, T) if len(T) else 1e-3)
@@ -258,7 +275,7 @@ def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=No
             chunks = [todo[i:i + per_batch] for i in range(0, len(todo), per_batch)]
             job = lambda c: (_chunk, engine, settings.seed, round_, c, Nn[chunks[c]],  # noqa: E731
                              Pn[chunks[c]] + offset[chunks[c], None] * Nn[chunks[c]], m, tfar, settings.sampler,
-                             None if footprint is None else (footprint[0][chunks[c]], footprint[1][chunks[c]]))
+                             None if footprint is None else footprint.of(chunks[c]))
             pending = deque()
             ahead = 2 * workers if pool is not None and len(chunks) > 1 else 0
             for c, idx in enumerate(chunks):
@@ -325,12 +342,14 @@ def ambient_occlusion(P, N, V, T, settings=None, spacing=None, progress=None, pr
         the bake with :class:`BakeCancelled`.
     prepared : optional
         The unit box and engine built ahead by :func:`_warm_engine` for these arguments.
-    footprint : ((n, 4, 3) float64, (n, 3, 3) float64), optional
-        Texel footprints (the image target): per point dP/dx, dP/dy, dN/dx, dN/dy (x, y in
-        texels; ``dN`` in the units of ``N``) and the barycentric coordinates ``b``, ``db/dx``,
-        ``db/dy`` in its triangle. Each ray then starts at its own uniform point of the texel
-        within the triangle, as Cycles bakes a texel (:func:`.sampler._footprint_offsets`), so
-        the estimate is the texel's mean AO rather than its centre's.
+    footprint : tuple, optional
+        Texel footprints (the image target): ``(D, dB, which, bary)``, per triangle ``D``
+        (T, 4, 3) float64 dP/dx, dP/dy, dN/dx, dN/dy (x, y in texels; ``dN`` in the units of
+        ``N``) and ``dB`` (T, 2, 3) db/dx, db/dy; per point ``which`` (n,) int64 its triangle and
+        ``bary`` (n, 3) its barycentric coordinates there. Each ray then starts at its own uniform
+        point of the texel within the triangle, as Cycles bakes a texel
+        (:func:`.sampler._footprint_offsets`), so the estimate is the texel's mean AO rather than
+        its centre's.
 
     Returns
     -------

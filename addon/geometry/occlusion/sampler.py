@@ -356,7 +356,8 @@ def _footprint_rays(rng, N, O, m, kind, D, B):
         org[:, i * m:j * m] = (Ob + ox[..., None] * Dl[:, 0] + oy[..., None] * Dl[:, 1]).reshape(-1, 3).T
         q = N[i:j, None, :] + ox[..., None] * Dl[:, 2] + oy[..., None] * Dl[:, 3]  # (nb, m, 3)
         length = np.sqrt(q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1] + q[..., 2] * q[..., 2])
-        good = length > 1e-300
+        bend = (D[i:j, 2:] != 0).any(axis=(1, 2))  # else (a flat texel) the centre's frame
+        good = (length > 1e-300) & bend[:, None]
         q = np.where(good[..., None], q / np.where(good, length, 1.0)[..., None],
                      np.broadcast_to(N[i:j, None, :], q.shape))
         Tg, Bg = _frames(q.reshape(-1, 3))

@@ -152,47 +152,59 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
         N = N @ np.linalg.inv(M[:3, :3])
     length = np.linalg.norm(N, axis=1, keepdims=True)
     N = np.divide(N, length, out=np.zeros_like(N), where=length > 0)
-    b = texels.bary[:, :, None]
-    ct = CT[texels.triangle]  # (k, 3) corners
-    P = (W[corners[ct]] * b).sum(axis=1)
-    Nt = (N[ct] * b).sum(axis=1)
-    # the origin offset scales with the triangle's edges, as a vertex's with its edges
-    tri_V = W[corners[CT]]
-    edge = np.linalg.norm(tri_V - np.roll(tri_V, -1, axis=1), axis=2).mean(axis=1)
-    spacing = edge[texels.triangle]
+    # per triangle (gathered per texel): corners, edges, the origin offset's scale (the mean
+    # edge, as a vertex's offset scales with its edges) and the footprint
+    X = W[corners[CT]]  # (T, 3, 3)
+    NT = N[CT]
+    tri, b = texels.triangle, texels.bary
+    P = _interpolate(X, tri, b)
+    Nt = _interpolate(NT, tri, b)
+    edge = np.linalg.norm(X - np.roll(X, -1, axis=1), axis=2).mean(axis=1)
+    spacing = edge[tri]
     Vs, Ts, base = [W], [corners[CT]], len(W)
     for OV, OT in occluders:
         OV = np.asarray(OV, dtype=np.float64).reshape(-1, 3)
         Vs.append(OV)
         Ts.append(np.asarray(OT, dtype=np.int64).reshape(-1, 3) + base)
         base += len(OV)
-    foot = _footprints(uv[ct] * size, W[corners[ct]], N[ct], texels.bary) if footprint else None
+    foot = (*_footprints(uv[CT] * size, X, NT), tri, b) if footprint else None
     args = (P, Nt, np.vstack(Vs), np.vstack(Ts), settings, spacing)
     if steps:
         return texels, ambient_occlusion_steps(*args, footprint=foot)
     return texels, ambient_occlusion(*args, progress=progress, footprint=foot)
 
 
-def _footprints(Q, X, N, bary):
-    """Texel footprints for :func:`.ao.ambient_occlusion`: ``(D, B)``.
+def _interpolate(X, tri, b):
+    """(k, 3) ``sum_c b[:, c] X[tri, c]``: per-corner values ``X`` (T, 3, 3) at barycentrics ``b``."""
+    out = X[tri, 0] * b[:, 0, None]
+    out += X[tri, 1] * b[:, 1, None]
+    out += X[tri, 2] * b[:, 2, None]
+    return out
 
-    ``Q`` (k, 3, 2) the texel's triangle in texel units, ``X`` (k, 3, 3) its world corners,
-    ``N`` (k, 3, 3) their normals, ``bary`` (k, 3). A step ``(dx, dy)`` in the image moves the
-    barycentric coordinates by ``J^-1 (dx, dy)`` (``J`` the 2 x 2 matrix of the UV edges
-    ``Q1 - Q0``, ``Q2 - Q0``), hence the point and the interpolated normal by the same weights
-    of the corners. Returns ``D`` (k, 4, 3): dP/dx, dP/dy, dN/dx, dN/dy; ``B`` (k, 3, 3): rows
-    ``b``, ``db/dx``, ``db/dy``.
+
+def _footprints(Q, X, N):
+    """Per-triangle texel footprints for :func:`.ao.ambient_occlusion`: ``(D, dB)``.
+
+    ``Q`` (T, 3, 2) the triangles in texel units, ``X`` (T, 3, 3) their world corners, ``N``
+    (T, 3, 3) their corners' normals. A step ``(dx, dy)`` in the image moves the barycentric
+    coordinates by ``J^-1 (dx, dy)`` (``J`` the 2 x 2 matrix of the UV edges ``Q1 - Q0``,
+    ``Q2 - Q0``), hence the point and the interpolated normal by the same weights of the
+    corners. Returns ``D`` (T, 4, 3): dP/dx, dP/dy, dN/dx, dN/dy; ``dB`` (T, 2, 3): db/dx,
+    db/dy (zero for triangles of no UV area, which hold no texel).
     """
-    J = np.stack([Q[:, 1] - Q[:, 0], Q[:, 2] - Q[:, 0]], axis=2)  # columns: dQ/db1, dQ/db2
-    det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]       # non-zero: rasterized triangles
-    inv = np.stack([np.stack([J[:, 1, 1], -J[:, 0, 1]], axis=1),
-                    np.stack([-J[:, 1, 0], J[:, 0, 0]], axis=1)], axis=1) / det[:, None, None]
-    db = np.zeros((len(Q), 2, 3))  # [x or y, corner]
-    db[:, :, 1:] = inv.transpose(0, 2, 1)
-    db[:, :, 0] = -db[:, :, 1] - db[:, :, 2]
-    D = np.concatenate([np.einsum("kac,kcj->kaj", db, X), np.einsum("kac,kcj->kaj", db, N)], axis=1)
-    B = np.concatenate([bary[:, None, :], db], axis=1)
-    return D, B
+    e1, e2 = Q[:, 1] - Q[:, 0], Q[:, 2] - Q[:, 0]  # the columns of J
+    det = e1[:, 0] * e2[:, 1] - e2[:, 0] * e1[:, 1]
+    inv_det = np.divide(1.0, det, out=np.zeros_like(det), where=det != 0)
+    dB = np.empty((len(Q), 2, 3))
+    # J^-1 = [[e2y, -e2x], [-e1y, e1x]] / det: rows d(b1, b2)/d(x, y)
+    dB[:, 0, 1], dB[:, 1, 1] = e2[:, 1] * inv_det, -e2[:, 0] * inv_det
+    dB[:, 0, 2], dB[:, 1, 2] = -e1[:, 1] * inv_det, e1[:, 0] * inv_det
+    dB[:, :, 0] = -dB[:, :, 1] - dB[:, :, 2]
+    D = np.empty((len(Q), 4, 3))
+    for a in range(2):
+        for r, Y in ((a, X), (2 + a, N)):
+            D[:, r] = Y[:, 0] * dB[:, a, 0, None] + Y[:, 1] * dB[:, a, 1, None] + Y[:, 2] * dB[:, a, 2, None]
+    return D, dB
 
 
 def ao_image(texels, result, margin=8):
