@@ -85,7 +85,8 @@ def world_arrays(objs):
     return np.vstack(Vs), np.vstack(Ts)
 
 
-def cycles_bake(obj, samples):
+def _cycles_scene(samples, distance):
+    """Cycles on the CPU at ``samples`` (adaptive sampling and denoising off), AO ``distance``."""
     import addon_utils
 
     addon_utils.enable("cycles")
@@ -97,7 +98,12 @@ def cycles_bake(obj, samples):
     scene.cycles.use_denoising = False
     if scene.world is None:
         scene.world = bpy.data.worlds.new("World")
-    scene.world.light_settings.distance = 1e4  # no limit, as ours
+    scene.world.light_settings.distance = distance
+    return scene
+
+
+def cycles_bake(obj, samples):
+    _cycles_scene(samples, 1e4)  # no limit, as ours
     mesh = obj.data
     if "cycles_ao" not in mesh.color_attributes:
         mesh.color_attributes.new("cycles_ao", "FLOAT_COLOR", "POINT")
@@ -179,18 +185,7 @@ def _image_pixels(img, size):
 def cycles_image_bake(obj, samples, size, distance):
     """(seconds, (size, size) AO) of Cycles' AO bake into a float image, timed with its setup
     (the image, the material's active image texture node) as a user does it."""
-    import addon_utils
-
-    addon_utils.enable("cycles")
-    scene = bpy.context.scene
-    scene.render.engine = "CYCLES"
-    scene.cycles.device = "CPU"
-    scene.cycles.samples = samples
-    scene.cycles.use_adaptive_sampling = False
-    scene.cycles.use_denoising = False
-    if scene.world is None:
-        scene.world = bpy.data.worlds.new("World")
-    scene.world.light_settings.distance = distance
+    _cycles_scene(samples, distance)
     _select_only(obj)
     t = time.perf_counter()
     old = bpy.data.images.get("cycles_ao")
