@@ -1,4 +1,5 @@
-"""Blender materials and lights -> plain numbers for the radiosity bake (bulk reads only).
+"""Blender materials and lights -> plain numbers for the radiosity bake (bulk reads only); baked
+images -> files (:func:`save_png`).
 
 Beside :mod:`addon.bridge` (meshes, attributes, images), which is at its size: the same rule,
 read with ``foreach_get`` into typed arrays, nothing of bpy leaves this module.
@@ -18,13 +19,15 @@ Material Output's Surface:
 from __future__ import annotations
 
 import math
+import struct
+import zlib
 
 import bpy
 import numpy as np
 
 from .geometry.radiosity.lights import Light
 
-__all__ = ["read_materials", "read_lights", "Material"]
+__all__ = ["read_materials", "read_lights", "Material", "save_png", "load_image"]
 
 DEFAULT_GREY = (0.8, 0.8, 0.8)
 
@@ -119,3 +122,45 @@ def read_lights(scene, depsgraph=None):
     return lights
 
 
+
+
+def save_png(path, values, bits=16):
+    """Write ``values`` (H, W) in [0, 1] (row 0 at the bottom, Blender's order) to ``path`` as a
+    greyscale PNG of ``bits`` (8 or 16) per texel.
+
+    ``Image.save`` writes RGBA through zlib at its default level: ~0.25 s for a 512 x 512 float
+    image here, most of a fast AO bake; one grey channel at zlib level 1 (PNG spec, ISO/IEC
+    15948: IHDR colour type 0, filter 0 on every row) is ~10x faster and a third of the size.
+    Values round to the nearest step (``round(v * 255)``, as Blender's byte conversion).
+    """
+    v = np.clip(np.asarray(values, dtype=np.float64), 0.0, 1.0)[::-1]  # PNG rows run top-down
+    H, W = v.shape
+    if bits == 16:
+        rows = np.round(v * 65535).astype(">u2").view(np.uint8).reshape(H, 2 * W)
+    elif bits == 8:
+        rows = np.round(v * 255).astype(np.uint8)
+    else:
+        raise ValueError(f"PNG bit depth must be 8 or 16 (got {bits})")
+    raw = np.zeros((H, rows.shape[1] + 1), dtype=np.uint8)  # a filter-type byte (0) a row
+    raw[:, 1:] = rows
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    header = struct.pack(">IIBBBBB", W, H, bits, 0, 0, 0, 0)
+    with open(path, "wb") as f:
+        f.write(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw.tobytes(), 1))
+                + chunk(b"IEND", b""))
+
+
+def load_image(name, path, colorspace="Non-Color"):
+    """Image ``name`` read from the file ``path``, taking the place (and the users) of an image of
+    that name if there is one."""
+    image = bpy.data.images.load(path, check_existing=False)
+    old = bpy.data.images.get(name)
+    if old is not None and old != image:
+        old.user_remap(image)
+        bpy.data.images.remove(old)
+    image.name = name
+    image.colorspace_settings.name = colorspace
+    return image

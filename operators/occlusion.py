@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..addon import bridge, reports
+from ..addon import bridge, bridge_shading, reports
 from ..addon.geometry.mesh.arrays import Attribute
 from ..addon.geometry.occlusion.ao import IMAGE_SIZES, AOSettings, drive
 from ..addon.geometry.occlusion.surface import fan_triangles
@@ -183,17 +183,21 @@ def write_image(obj, texels, result, image, uv_name, several=False):
     path = image_filepath(obj, image.path, several)
     if path is not None and not os.path.isdir(os.path.dirname(path) or "."):
         raise ValueError(f"cannot save the AO image: directory {os.path.dirname(path)} does not exist")
-    pixels = np.ones(ao.shape + (4,), dtype=np.float32)
-    pixels[..., :3] = ao[..., None]
     fmt = IMAGE_FORMATS[os.path.splitext(path)[1].lower()] if path is not None else "PNG"
     float_buffer = image.float_buffer or fmt == "OPEN_EXR"  # an EXR holds floats
-    img = bridge.write_image(f"{obj.name}_AO", pixels, float_buffer=float_buffer)
-    if path is not None:
-        img.filepath_raw = path
-        img.file_format = fmt
-        img.save()
+    if fmt == "PNG" and path is not None:  # grey, written directly (Image.save's RGBA is ~10x slower)
+        bridge_shading.save_png(path, ao, bits=16 if float_buffer else 8)
+        img = bridge_shading.load_image(f"{obj.name}_AO", path)
     else:
-        img.pack()
+        pixels = np.ones(ao.shape + (4,), dtype=np.float32)
+        pixels[..., :3] = ao[..., None]
+        img = bridge.write_image(f"{obj.name}_AO", pixels, float_buffer=float_buffer)
+        if path is not None:
+            img.filepath_raw = path
+            img.file_format = fmt
+            img.save()
+        else:
+            img.pack()
     if image.use_material:
         _wire_material(obj, img, uv_name)
     return {"image": img.name, "image_path": path, "image_size": image.size, "margin": image.margin,
