@@ -138,40 +138,48 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
     if len(uv) != len(corners):
         raise ValueError(f"the UV map has {len(uv)} values for {len(corners)} face corners")
     CT = corner_triangles(offsets)
-    texels = rasterize_uv(uv, CT, size)
-    if not len(texels.index):
-        raise ValueError(f"no texel of the {size}x{size} image is covered by the UV map "
-                         f"(UVs outside [0, 1] or zero area): unwrap the mesh first")
-    N = corner_normals(V, offsets, corners, sharp_faces)
     W = V
     if matrix is not None:
         M = np.asarray(matrix, dtype=np.float64).reshape(4, 4)
         if not np.isfinite(M).all() or abs(np.linalg.det(M[:3, :3])) < 1e-300:
             raise ValueError("the object's transform is degenerate (zero scale on some axis)")
         W = V @ M[:3, :3].T + M[:3, 3]
-        N = N @ np.linalg.inv(M[:3, :3])
-    length = np.linalg.norm(N, axis=1, keepdims=True)
-    N = np.divide(N, length, out=np.zeros_like(N), where=length > 0)
-    # per triangle (gathered per texel): corners, edges, the origin offset's scale (the mean
-    # edge, as a vertex's offset scales with its edges) and the footprint
-    X = W[corners[CT]]  # (T, 3, 3)
-    NT = N[CT]
-    tri, b = texels.triangle, texels.bary
-    P = _interpolate(X, tri, b)
-    Nt = _interpolate(NT, tri, b)
-    edge = np.linalg.norm(X - np.roll(X, -1, axis=1), axis=2).mean(axis=1)
-    spacing = edge[tri]
     Vs, Ts, base = [W], [corners[CT]], len(W)
     for OV, OT in occluders:
         OV = np.asarray(OV, dtype=np.float64).reshape(-1, 3)
         Vs.append(OV)
         Ts.append(np.asarray(OT, dtype=np.int64).reshape(-1, 3) + base)
         base += len(OV)
+    allV, allT = np.vstack(Vs), np.vstack(Ts)
+    settings = (settings or AOSettings()).validate()
+    # the engine is built (Embree's commit lets the GIL go) while the UV map is rasterized; the
+    # texel points lie on the mesh, so the occluders' box is the unit box
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="advgfx-ao-build") as side:
+        build = side.submit(_warm_engine, allV, allV, allT, settings)
+        texels = rasterize_uv(uv, CT, size)
+        if not len(texels.index):
+            raise ValueError(f"no texel of the {size}x{size} image is covered by the UV map "
+                             f"(UVs outside [0, 1] or zero area): unwrap the mesh first")
+        N = corner_normals(V, offsets, corners, sharp_faces)
+        if matrix is not None:
+            N = N @ np.linalg.inv(M[:3, :3])
+        length = np.linalg.norm(N, axis=1, keepdims=True)
+        N = np.divide(N, length, out=np.zeros_like(N), where=length > 0)
+        # per triangle (gathered per texel): corners, edges, the origin offset's scale (the mean
+        # edge, as a vertex's offset scales with its edges) and the footprint
+        X = W[corners[CT]]  # (T, 3, 3)
+        NT = N[CT]
+        tri, b = texels.triangle, texels.bary
+        P = _interpolate(X, tri, b)
+        Nt = _interpolate(NT, tri, b)
+        edge = np.linalg.norm(X - np.roll(X, -1, axis=1), axis=2).mean(axis=1)
+        spacing = edge[tri]
+        prepared = build.result()
     foot = (*_footprints(uv[CT] * size, X, NT), tri, b) if footprint else None
-    args = (P, Nt, np.vstack(Vs), np.vstack(Ts), settings, spacing)
+    args = (P, Nt, allV, allT, settings, spacing)
     if steps:
-        return texels, ambient_occlusion_steps(*args, footprint=foot)
-    return texels, ambient_occlusion(*args, progress=progress, footprint=foot)
+        return texels, ambient_occlusion_steps(*args, prepared=prepared, footprint=foot)
+    return texels, ambient_occlusion(*args, progress=progress, prepared=prepared, footprint=foot)
 
 
 def _interpolate(X, tri, b):
