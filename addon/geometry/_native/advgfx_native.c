@@ -269,9 +269,9 @@ void advgfx_round_stats(int64_t n, int64_t k1, int64_t k2, const int8_t *f, int6
  * barycentric coordinates by up to half a texel along the UV differentials, retrying up to 10
  * times while the point falls outside the texel's triangle, else keeping the centre), not at its
  * centre. Ray j of point i starts at O + ox dP/dx + oy dP/dy, about the normal N + ox dN/dx +
- * oy dN/dy (normalised), with (ox, oy) in [-1/2, 1/2)^2 drawn from advgfx_foot_hash(fwords[i] +
- * 2 (j + m t)) and (+1) at try t until the barycentric coordinates b + ox db/dx + oy db/dy are
- * all > 0 (occlusion/sampler.py _footprint_offsets draws the same numbers).
+ * oy dN/dy (normalised), with (ox, oy) in [-1/2, 1/2)^2 the low and high 16 bits of
+ * advgfx_foot_hash(fwords[i] + j + m t) at try t, until the barycentric coordinates
+ * b + ox db/dx + oy db/dy are all > 0 (occlusion/sampler.py _footprint_offsets draws the same).
  *   foot (n, 4, 3): dP/dx, dP/dy, dN/dx, dN/dy per texel (x, y in texels); N (n, 3) unit at the
  *   centre, and dN in its units; bary (n, 3, 3): b, db/dx, db/dy; fwords (n) the hash seeds.
  * foot == NULL: every ray from O about N (advgfx_ao_trace). */
@@ -284,9 +284,9 @@ static uint32_t advgfx_foot_hash(uint32_t x)      /* "lowbias32" (C. Wellons, ha
 static void advgfx_foot_offset(const double *b, uint32_t word, int64_t j, int64_t m, double *ox, double *oy)
 {
     for (int64_t t = 0; t < 10; ++t) {
-        const uint32_t key = word + (uint32_t)(2 * (j + m * t));
-        const double x = (double)((float)(advgfx_foot_hash(key) >> 8) * 5.9604644775390625e-08f - 0.5f);
-        const double y = (double)((float)(advgfx_foot_hash(key + 1u) >> 8) * 5.9604644775390625e-08f - 0.5f);
+        const uint32_t h = advgfx_foot_hash(word + (uint32_t)(j + m * t));   /* 16 bits an axis */
+        const double x = (double)(h & 0xFFFFu) * (1.0 / 65536.0) - 0.5;
+        const double y = (double)(h >> 16) * (1.0 / 65536.0) - 0.5;
         if (b[0] + x * b[3] + y * b[6] > 0.0 && b[1] + x * b[4] + y * b[7] > 0.0 && b[2] + x * b[5] + y * b[8] > 0.0) {
             *ox = x; *oy = y;
             return;
@@ -339,7 +339,8 @@ void advgfx_ao_trace_footprint(void *fn, void *scene, int64_t n, int64_t m, int 
                 for (int k = 0; k < 3; ++k) q[k] = N[3 * i + k] + fx * D[6 + k] + fy * D[9 + k];
                 const double len = bend ? sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2]) : 0.0;
                 if (len > 1e-300) {   /* (a flat texel, dN = 0: the centre's frame) */
-                    q[0] /= len; q[1] /= len; q[2] /= len;
+                    const double inv = 1.0 / len;
+                    q[0] *= inv; q[1] *= inv; q[2] *= inv;
                     advgfx_turned_frame(q, c, s, e0, e1, e2);
                 }
             }

@@ -311,7 +311,7 @@ def _footprint_offsets(B, fwords, m):
     ``[-1/2, 1/2)^2``, drawn again (up to 10 tries, then the centre) while it falls outside the
     texel's triangle, i.e. while some barycentric coordinate ``b + ox db/dx + oy db/dy`` is not
     positive. ``B`` (n, 3, 3): rows ``b``, ``db/dx``, ``db/dy``; ``fwords`` (n,) uint32 seeds;
-    try ``t`` of ray ``j`` hashes ``fwords + 2 (j + m t)`` (and +1).
+    try ``t`` of ray ``j`` hashes ``fwords + j + m t``: its low and high 16 bits are ``ox``, ``oy``.
     """
     n = len(B)
     j = np.arange(m, dtype=np.int64)
@@ -320,10 +320,9 @@ def _footprint_offsets(B, fwords, m):
     b, bx, by = (B[:, r, :, None] for r in range(3))  # (n, 3, 1)
     with np.errstate(over="ignore"):
         for t in range(FOOTPRINT_TRIES):
-            key = fwords[:, None] + (2 * (j + m * t)).astype(np.uint32)[None, :]
-            xy = [(_lowbias32(key + np.uint32(k)) >> np.uint32(8)).astype(np.float32) * np.float32(2.0 ** -24)
-                  - np.float32(0.5) for k in (0, 1)]
-            x, y = (v.astype(np.float64) for v in xy)
+            h = _lowbias32(fwords[:, None] + (j + m * t).astype(np.uint32)[None, :])
+            x = (h & np.uint32(0xFFFF)).astype(np.float64) * (1.0 / 65536.0) - 0.5  # 16 bits an axis
+            y = (h >> np.uint32(16)).astype(np.float64) * (1.0 / 65536.0) - 0.5
             inside = np.ones((n, m), dtype=bool)
             for k in range(3):
                 inside &= b[:, k] + x * bx[:, k] + y * by[:, k] > 0.0
@@ -358,7 +357,7 @@ def _footprint_rays(rng, N, O, m, kind, D, B):
         length = np.sqrt(q[..., 0] * q[..., 0] + q[..., 1] * q[..., 1] + q[..., 2] * q[..., 2])
         bend = (D[i:j, 2:] != 0).any(axis=(1, 2))  # else (a flat texel) the centre's frame
         good = (length > 1e-300) & bend[:, None]
-        q = np.where(good[..., None], q / np.where(good, length, 1.0)[..., None],
+        q = np.where(good[..., None], q * (1.0 / np.where(good, length, 1.0))[..., None],
                      np.broadcast_to(N[i:j, None, :], q.shape))
         Tg, Bg = _frames(q.reshape(-1, 3))
         c, s = (np.repeat(f(turn), m)[:, None] for f in (np.cos, np.sin))
