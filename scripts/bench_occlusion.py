@@ -284,9 +284,9 @@ def image_bench(args, size):
     return rows, int(both.sum())
 
 
-def image_honesty(size=512, pick_every=40, seeds=16, samples=(64, 256)):
+def image_honesty(size=128, pick_every=1, seeds=16, samples=(16, 64, 256)):
     """Reported / actual per-texel standard error on every ``pick_every``-th texel of the bench
-    scene, over ``seeds`` independent bakes (root mean square of the reported error over the
+    scene at ``size`` (coarse: the texel footprints are wide), over ``seeds`` independent bakes (root mean square of the reported error over the
     spread of the estimate), through the kernel with the operator's arrays."""
     from advanced_graphics_toolkit.addon import bridge
     from advanced_graphics_toolkit.addon.geometry.occlusion.ao import AOSettings
@@ -329,7 +329,7 @@ def image_main(args):
             print("| " + " | ".join(cells) + " |")
     if args.honesty:
         h = image_honesty()
-        print("\nReported / actual per-texel standard error (every 40th texel at 512, 16 seeds): "
+        print("\nReported / actual per-texel standard error (every texel of the scene at 128 x 128, 16 seeds): "
               + ", ".join(f"{s} rays {v:.2f}" for s, v in h.items()))
     pkg.unregister()
     return 0
