@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..addon import bridge, reports
+from ..addon import bridge, bridge_shading, reports
 from ..addon.geometry.mesh.arrays import Attribute
 from ..addon.geometry.occlusion.ao import IMAGE_SIZES, AOSettings, drive
 from ..addon.geometry.occlusion.surface import fan_triangles
@@ -171,7 +171,10 @@ def image_filepath(obj, path="", several=False):
     stem, ext = os.path.splitext(path)
     if several:  # one file path for several objects: keep them apart
         stem = f"{stem}_{bpy.path.clean_name(obj.name)}"
-    return stem + (ext if ext.lower() == ".png" else ext + ".png" if ext else ".png")
+    return stem + (ext if ext.lower() in IMAGE_FORMATS else ext + ".png" if ext else ".png")
+
+
+IMAGE_FORMATS = {".png": "PNG", ".exr": "OPEN_EXR"}  # by the file's extension
 
 
 def write_image(obj, texels, result, image, uv_name, several=False):
@@ -180,20 +183,26 @@ def write_image(obj, texels, result, image, uv_name, several=False):
     path = image_filepath(obj, image.path, several)
     if path is not None and not os.path.isdir(os.path.dirname(path) or "."):
         raise ValueError(f"cannot save the AO image: directory {os.path.dirname(path)} does not exist")
-    pixels = np.ones(ao.shape + (4,), dtype=np.float32)
-    pixels[..., :3] = ao[..., None]
-    img = bridge.write_image(f"{obj.name}_AO", pixels, float_buffer=image.float_buffer)
-    if path is not None:
-        img.filepath_raw = path
-        img.file_format = "PNG"
-        img.save()
+    fmt = IMAGE_FORMATS[os.path.splitext(path)[1].lower()] if path is not None else "PNG"
+    float_buffer = image.float_buffer or fmt == "OPEN_EXR"  # an EXR holds floats
+    if fmt == "PNG" and path is not None:  # grey, written directly (Image.save's RGBA is ~10x slower)
+        bridge_shading.save_png(path, ao, bits=16 if float_buffer else 8)
+        img = bridge_shading.load_image(f"{obj.name}_AO", path)
     else:
-        img.pack()
+        pixels = np.ones(ao.shape + (4,), dtype=np.float32)
+        pixels[..., :3] = ao[..., None]
+        img = bridge.write_image(f"{obj.name}_AO", pixels, float_buffer=float_buffer)
+        if path is not None:
+            img.filepath_raw = path
+            img.file_format = fmt
+            img.save()
+        else:
+            img.pack()
     if image.use_material:
         _wire_material(obj, img, uv_name)
     return {"image": img.name, "image_path": path, "image_size": image.size, "margin": image.margin,
             "texels": int(covered.sum()), "texels_margin": int((filled & ~covered).sum()),
-            "texels_overlapping": int(texels.overlapping), "float_buffer": bool(image.float_buffer)}
+            "texels_overlapping": int(texels.overlapping), "float_buffer": bool(float_buffer)}
 
 
 def _wire_material(obj, img, uv_name):
@@ -374,7 +383,8 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
         description="Float image (saved as a 16-bit PNG) instead of 8-bit")
     image_path: bpy.props.StringProperty(
         name="Image Path", default="", subtype="FILE_PATH",
-        description="PNG file or directory for the image (empty: <object>_AO.png next to the .blend)")
+        description="PNG or OpenEXR (.exr) file, or directory, for the image (empty: <object>_AO.png "
+                    "next to the .blend)")
     use_material: bpy.props.BoolProperty(
         name="Add to Material", default=True,
         description="Add the image to the object's material as an image texture node")
@@ -554,8 +564,8 @@ def cli_family():
         parser.add_argument("--float", action="store_true",
                             help="image target: float image, saved as 16-bit PNG (default 8-bit)")
         parser.add_argument("--image-path", default="",
-                            help="image target: PNG file or directory (default: <object>_AO.png next to "
-                                 "the -o output, else next to the input)")
+                            help="image target: PNG or OpenEXR (.exr) file, or directory (default: "
+                                 "<object>_AO.png next to the -o output, else next to the input)")
         parser.add_argument("--occluders", choices=("self", "scene"), default="scene",
                             help="what casts occlusion (default: every mesh of the file)")
         parser.add_argument("--seed", type=int, default=0)

@@ -85,7 +85,7 @@ def test_reported_stderr_against_the_spread_of_independent_runs():
 @pytest.mark.skipif("embree" not in available_engines(), reason="embreex is not installed")
 def test_native_closest_hits_equal_embreex_ray_for_ray():
     if not native.available():
-        pytest.skip("advgfx_native (ABI 6) is not installed here")
+        pytest.skip("advgfx_native (its ABI) is not installed here")
     rng = np.random.default_rng(0)
     k = 300
     C = rng.uniform(-1, 1, (k, 3))

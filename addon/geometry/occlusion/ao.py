@@ -181,7 +181,28 @@ def _warm_engine(P, V, T, settings):
     return box, engine
 
 
-def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=None):
+class _Footprints:
+    """Texel footprints (see :func:`ambient_occlusion`) kept per triangle, gathered per batch."""
+
+    def __init__(self, D, dB, which, bary, scale, length, n):
+        D, dB = np.asarray(D, dtype=np.float64), np.asarray(dB, dtype=np.float64)
+        self.which = np.asarray(which, dtype=np.int64)
+        self.bary = np.asarray(bary, dtype=np.float64)
+        if D.shape[1:] != (4, 3) or dB.shape != (len(D), 2, 3) or self.which.shape != (n,) \
+                or self.bary.shape != (n, 3) or (n and not 0 <= self.which.min() <= self.which.max() < len(D)):
+            raise ValueError(f"texel footprints do not fit {n} points")
+        self.D = np.concatenate([D[:, :2] * scale, D[:, 2:]], axis=1)  # positions into the unit box
+        self.dB, self.length = dB, length
+
+    def of(self, idx):
+        """``(D, B)`` of the points ``idx``: (k, 4, 3) with dN relative to |N|, (k, 3, 3)."""
+        t = self.which[idx]
+        D = self.D[t]
+        D[:, 2:] /= self.length[idx, None, None]
+        return D, np.concatenate([self.bary[idx, None], self.dB[t]], axis=1)
+
+
+def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=None, footprint=None):
     """Generator form of :func:`ambient_occlusion`: yields the fraction done, returns the result.
 
     Drive it with ``next`` (a modal operator does one step per timer event); the
@@ -216,6 +237,8 @@ def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=No
     if spacing is None:
         spacing = np.full(n, _mean_edge((V - centre) * scale, T) / scale if len(T) else extent * 1e-3)
     spacing = np.asarray(spacing, dtype=np.float64) * scale
+    if footprint is not None:
+        footprint = _Footprints(*footprint, scale=scale, length=np.where(shaded, length, 1.0), n=n)
     usable = np.isfinite(spacing) & (spacing > 0)
     if not usable.all():  # (the mean edge costs a pass over every triangle: only when needed)
         spacing = np.where(usable, spacing, _mean_edge((V - centre) * scale, T) if len(T) else 1e-3)
@@ -251,7 +274,8 @@ def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=No
             per_batch = -(-len(todo) // n_chunks)
             chunks = [todo[i:i + per_batch] for i in range(0, len(todo), per_batch)]
             job = lambda c: (_chunk, engine, settings.seed, round_, c, Nn[chunks[c]],  # noqa: E731
-                             Pn[chunks[c]] + offset[chunks[c], None] * Nn[chunks[c]], m, tfar, settings.sampler)
+                             Pn[chunks[c]] + offset[chunks[c], None] * Nn[chunks[c]], m, tfar, settings.sampler,
+                             None if footprint is None else footprint.of(chunks[c]))
             pending = deque()
             ahead = 2 * workers if pool is not None and len(chunks) > 1 else 0
             for c, idx in enumerate(chunks):
@@ -297,7 +321,7 @@ def ambient_occlusion_steps(P, N, V, T, settings=None, spacing=None, prepared=No
                      settings=settings)
 
 
-def ambient_occlusion(P, N, V, T, settings=None, spacing=None, progress=None, prepared=None):
+def ambient_occlusion(P, N, V, T, settings=None, spacing=None, progress=None, prepared=None, footprint=None):
     """Ambient occlusion at points ``P`` with normals ``N`` under the triangles ``V[T]``.
 
     Parameters
@@ -318,6 +342,14 @@ def ambient_occlusion(P, N, V, T, settings=None, spacing=None, progress=None, pr
         the bake with :class:`BakeCancelled`.
     prepared : optional
         The unit box and engine built ahead by :func:`_warm_engine` for these arguments.
+    footprint : tuple, optional
+        Texel footprints (the image target): ``(D, dB, which, bary)``, per triangle ``D``
+        (T, 4, 3) float64 dP/dx, dP/dy, dN/dx, dN/dy (x, y in texels; ``dN`` in the units of
+        ``N``) and ``dB`` (T, 2, 3) db/dx, db/dy; per point ``which`` (n,) int64 its triangle and
+        ``bary`` (n, 3) its barycentric coordinates there. Each ray then starts at its own uniform
+        point of the texel within the triangle, as Cycles bakes a texel
+        (:func:`.sampler._footprint_offsets`), so the estimate is the texel's mean AO rather than
+        its centre's.
 
     Returns
     -------
@@ -332,7 +364,7 @@ def ambient_occlusion(P, N, V, T, settings=None, spacing=None, progress=None, pr
     >>> bool(abs(res.ao[0] - 0.445) < 4 * res.stderr[0] + 1e-3)  # open sky minus the square
     True
     """
-    return drive(ambient_occlusion_steps(P, N, V, T, settings, spacing, prepared), progress)
+    return drive(ambient_occlusion_steps(P, N, V, T, settings, spacing, prepared, footprint), progress)
 
 
 def drive(steps, progress=None):

@@ -4,7 +4,7 @@ Occlusion ("does the segment hit anything?") is all ambient occlusion needs; rad
 *which* triangle a ray meets first and how far away, to know whose radiance it brings back.
 :func:`closest_hit` answers that on each engine that :func:`.raycast.make_engine` builds:
 
-- ``embree``: Embree's ``rtcIntersect8`` through the native library (``advgfx_native`` ABI 6,
+- ``embree``: Embree's ``rtcIntersect8`` through the native library (``advgfx_native`` ABI 6 on,
   when the scene was built by the direct path), else ``rtcIntersect1`` through embreex
   (``run(query='INTERSECT', output=1)``); both release the GIL, so callers may run batches on
   several threads;
@@ -71,7 +71,7 @@ def closest_hit(engine, origins, directions, tfar=np.inf):
 
 
 def _intersect8(engine):
-    """(rtcIntersect8, RTCScene) for the native packet path (advgfx_native ABI 6), or None."""
+    """(rtcIntersect8, RTCScene) for the native packet path (advgfx_native ABI 6 on), or None."""
     packets = getattr(engine, "_packets", None)
     lib = _EMBREE_C.get("lib")
     if packets is None or lib is None or not native.available():

@@ -85,12 +85,18 @@ def _check_size(size):
 
 
 def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), settings=None, sharp_faces=None,
-                            matrix=None, progress=None, steps=False):
+                            matrix=None, progress=None, steps=False, footprint=True):
     """Per-texel ambient occlusion through a UV map: the texels covered by the mesh's UV layout.
 
     Every texel whose centre lies in a UV triangle gets the world position and the interpolated
     shading normal of the surface point it maps to, and the same estimator as the vertices
     (stratified, adaptive, with its standard error). See :func:`ao_image` for the picture.
+
+    With ``footprint`` (the default) a texel's value is its *mean* AO over the part of its
+    square that lies in its triangle, as Cycles bakes it: every ray starts at its own point of
+    the texel (position and smooth normal interpolated there). Without, the AO at its centre
+    (docs/occlusion.md, "Texel convention": the two differ by up to 0.05 where the AO bends
+    sharply across a texel, e.g. at contact creases).
 
     Parameters
     ----------
@@ -105,6 +111,8 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
         As in :func:`vertex_ambient_occlusion`.
     sharp_faces : (F,) bool, optional
         Flat-shaded faces (their texels use the face normal).
+    footprint : bool
+        Texel means (Cycles' convention) instead of values at the texel centres.
     steps : bool
         Return ``(texels, generator)`` instead of ``(texels, Occlusion)``.
 
@@ -130,38 +138,81 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
     if len(uv) != len(corners):
         raise ValueError(f"the UV map has {len(uv)} values for {len(corners)} face corners")
     CT = corner_triangles(offsets)
-    texels = rasterize_uv(uv, CT, size)
-    if not len(texels.index):
-        raise ValueError(f"no texel of the {size}x{size} image is covered by the UV map "
-                         f"(UVs outside [0, 1] or zero area): unwrap the mesh first")
-    N = corner_normals(V, offsets, corners, sharp_faces)
     W = V
     if matrix is not None:
         M = np.asarray(matrix, dtype=np.float64).reshape(4, 4)
         if not np.isfinite(M).all() or abs(np.linalg.det(M[:3, :3])) < 1e-300:
             raise ValueError("the object's transform is degenerate (zero scale on some axis)")
         W = V @ M[:3, :3].T + M[:3, 3]
-        N = N @ np.linalg.inv(M[:3, :3])
-    length = np.linalg.norm(N, axis=1, keepdims=True)
-    N = np.divide(N, length, out=np.zeros_like(N), where=length > 0)
-    b = texels.bary[:, :, None]
-    ct = CT[texels.triangle]  # (k, 3) corners
-    P = (W[corners[ct]] * b).sum(axis=1)
-    Nt = (N[ct] * b).sum(axis=1)
-    # the origin offset scales with the triangle's edges, as a vertex's with its edges
-    tri_V = W[corners[CT]]
-    edge = np.linalg.norm(tri_V - np.roll(tri_V, -1, axis=1), axis=2).mean(axis=1)
-    spacing = edge[texels.triangle]
     Vs, Ts, base = [W], [corners[CT]], len(W)
     for OV, OT in occluders:
         OV = np.asarray(OV, dtype=np.float64).reshape(-1, 3)
         Vs.append(OV)
         Ts.append(np.asarray(OT, dtype=np.int64).reshape(-1, 3) + base)
         base += len(OV)
-    args = (P, Nt, np.vstack(Vs), np.vstack(Ts), settings, spacing)
+    allV, allT = np.vstack(Vs), np.vstack(Ts)
+    settings = (settings or AOSettings()).validate()
+    # the engine is built (Embree's commit lets the GIL go) while the UV map is rasterized; the
+    # texel points lie on the mesh, so the occluders' box is the unit box
+    with ThreadPoolExecutor(max_workers=1, thread_name_prefix="advgfx-ao-build") as side:
+        build = side.submit(_warm_engine, allV, allV, allT, settings)
+        texels = rasterize_uv(uv, CT, size)
+        if not len(texels.index):
+            raise ValueError(f"no texel of the {size}x{size} image is covered by the UV map "
+                             f"(UVs outside [0, 1] or zero area): unwrap the mesh first")
+        N = corner_normals(V, offsets, corners, sharp_faces)
+        if matrix is not None:
+            N = N @ np.linalg.inv(M[:3, :3])
+        length = np.linalg.norm(N, axis=1, keepdims=True)
+        N = np.divide(N, length, out=np.zeros_like(N), where=length > 0)
+        # per triangle (gathered per texel): corners, edges, the origin offset's scale (the mean
+        # edge, as a vertex's offset scales with its edges) and the footprint
+        X = W[corners[CT]]  # (T, 3, 3)
+        NT = N[CT]
+        tri, b = texels.triangle, texels.bary
+        P = _interpolate(X, tri, b)
+        Nt = _interpolate(NT, tri, b)
+        edge = np.linalg.norm(X - np.roll(X, -1, axis=1), axis=2).mean(axis=1)
+        spacing = edge[tri]
+        prepared = build.result()
+    foot = (*_footprints(uv[CT] * size, X, NT), tri, b) if footprint else None
+    args = (P, Nt, allV, allT, settings, spacing)
     if steps:
-        return texels, ambient_occlusion_steps(*args)
-    return texels, ambient_occlusion(*args, progress=progress)
+        return texels, ambient_occlusion_steps(*args, prepared=prepared, footprint=foot)
+    return texels, ambient_occlusion(*args, progress=progress, prepared=prepared, footprint=foot)
+
+
+def _interpolate(X, tri, b):
+    """(k, 3) ``sum_c b[:, c] X[tri, c]``: per-corner values ``X`` (T, 3, 3) at barycentrics ``b``."""
+    out = X[tri, 0] * b[:, 0, None]
+    out += X[tri, 1] * b[:, 1, None]
+    out += X[tri, 2] * b[:, 2, None]
+    return out
+
+
+def _footprints(Q, X, N):
+    """Per-triangle texel footprints for :func:`.ao.ambient_occlusion`: ``(D, dB)``.
+
+    ``Q`` (T, 3, 2) the triangles in texel units, ``X`` (T, 3, 3) their world corners, ``N``
+    (T, 3, 3) their corners' normals. A step ``(dx, dy)`` in the image moves the barycentric
+    coordinates by ``J^-1 (dx, dy)`` (``J`` the 2 x 2 matrix of the UV edges ``Q1 - Q0``,
+    ``Q2 - Q0``), hence the point and the interpolated normal by the same weights of the
+    corners. Returns ``D`` (T, 4, 3): dP/dx, dP/dy, dN/dx, dN/dy; ``dB`` (T, 2, 3): db/dx,
+    db/dy (zero for triangles of no UV area, which hold no texel).
+    """
+    e1, e2 = Q[:, 1] - Q[:, 0], Q[:, 2] - Q[:, 0]  # the columns of J
+    det = e1[:, 0] * e2[:, 1] - e2[:, 0] * e1[:, 1]
+    inv_det = np.divide(1.0, det, out=np.zeros_like(det), where=det != 0)
+    dB = np.empty((len(Q), 2, 3))
+    # J^-1 = [[e2y, -e2x], [-e1y, e1x]] / det: rows d(b1, b2)/d(x, y)
+    dB[:, 0, 1], dB[:, 1, 1] = e2[:, 1] * inv_det, -e2[:, 0] * inv_det
+    dB[:, 0, 2], dB[:, 1, 2] = -e1[:, 1] * inv_det, e1[:, 0] * inv_det
+    dB[:, :, 0] = -dB[:, :, 1] - dB[:, :, 2]
+    D = np.empty((len(Q), 4, 3))
+    for a in range(2):
+        for r, Y in ((a, X), (2 + a, N)):
+            D[:, r] = Y[:, 0] * dB[:, a, 0, None] + Y[:, 1] * dB[:, a, 1, None] + Y[:, 2] * dB[:, a, 2, None]
+    return D, dB
 
 
 def ao_image(texels, result, margin=8):
