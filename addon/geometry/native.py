@@ -17,9 +17,10 @@ import ctypes
 
 import numpy as np
 
-__all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats"]
+__all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
+           "mb_eval", "mb_polygonize", "mb_project"]
 
-VERSION = 5  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
+VERSION = 6  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
 
 # every entry point and its C signature: a library that lacks one is refused whole
@@ -32,7 +33,14 @@ _SIGNATURES = {
     "advgfx_ao_trace": [_PTR, _PTR, _I64, _I64, ctypes.c_int] + [_PTR] * 7 + [ctypes.c_float, _PTR],
     "advgfx_round_stats": [_I64, _I64, _I64] + [_PTR] * 3,
     "advgfx_occluded8": [_PTR, _PTR, _I64, _I64] + [_PTR] * 7 + [ctypes.c_float, _PTR],
+    # implicit surfaces (#16, ABI 6): a metaball field is (ipar, fpar, elements, start, items)
+    "advgfx_mb_eval": [_PTR] * 5 + [_I64] + [_PTR] * 3,
+    "advgfx_mb_polygonize": [_PTR] * 11,
+    "advgfx_mb_take": [_PTR] * 4,
+    "advgfx_mb_project": [_PTR] * 5 + [_I64, _PTR, ctypes.c_double, ctypes.c_double,
+                                        ctypes.c_double, _I64, _PTR, _PTR],
 }
+_RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p}
 
 
 def _load():
@@ -54,7 +62,7 @@ def _load():
             return None
         for name, args in _SIGNATURES.items():
             fn = getattr(lib, name)
-            fn.restype, fn.argtypes = None, args
+            fn.restype, fn.argtypes = _RESTYPES.get(name), args
     except (ImportError, OSError, AttributeError) as exc:
         _STATE["why"] = f"advgfx_native not loaded: {exc}"
         return None
@@ -188,3 +196,56 @@ def round_stats(f, k1, k2):
     var = np.empty(n)
     _load().advgfx_round_stats(n, k1, k2, f.ctypes.data, hits.ctypes.data, var.ctypes.data)
     return hits, var
+
+
+# -- implicit surfaces (#16, ABI 6) ------------------------------------------------------------
+# ``packed``: a metaball field as ``MetaballField.native_arrays()`` gives it, a tuple
+# (ipar (5,) int64, fpar (5,) float64, elements (k, 26) float64, start, items int64), see the C
+# source for the layout. Each function keeps the arrays referenced for the call.
+
+def _field_args(packed):
+    ipar, fpar, el, start, items = packed
+    return (_ptr(ipar, np.int64), _ptr(fpar, np.float64), _ptr(el, np.float64),
+            _ptr(start, np.int64), _ptr(items, np.int64))
+
+
+def mb_eval(packed, P, grad=True):
+    """F (n,) and, with ``grad``, its gradient (n, 3) at points ``P`` (n, 3) of a metaball field."""
+    P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+    F = np.empty(len(P))
+    G = np.empty((len(P), 3)) if grad else None
+    _load().advgfx_mb_eval(*_field_args(packed), len(P), P.ctypes.data, F.ctypes.data,
+                           None if G is None else G.ctypes.data)
+    return F, G
+
+
+def mb_polygonize(packed, origin, h, T, n, block, edge_steps, amb, table, count):
+    """Marching cubes of a metaball field on the lattice ``origin + (i, j, l) h`` (``n`` (3,) cells
+    per axis); ``amb`` (256,) int64, ``table`` (256 * 64, 12, 3) int8 and ``count`` (256 * 64,)
+    int64 as :mod:`~.implicit.cubes` traces them. Returns V (nv, 3), F and its gradient at the
+    vertices (nv,), (nv, 3), triangles (nt, 3) int64 and the stats (8,) int64 (V, F, lattice evaluations, face samples, root
+    evaluations, blocks tested, blocks kept, mixed cells)."""
+    gpar = np.array([origin[0], origin[1], origin[2], h, T], dtype=np.float64)
+    gi = np.array([n[0], n[1], n[2], block, edge_steps], dtype=np.int64)
+    stats = np.zeros(8, dtype=np.int64)
+    lib = _load()
+    handle = lib.advgfx_mb_polygonize(*_field_args(packed), gpar.ctypes.data, gi.ctypes.data,
+                                      _ptr(amb, np.int64), _ptr(table, np.int8),
+                                      _ptr(count, np.int64), stats.ctypes.data)
+    if not handle:
+        raise MemoryError("advgfx_mb_polygonize: out of memory")
+    V, FG = np.empty((stats[0], 3)), np.empty((stats[0], 4))
+    tri = np.empty((stats[1], 3), dtype=np.int64)
+    lib.advgfx_mb_take(handle, V.ctypes.data, FG.ctypes.data, tri.ctypes.data)
+    return V, FG[:, 0].copy(), np.ascontiguousarray(FG[:, 1:]), tri, stats
+
+
+def mb_project(packed, P, T, reach, rtol, iters):
+    """Distance (n,) of each point ``P`` (n, 3) from ``F = T`` along its gradient line, at most
+    ``reach`` (``implicit.distance``'s search), the number of unbracketed points, evaluations."""
+    P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+    dist = np.empty(len(P))
+    stats = np.zeros(2, dtype=np.int64)
+    _load().advgfx_mb_project(*_field_args(packed), len(P), P.ctypes.data, float(T), float(reach),
+                              float(rtol), int(iters), dist.ctypes.data, stats.ctypes.data)
+    return dist, int(stats[0]), int(stats[1])

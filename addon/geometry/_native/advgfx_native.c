@@ -11,7 +11,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#define ADVGFX_NATIVE_VERSION 5
+#define ADVGFX_NATIVE_VERSION 6
 
 int advgfx_native_version(void) { return ADVGFX_NATIVE_VERSION; }
 
@@ -312,5 +312,497 @@ void advgfx_round_stats(int64_t n, int64_t k1, int64_t k2, const int8_t *f, int6
             }
         hits[i] = h;
         var[i] = (double)c2 * inv;
+    }
+}
+
+/* ======================================================================================== *
+ * Implicit surfaces (#16): metaball field, marching cubes polygonizer, gradient-line distance.
+ * Added in ABI 6; everything of this section is prefixed advgfx_mb_. numpy forms:
+ * implicit/metaballs.py (field), implicit/polygonize.py + cubes.py (marching), distance.py.
+ * ======================================================================================== */
+#include <stdlib.h>
+
+/* one element, MB_STRIDE doubles: M (element space from scene, 3x3 row-major) [0..8], centre
+ * [9..11], core half-extents [12..14], 1 / R^2 [15], signed stiffness [16], ||M||_2 [17],
+ * support box lo [18..20] and hi [21..23] (scene space), 1 for a ball under a similarity [24]
+ * (then q = |x - c|^2 / R'^2, 1 / R'^2 [25], no matrix product) */
+#define MB_STRIDE 26
+
+typedef struct {
+    int64_t k, force, dims[3];
+    double qsup, org[3], bucket, inv_bucket;
+    const double *el;
+    const int64_t *start, *items;  /* bucket b lists items[start[b] .. start[b + 1]) */
+} mb_field;
+
+/* ipar = {k, force (0 blender, 1 blinn, 2 metaball, 3 soft), dims x, y, z};
+ * fpar = {q support, bucket origin x, y, z, bucket edge} */
+static mb_field mb_make(const int64_t *ipar, const double *fpar, const double *el,
+                        const int64_t *start, const int64_t *items)
+{
+    mb_field f;
+    f.k = ipar[0]; f.force = ipar[1];
+    f.dims[0] = ipar[2]; f.dims[1] = ipar[3]; f.dims[2] = ipar[4];
+    f.qsup = fpar[0]; f.org[0] = fpar[1]; f.org[1] = fpar[2]; f.org[2] = fpar[3];
+    f.bucket = fpar[4]; f.inv_bucket = 1.0 / fpar[4];
+    f.el = el; f.start = start; f.items = items;
+    return f;
+}
+
+/* forces.falloff: kernel value and d/dq, for q < support */
+static inline void mb_force(int64_t force, double q, double *f, double *d)
+{
+    if (force == 0) {
+        const double u = 1.0 - q;
+        *f = u * u * u; *d = -3.0 * u * u;
+    } else if (force == 1) {
+        const double e = exp(-3.0 * q), sc = 1.0 / (1.0 - 1e-6);
+        *f = (e - 1e-6) * sc; *d = -3.0 * e * sc;
+    } else if (force == 2) {
+        const double rho = sqrt(q);
+        if (rho <= 1.0 / 3.0) { *f = 1.0 - 3.0 * q; *d = -3.0; }
+        else { *f = 1.5 * (1.0 - rho) * (1.0 - rho); *d = -1.5 * (1.0 - rho) / rho; }
+    } else {
+        *f = 1.0 + q * (-22.0 / 9.0 + q * (17.0 / 9.0 - 4.0 / 9.0 * q));
+        *d = -22.0 / 9.0 + q * (34.0 / 9.0 - 4.0 / 3.0 * q);
+    }
+}
+
+static inline int64_t mb_cell(double x, double o, double inv_b, int64_t n)
+{
+    const double u = floor((x - o) * inv_b);
+    return (u >= 0.0 && u < (double)n) ? (int64_t)u : -1;
+}
+
+/* F at x, its gradient into G (when G) and sum |s f| (the size of F's rounding) into S */
+static double mb_eval(const mb_field *fd, const double *x, double *G, double *S)
+{
+    double F = 0.0, sum = 0.0;
+    if (G) G[0] = G[1] = G[2] = 0.0;
+    const int64_t ix = mb_cell(x[0], fd->org[0], fd->inv_bucket, fd->dims[0]);
+    const int64_t iy = mb_cell(x[1], fd->org[1], fd->inv_bucket, fd->dims[1]);
+    const int64_t iz = mb_cell(x[2], fd->org[2], fd->inv_bucket, fd->dims[2]);
+    if (ix >= 0 && iy >= 0 && iz >= 0) {
+        const int64_t b = ix + fd->dims[0] * (iy + fd->dims[1] * iz);
+        for (int64_t j = fd->start[b]; j < fd->start[b + 1]; ++j) {
+            const double *e = fd->el + fd->items[j] * MB_STRIDE;
+            if (x[0] < e[18] || x[0] > e[21] || x[1] < e[19] || x[1] > e[22] ||
+                x[2] < e[20] || x[2] > e[23]) continue;
+            const double dx = x[0] - e[9], dy = x[1] - e[10], dz = x[2] - e[11];
+            double f, df;
+            if (e[24] != 0.0) {
+                const double q = (dx * dx + dy * dy + dz * dz) * e[25];
+                if (!(q < fd->qsup)) continue;
+                mb_force(fd->force, q, &f, &df);
+                F += e[16] * f;
+                sum += fabs(e[16] * f);
+                if (G) {
+                    const double w = 2.0 * e[16] * df * e[25];
+                    G[0] += w * dx; G[1] += w * dy; G[2] += w * dz;
+                }
+                continue;
+            }
+            double d[3];
+            for (int a = 0; a < 3; ++a) {
+                const double p = e[3 * a] * dx + e[3 * a + 1] * dy + e[3 * a + 2] * dz;
+                const double ex = e[12 + a];
+                d[a] = p - (p < -ex ? -ex : (p > ex ? ex : p));
+            }
+            const double q = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * e[15];
+            if (!(q < fd->qsup)) continue;
+            mb_force(fd->force, q, &f, &df);
+            F += e[16] * f;
+            sum += fabs(e[16] * f);
+            if (G) {
+                const double w = 2.0 * e[16] * df * e[15];
+                for (int a = 0; a < 3; ++a)
+                    G[a] += w * (e[a] * d[0] + e[3 + a] * d[1] + e[6 + a] * d[2]);
+            }
+        }
+    }
+    if (S) *S = sum;
+    return F;
+}
+
+/* MetaballField.interval for one cube (centre C, half-width half): every element within
+ * rho = half sqrt 3 of C, each visited once (stamp) */
+static void mb_interval(const mb_field *fd, const double *C, double half, int64_t *stamp,
+                        int64_t tag, double *lo, double *hi)
+{
+    const double rho = half * sqrt(3.0);
+    int64_t i0[3], i1[3];
+    *lo = *hi = 0.0;
+    for (int a = 0; a < 3; ++a) {
+        double u0 = floor((C[a] - rho - fd->org[a]) / fd->bucket);
+        double u1 = floor((C[a] + rho - fd->org[a]) / fd->bucket);
+        if (u0 < 0.0) u0 = 0.0;
+        if (u1 > (double)(fd->dims[a] - 1)) u1 = (double)(fd->dims[a] - 1);
+        if (u1 < u0) return;
+        i0[a] = (int64_t)u0; i1[a] = (int64_t)u1;
+    }
+    for (int64_t z = i0[2]; z <= i1[2]; ++z)
+        for (int64_t y = i0[1]; y <= i1[1]; ++y)
+            for (int64_t x = i0[0]; x <= i1[0]; ++x) {
+                const int64_t b = x + fd->dims[0] * (y + fd->dims[1] * z);
+                for (int64_t j = fd->start[b]; j < fd->start[b + 1]; ++j) {
+                    const int64_t it = fd->items[j];
+                    if (stamp[it] == tag) continue;
+                    stamp[it] = tag;
+                    const double *e = fd->el + it * MB_STRIDE;
+                    if (C[0] < e[18] - rho || C[0] > e[21] + rho || C[1] < e[19] - rho ||
+                        C[1] > e[22] + rho || C[2] < e[20] - rho || C[2] > e[23] + rho) continue;
+                    const double dx = C[0] - e[9], dy = C[1] - e[10], dz = C[2] - e[11];
+                    double r2 = 0.0;
+                    for (int a = 0; a < 3; ++a) {
+                        const double p = e[3 * a] * dx + e[3 * a + 1] * dy + e[3 * a + 2] * dz;
+                        const double ex = e[12 + a];
+                        const double d = p - (p < -ex ? -ex : (p > ex ? ex : p));
+                        r2 += d * d;
+                    }
+                    const double r = sqrt(r2), spread = e[17] * rho;
+                    const double near = r - spread > 0.0 ? r - spread : 0.0;
+                    const double qn = near * near * e[15], qf = (r + spread) * (r + spread) * e[15];
+                    double fmax = 0.0, fmin = 0.0, dd;
+                    if (qn < fd->qsup) mb_force(fd->force, qn, &fmax, &dd);
+                    if (qf < fd->qsup) mb_force(fd->force, qf, &fmin, &dd);
+                    const double s = e[16];
+                    if (s > 0) { *lo += s * fmin; *hi += s * fmax; }
+                    else { *lo += s * fmax; *hi += s * fmin; }
+                }
+            }
+}
+
+/* F and gradient at n points (G may be NULL) */
+void advgfx_mb_eval(const int64_t *ipar, const double *fpar, const double *el, const int64_t *start,
+                    const int64_t *items, int64_t n, const double *P, double *F, double *G)
+{
+    const mb_field fd = mb_make(ipar, fpar, el, start, items);
+    for (int64_t i = 0; i < n; ++i)
+        F[i] = mb_eval(&fd, P + 3 * i, G ? G + 3 * i : NULL, NULL);
+}
+
+/* polygonize._edge_roots for one edge: the root of F - T on pa + t e, t in [0, 1], from the
+ * linear interpolation t (safeguarded Newton, NR's rtsafe); its point into V, F and G there */
+static int64_t mb_edge_root(const mb_field *fd, const double *pa, const double *e, int a_inside,
+                            double T, double t, int64_t steps, double *V, double *G, double *Fv)
+{
+    const double eps = 2.220446049250313e-16, sign = a_inside ? 1.0 : -1.0;
+    double lo = 0.0, hi = 1.0, dx_old = 1.0, x[3], S;
+    int64_t spent = 0;
+    for (int64_t it = 0; it < steps; ++it) {
+        for (int a = 0; a < 3; ++a) x[a] = pa[a] + t * e[a];
+        const double F = mb_eval(fd, x, G, &S);
+        ++spent;
+        const double u = sign * (F - T), du = sign * (G[0] * e[0] + G[1] * e[1] + G[2] * e[2]);
+        if (u > 0) lo = t;
+        if (u < 0) hi = t;
+        double tn = t - u / du;
+        if (!(tn > lo && tn < hi) || fabs(2.0 * u) > fabs(dx_old * du)) tn = 0.5 * (lo + hi);
+        const int hit = fabs(u) <= 4.0 * eps * (fabs(T) + S);
+        const double step = fabs(tn - t);
+        if (!hit) t = tn;
+        dx_old = step;
+        /* a Newton step below 1e-8 of the edge leaves an error of its square: taken, not checked */
+        if (hit || hi - lo <= 4.0 * eps || step <= 4.0 * eps || (step <= 1e-8 && tn > lo && tn < hi))
+            break;
+    }
+    t = t < lo ? lo : (t > hi ? hi : t);
+    for (int a = 0; a < 3; ++a) V[a] = pa[a] + t * e[a];
+    *Fv = mb_eval(fd, V, G, NULL);  /* F and the normal at the vertex itself */
+    return spent + 1;
+}
+
+/* F on lattice layer l (points origin + (i, j, l) h) where need[i + px j]: each element added
+ * over its support box (a ball under a similarity: over the chord of each row), into v */
+static void mb_splat_layer(const mb_field *fd, const double *o, double h, int64_t l, int64_t px,
+                           int64_t py, const uint8_t *need, double *v)
+{
+    const double z = o[2] + (double)l * h;
+    for (int64_t it = 0; it < fd->k; ++it) {
+        const double *e = fd->el + it * MB_STRIDE;
+        if (z < e[20] || z > e[23]) continue;
+        const double fj0 = ceil((e[19] - o[1]) / h), fj1 = floor((e[22] - o[1]) / h);
+        const int64_t j0 = fj0 < 0.0 ? 0 : (int64_t)fj0;
+        const int64_t j1 = fj1 > (double)(py - 1) ? py - 1 : (int64_t)fj1;
+        const double dz = z - e[11];
+        for (int64_t j = j0; j <= j1; ++j) {
+            const double y = o[1] + (double)j * h, dy = y - e[10];
+            double xlo = e[18], xhi = e[21];
+            if (e[24] != 0.0) {  /* the chord where q < support */
+                const double r2 = fd->qsup / e[25] - dy * dy - dz * dz;
+                if (r2 <= 0.0) continue;
+                const double r = sqrt(r2);
+                if (e[9] - r > xlo) xlo = e[9] - r;
+                if (e[9] + r < xhi) xhi = e[9] + r;
+            }
+            const double fi0 = ceil((xlo - o[0]) / h), fi1 = floor((xhi - o[0]) / h);
+            const int64_t i0 = fi0 < 0.0 ? 0 : (int64_t)fi0;
+            const int64_t i1 = fi1 > (double)(px - 1) ? px - 1 : (int64_t)fi1;
+            double *row = v + px * j;
+            const uint8_t *nr = need + px * j;
+            const double s = e[16];
+            double f, df;
+            if (e[24] != 0.0) {
+                const double dyz = dy * dy + dz * dz, inv = e[25];
+                for (int64_t i = i0; i <= i1; ++i) {
+                    if (!nr[i]) continue;
+                    const double dx = (o[0] + (double)i * h) - e[9];
+                    const double q = (dx * dx + dyz) * inv;
+                    if (!(q < fd->qsup)) continue;
+                    mb_force(fd->force, q, &f, &df);
+                    row[i] += s * f;
+                }
+            } else {
+                for (int64_t i = i0; i <= i1; ++i) {
+                    if (!nr[i]) continue;
+                    const double dx = (o[0] + (double)i * h) - e[9], dd[3] = {dx, dy, dz};
+                    double q = 0.0;
+                    for (int a = 0; a < 3; ++a) {
+                        const double p = e[3 * a] * dd[0] + e[3 * a + 1] * dd[1] + e[3 * a + 2] * dd[2];
+                        const double ex = e[12 + a];
+                        const double d = p - (p < -ex ? -ex : (p > ex ? ex : p));
+                        q += d * d;
+                    }
+                    q *= e[15];
+                    if (!(q < fd->qsup)) continue;
+                    mb_force(fd->force, q, &f, &df);
+                    row[i] += s * f;
+                }
+            }
+        }
+    }
+}
+
+typedef struct {
+    double *V, *N;
+    int64_t *tri, nv, capv, capn, nt, capt;
+} mb_mesh;
+
+static int mb_grow(void **p, int64_t *cap, int64_t need, size_t item)
+{
+    if (need <= *cap) return 1;
+    int64_t c = *cap ? *cap : 4096;
+    while (c < need) c *= 2;
+    void *q = realloc(*p, (size_t)c * item);
+    if (!q) return 0;
+    *p = q; *cap = c;
+    return 1;
+}
+
+/* the 12 cube edges as (low corner, axis), in cubes._EDGES order */
+static const int mb_edge_a[12] = {0, 2, 4, 6, 0, 1, 4, 5, 0, 1, 2, 3};
+static const int mb_edge_k[12] = {0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2};
+
+/* Marching cubes (cubes.extract_cubes + polygonize._edge_roots) on the lattice
+ * origin + (i, j, l) h, cells 0 <= i < n[0] (likewise j, l), slab by slab in z. The field is
+ * evaluated only at lattice points of blocks of `block` cells a side whose interval bound holds
+ * T (the cells of the other blocks have all corners on one side). Ambiguous faces (amb[config]
+ * bit f) are decided by F at their centre; triangles of (config * 64 + joined) from table
+ * ((256 * 64, 12, 3) int8 cube edge ids) and count. gpar = {origin x, y, z, h, T};
+ * gi = {n x, y, z, block, edge steps}. Returns a mesh handle (advgfx_mb_take frees it) or NULL
+ * when out of memory; stats = {V, F, lattice evaluations, face samples, root evaluations,
+ * blocks tested, blocks kept, mixed cells}. */
+void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double *el,
+                           const int64_t *start, const int64_t *items, const double *gpar,
+                           const int64_t *gi, const int64_t *amb, const int8_t *table,
+                           const int64_t *count, int64_t *stats)
+{
+    const mb_field fd = mb_make(ipar, fpar, el, start, items);
+    const double o[3] = {gpar[0], gpar[1], gpar[2]}, h = gpar[3], T = gpar[4];
+    const int64_t nx = gi[0], ny = gi[1], nz = gi[2], B = gi[3], steps = gi[4];
+    const int64_t px = nx + 1, py = ny + 1, P = px * py;
+    const int64_t bx = (nx + B - 1) / B, by = (ny + B - 1) / B, bz = (nz + B - 1) / B;
+    mb_mesh *m = calloc(1, sizeof(mb_mesh));
+    uint8_t *flag = calloc((size_t)(bx * by * bz), 1);
+    int64_t *stamp = malloc((size_t)(fd.k > 0 ? fd.k : 1) * sizeof(int64_t));
+    double *val = malloc((size_t)(2 * P) * sizeof(double));
+    int64_t *ids = malloc((size_t)(5 * P) * sizeof(int64_t));
+    uint8_t *need = malloc((size_t)P);
+    for (int a = 0; a < 8; ++a) stats[a] = 0;
+    if (!m || !flag || !stamp || !val || !ids || !need) goto fail;
+    for (int64_t i = 0; i < fd.k; ++i) stamp[i] = -1;
+    /* blocks the surface may cross */
+    for (int64_t z = 0; z < bz; ++z)
+        for (int64_t y = 0; y < by; ++y)
+            for (int64_t x = 0; x < bx; ++x) {
+                const double C[3] = {o[0] + ((double)(x * B) + 0.5 * (double)B) * h,
+                                     o[1] + ((double)(y * B) + 0.5 * (double)B) * h,
+                                     o[2] + ((double)(z * B) + 0.5 * (double)B) * h};
+                double lo, hi;
+                const int64_t b = x + bx * (y + by * z);
+                mb_interval(&fd, C, 0.5 * (double)B * h, stamp, b, &lo, &hi);
+                flag[b] = lo <= T && hi >= T;
+                stats[6] += flag[b];
+            }
+    stats[5] = bx * by * bz;
+    double *lay[2] = {val, val + P};
+    int64_t *vx[2] = {ids, ids + P}, *vy[2] = {ids + 2 * P, ids + 3 * P}, *vz = ids + 4 * P;
+    for (int64_t i = 0; i < 5 * P; ++i) ids[i] = -1;
+    for (int64_t l = 0; l <= nz; ++l) {
+        double *v = lay[l & 1];
+        int64_t *cx = vx[l & 1], *cy = vy[l & 1];
+        for (int64_t i = 0; i < P; ++i) cx[i] = cy[i] = -1;
+        /* layer l: the points of the kept blocks only, each element added where it reaches */
+        int64_t need_count = 0;
+        for (int64_t i = 0; i < P; ++i) need[i] = 0;
+        for (int64_t cz = l - 1; cz <= l; ++cz) {
+            if (cz < 0 || cz >= nz || (cz == l && l >= 1 && cz / B == (l - 1) / B)) continue;
+            const uint8_t *fl = flag + bx * by * (cz / B);
+            for (int64_t y = 0; y < by; ++y)
+                for (int64_t x = 0; x < bx; ++x) {
+                    if (!fl[x + bx * y]) continue;
+                    const int64_t i1 = (x + 1) * B < nx ? (x + 1) * B : nx;
+                    const int64_t j1 = (y + 1) * B < ny ? (y + 1) * B : ny;
+                    for (int64_t j = y * B; j <= j1; ++j)
+                        for (int64_t i = x * B; i <= i1; ++i) need[px * j + i] = 1;
+                }
+        }
+        for (int64_t i = 0; i < P; ++i) {
+            need_count += need[i];
+            v[i] = 0.0;
+        }
+        stats[2] += need_count;
+        if (need_count) mb_splat_layer(&fd, o, h, l, px, py, need, v);
+        if (l == 0) continue;
+        /* slab of cells between layers l - 1 (corners 0-3) and l (corners 4-7) */
+        const int64_t cz = l - 1;
+        const int lower = (l - 1) & 1, upper = l & 1;
+        const double *v0 = lay[lower], *v1 = lay[upper];
+        for (int64_t i = 0; i < P; ++i) vz[i] = -1;
+        const uint8_t *fl = flag + bx * by * (cz / B);
+        for (int64_t cj = 0; cj < ny; ++cj)
+            for (int64_t ci = 0; ci < nx; ++ci) {
+                if (!fl[bx * (cj / B) + ci / B]) { ci += B - 1 - ci % B; continue; }
+                double f[8];
+                int config = 0;
+                for (int c = 0; c < 8; ++c) {
+                    const double *vv = (c >> 2) ? v1 : v0;
+                    f[c] = vv[(ci + (c & 1)) + px * (cj + ((c >> 1) & 1))];
+                    if (f[c] > T) config |= 1 << c;
+                }
+                if (config == 0 || config == 255) continue;
+                ++stats[7];
+                int64_t joined = 0;
+                const int64_t am = amb[config];
+                for (int fi = 0; fi < 6; ++fi) {
+                    if (!(am >> fi & 1)) continue;
+                    const int k = fi / 2, s = fi % 2;
+                    double off[3] = {0.5, 0.5, 0.5};
+                    off[k] = (double)s;
+                    const double x[3] = {o[0] + ((double)ci + off[0]) * h,
+                                         o[1] + ((double)cj + off[1]) * h,
+                                         o[2] + ((double)cz + off[2]) * h};
+                    ++stats[3];
+                    if (mb_eval(&fd, x, NULL, NULL) > T) joined |= 1 << fi;
+                }
+                const int64_t index = (int64_t)config * 64 + joined, nt = count[index];
+                if (!mb_grow((void **)&m->tri, &m->capt, 3 * (m->nt + nt), sizeof(int64_t))) goto fail;
+                for (int64_t t = 0; t < nt; ++t)
+                    for (int c = 0; c < 3; ++c) {
+                        const int ed = table[(index * 12 + t) * 3 + c];
+                        const int a = mb_edge_a[ed], k = mb_edge_k[ed], b = a | 1 << k;
+                        const int64_t pi = (ci + (a & 1)) + px * (cj + ((a >> 1) & 1));
+                        int64_t *slot = k == 2 ? vz + pi : (k == 0 ? vx : vy)[(a >> 2) ? upper : lower] + pi;
+                        if (*slot < 0) {
+                            if (!mb_grow((void **)&m->V, &m->capv, 3 * (m->nv + 1), sizeof(double)) ||
+                                !mb_grow((void **)&m->N, &m->capn, 4 * (m->nv + 1), sizeof(double)))
+                                goto fail;
+                            const int64_t lat[3] = {ci + (a & 1), cj + ((a >> 1) & 1), cz + ((a >> 2) & 1)};
+                            double pa[3], e[3], G[3];
+                            for (int q = 0; q < 3; ++q) {
+                                pa[q] = o[q] + (double)lat[q] * h;
+                                e[q] = (q == k) ? (o[q] + (double)(lat[q] + 1) * h) - pa[q] : 0.0;
+                            }
+                            const double t0 = (T - f[a]) / (f[b] - f[a]);
+                            double *V = m->V + 3 * m->nv, *N = m->N + 4 * m->nv, Fv;
+                            if (steps > 0) {
+                                stats[4] += mb_edge_root(&fd, pa, e, f[a] > T, T,
+                                                         t0 < 0.0 ? 0.0 : (t0 > 1.0 ? 1.0 : t0),
+                                                         steps, V, G, &Fv);
+                            } else {
+                                const double tt = t0 < 0.0 ? 0.0 : (t0 > 1.0 ? 1.0 : t0);
+                                for (int q = 0; q < 3; ++q) V[q] = pa[q] + tt * e[q];
+                                Fv = mb_eval(&fd, V, G, NULL);
+                                ++stats[4];
+                            }
+                            N[0] = Fv;
+                            for (int q = 0; q < 3; ++q) N[q + 1] = G[q];
+                            *slot = m->nv++;
+                        }
+                        m->tri[3 * m->nt + 3 * t + c] = *slot;
+                    }
+                m->nt += nt;
+            }
+    }
+    stats[0] = m->nv; stats[1] = m->nt;
+    free(flag); free(stamp); free(val); free(ids); free(need);
+    return m;
+fail:
+    if (m) { free(m->V); free(m->N); free(m->tri); free(m); }
+    free(flag); free(stamp); free(val); free(ids); free(need);
+    return NULL;
+}
+
+/* copy a mesh of advgfx_mb_polygonize into V (nv, 3), FG (nv, 4: F and its gradient at each
+ * vertex), tri (nt, 3) and free it; any NULL output: only free */
+void advgfx_mb_take(void *handle, double *V, double *N, int64_t *tri)
+{
+    mb_mesh *m = handle;
+    if (!m) return;
+    if (V) memcpy(V, m->V, (size_t)(3 * m->nv) * sizeof(double));
+    if (N) memcpy(N, m->N, (size_t)(4 * m->nv) * sizeof(double));
+    if (tri) memcpy(tri, m->tri, (size_t)(3 * m->nt) * sizeof(int64_t));
+    free(m->V); free(m->N); free(m->tri); free(m);
+}
+
+/* distance._project per point: the distance from P[i] to F = T along its gradient line, at
+ * most reach (a bracket sought at 2 |F - T| / |grad F|, then at reach; then safeguarded Newton
+ * to a step below rtol t). dist[i]; stats = {unbracketed, evaluations}. */
+void advgfx_mb_project(const int64_t *ipar, const double *fpar, const double *el, const int64_t *start,
+                       const int64_t *items, int64_t n, const double *P, double T, double reach,
+                       double rtol, int64_t iters, double *dist, int64_t *stats)
+{
+    const mb_field fd = mb_make(ipar, fpar, el, start, items);
+    stats[0] = 0; stats[1] = 0;
+    for (int64_t i = 0; i < n; ++i) {
+        const double *p = P + 3 * i;
+        double G[3], d[3], q[3];
+        const double r = mb_eval(&fd, p, G, NULL) - T;
+        ++stats[1];
+        if (r == 0.0) { dist[i] = 0.0; continue; }
+        const double g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
+        if (g == 0.0) { dist[i] = reach; ++stats[0]; continue; }
+        const double s = r > 0 ? 1.0 : -1.0;
+        for (int a = 0; a < 3; ++a) d[a] = -(s / g) * G[a];
+        double lo = 0.0, hi = -1.0;
+        const double first = 2.0 * fabs(r) / g < reach ? 2.0 * fabs(r) / g : reach;
+        const double trials[2] = {first, reach};
+        for (int tr = 0; tr < 2 && hi < 0.0; ++tr) {
+            for (int a = 0; a < 3; ++a) q[a] = p[a] + trials[tr] * d[a];
+            const double uq = s * (mb_eval(&fd, q, NULL, NULL) - T);
+            ++stats[1];
+            if (uq <= 0) hi = trials[tr];
+            else lo = trials[tr];
+            if (trials[tr] == reach) break;  /* the second trial would be the same point */
+        }
+        if (hi < 0.0) { dist[i] = reach; ++stats[0]; continue; }
+        double a0 = lo, b0 = hi, t = fabs(r) / g;
+        if (!(t > a0 && t < b0)) t = 0.5 * (a0 + b0);
+        for (int64_t it = 0; it < iters; ++it) {
+            for (int a = 0; a < 3; ++a) q[a] = p[a] + t * d[a];
+            const double u = s * (mb_eval(&fd, q, G, NULL) - T);
+            ++stats[1];
+            const double du = s * (G[0] * d[0] + G[1] * d[1] + G[2] * d[2]);
+            if (u > 0) a0 = t;
+            if (u <= 0) b0 = t;
+            double tn = t - u / du;
+            if (u == 0) tn = t;
+            else if (!(tn >= a0 && tn <= b0)) tn = 0.5 * (a0 + b0);
+            const double step = fabs(tn - t);
+            t = tn;
+            const double scale = t > reach * 1e-6 ? t : reach * 1e-6;
+            if (step <= rtol * scale || u == 0) break;
+        }
+        dist[i] = t < 0.0 ? 0.0 : (t > reach ? reach : t);
     }
 }

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["extract_cubes", "FACE_CORNERS", "AMBIGUOUS"]
+__all__ = ["extract_cubes", "whole_table", "FACE_CORNERS", "AMBIGUOUS"]
 
 _CORNER = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)], dtype=np.int64)
 # the 12 edges as (low corner, axis); the high corner is low | 1 << axis
@@ -118,6 +118,7 @@ def _trace(config, joined):
 _TRI = np.zeros((256 * 64, 12, 3), dtype=np.int8)  # tri[config * 64 + joined]: edge ids
 _COUNT = np.zeros(256 * 64, dtype=np.int64)  # triangles of each entry
 _DONE = np.zeros(256 * 64, dtype=bool)
+_WHOLE = [None]  # the entries that can occur, once listed
 
 
 def _tables(index):
@@ -128,6 +129,19 @@ def _tables(index):
         _COUNT[i] = len(t)
         _DONE[i] = True
     return _TRI, _COUNT
+
+
+def whole_table():
+    """``(AMBIGUOUS, triangles, counts)`` with every entry that can occur traced (the native
+    marcher reads the table whole): configs 1..254, each with every choice at its ambiguous
+    faces (654 entries, traced once per process, ~0.2 s)."""
+    index = _WHOLE[0]
+    if index is None:
+        index = _WHOLE[0] = np.array([c * 64 + j for c in range(1, 255) for j in range(64)
+                                      if not j & ~int(AMBIGUOUS[c])], dtype=np.int64)
+    if not _DONE[index].all():
+        _tables(index)
+    return AMBIGUOUS, _TRI, _COUNT
 
 
 def extract_cubes(cells, vals, corner_ids, origin, h, T, decide):

@@ -89,12 +89,25 @@ def _default_samples(V, tri, inner):
     """Centroids, unique edge midpoints (and centroid-corner midpoints) of the triangles."""
     T = V[tri]
     c = T.mean(axis=1)
-    e = np.sort(np.stack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]], 1).reshape(-1, 2), 1)
-    e = np.unique(e[:, 0] * len(V) + e[:, 1])
+    e = _unique_edges(tri, len(V))
     mids = 0.5 * (V[e // len(V)] + V[e % len(V)])
     if not inner:
         return np.concatenate([c, mids])
     return np.concatenate([c, mids, (0.5 * (T + c[:, None, :])).reshape(-1, 3)])
+
+
+def _unique_edges(tri, n):
+    """Keys ``a * n + b`` (a < b) of the triangles' edges, each once. A closed, consistently
+    oriented mesh has every edge once in each direction, so its ``a < b`` half-edges are the
+    edges (checked against the ``a > b`` ones: two sorts, no hashing); any other mesh: unique."""
+    a = tri.ravel()
+    b = tri[:, [1, 2, 0]].ravel()
+    up = np.sort(a[a < b] * n + b[a < b])
+    down = np.sort(b[a > b] * n + a[a > b])
+    if len(up) + len(down) == len(a) and np.array_equal(up, down) and (len(up) < 2 or (np.diff(up) > 0).all()):
+        return up
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    return np.unique(lo * n + hi)
 
 
 def _project(field, P, reach):
@@ -106,6 +119,10 @@ def _project(field, P, reach):
     in the bracket, bisection otherwise; Numerical Recipes' rtsafe) converges whatever the
     gradient does. Returns the distances, the number of unbracketed points and the evaluations.
     """
+    fast = getattr(field, "gradient_line_distance", None)
+    fast = fast(P, reach, _RTOL, _ITER) if fast is not None else None
+    if fast is not None:
+        return fast  # the same search, point by point in C
     T = field.threshold
     F, G = field.values_and_gradients(P)
     spent = len(P)

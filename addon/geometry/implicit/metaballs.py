@@ -12,6 +12,9 @@ an ellipsoid divides ``p`` by its sizes. The field is ``F = sum_i s_i f_i``; the
 ``F = threshold`` with the inside where ``F > threshold``.
 
 Each source is only evaluated at points its support reaches, through a :class:`.BoxHash`.
+With the ``advgfx_native`` library, point evaluation and the gradient-line distance run in C
+(:meth:`MetaballField.native_arrays`: the elements and a bucket grid of their support boxes);
+the numpy forms here give the same values to rounding.
 """
 
 from __future__ import annotations
@@ -20,13 +23,16 @@ import math
 
 import numpy as np
 
-from .forces import falloff, support
+from .. import native
+from .forces import FORCES, falloff, support
 from .spatial_hash import BoxHash
 
 __all__ = ["metaball_field", "MetaballField", "MetaballSegments", "KINDS"]
 
 KINDS = ("BALL", "CAPSULE", "PLANE", "ELLIPSOID", "CUBE")
 _CHUNK = 16384
+_NATIVE_BUCKETS = 1 << 21  # cells of the native bucket grid, at most
+_NATIVE_REGISTRATIONS = 8_000_000
 
 
 def metaball_field(centers=None, radius=2.0, stiffness=2.0, threshold=0.6, force="blender", *,
@@ -160,6 +166,7 @@ class MetaballField:
         self.box_lo, self.box_hi = self.c - half, self.c + half
         self._bucket = float(np.median(half.max(axis=1))) / 2.0 if k else 1.0
         self._hashes = {}
+        self._native = None
 
     # -- structure -------------------------------------------------------------------------
     def bounds(self):
@@ -200,13 +207,74 @@ class MetaballField:
         return p - np.clip(p, -e, e), M
 
     # -- evaluation ------------------------------------------------------------------------
+    def native_arrays(self):
+        """The field for the C kernels (``native.mb_*``), or None without the library.
+
+        A tuple ``(ipar, fpar, elements, start, items)``: ``ipar`` = (k, force index, bucket
+        grid dims), ``fpar`` = (q support, grid origin, bucket edge), ``elements`` (k, 26): M
+        row-major, centre, core half-extents, 1 / R^2, signed stiffness, ||M||_2, support box,
+        ball-under-a-similarity flag and its 1 / R'^2; and
+        the bucket grid as CSR (bucket ``b`` lists ``items[start[b]:start[b + 1]]``, every
+        element whose support box overlaps it). Built once per field.
+        """
+        if not native.available():
+            return None
+        if self._native is None:
+            k = self.k
+            el = np.zeros((k, 26))
+            el[:, :9] = self.M.reshape(k, 9)
+            el[:, 9:12], el[:, 12:15] = self.c, self.ext
+            el[:, 15], el[:, 16], el[:, 17] = 1.0 / self.R ** 2, self.s, self.sigma
+            el[:, 18:21], el[:, 21:24] = self.box_lo, self.box_hi
+            el[:, 24] = self.iso
+            el[self.iso, 25] = 1.0 / self.Riso2[self.iso]
+            origin = self.box_lo.min(axis=0) if k else np.zeros(3)
+            extent = (self.box_hi.max(axis=0) - origin) if k else np.ones(3)
+            bucket = max(self._bucket, float(extent.max()) / 128.0, 1e-300)
+            while True:
+                dims = np.floor(extent / bucket).astype(np.int64) + 1
+                i0 = np.clip(np.floor((self.box_lo - origin) / bucket).astype(np.int64), 0, dims - 1)
+                i1 = np.clip(np.floor((self.box_hi - origin) / bucket).astype(np.int64), 0, dims - 1)
+                counts = np.prod(i1 - i0 + 1, axis=1)
+                if np.prod(dims) <= _NATIVE_BUCKETS and counts.sum() <= _NATIVE_REGISTRATIONS:
+                    break
+                bucket *= 2.0
+            src = np.repeat(np.arange(k), counts)
+            local = np.arange(counts.sum()) - np.repeat(np.cumsum(counts) - counts, counts)
+            span = (i1 - i0 + 1)[src]
+            key = (i0[src, 0] + local % span[:, 0]) + dims[0] * (
+                (i0[src, 1] + (local // span[:, 0]) % span[:, 1])
+                + dims[1] * (i0[src, 2] + local // (span[:, 0] * span[:, 1])))
+            order = np.argsort(key, kind="stable")
+            start = np.zeros(int(np.prod(dims)) + 1, np.int64)
+            start[1:] = np.cumsum(np.bincount(key, minlength=int(np.prod(dims))))
+            ipar = np.array([k, FORCES.index(self.force), *dims], dtype=np.int64)
+            fpar = np.array([self.q_support, *origin, bucket], dtype=np.float64)
+            self._native = (ipar, fpar, np.ascontiguousarray(el), start,
+                            np.ascontiguousarray(src[order], dtype=np.int64))
+        return self._native
+
     def values(self, P):
         """F at points ``P`` (n, 3) -> (n,) float64."""
+        packed = self.native_arrays()
+        if packed is not None:
+            return native.mb_eval(packed, P, grad=False)[0]
         return self._evaluate(P, False)[0]
 
     def values_and_gradients(self, P):
         """F and its analytic gradient at ``P`` (n, 3): ((n,), (n, 3)) float64."""
+        packed = self.native_arrays()
+        if packed is not None:
+            return native.mb_eval(packed, P, grad=True)
         return self._evaluate(P, True)
+
+    def gradient_line_distance(self, P, reach, rtol, iters):
+        """:func:`~.distance.mesh_distance`'s search in C, or None without the library:
+        (distances (n,), unbracketed count, evaluations)."""
+        packed = self.native_arrays()
+        if packed is None:
+            return None
+        return native.mb_project(packed, P, self.threshold, reach, rtol, iters)
 
     def _evaluate(self, P, grad):
         P = np.asarray(P, dtype=np.float64).reshape(-1, 3)

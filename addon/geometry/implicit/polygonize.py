@@ -41,7 +41,8 @@ from dataclasses import dataclass, field as dc_field
 
 import numpy as np
 
-from .cubes import extract_cubes
+from .. import native
+from .cubes import extract_cubes, whole_table
 from .tetrahedra import extract_tetrahedra
 from .distance import mesh_distance
 from .error import surface_error
@@ -52,6 +53,7 @@ _CORNER = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)], dtyp
 _MAX_AXIS = 1 << 19  # lattice ids * 8 must fit in int64
 _GRID_FRACTION = 0.5  # adaptive: above this share of the lattice, evaluate the whole grid
 _EDGE_STEPS = 60  # a cap: the edge root finder stops each vertex at F's rounding level
+_NATIVE_BLOCK = 4  # native marcher: interval test per block of 4^3 cells (measured: 4 < 8 < 2)
 
 
 @dataclass
@@ -203,6 +205,10 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
     origin = lo - h
     dims = n + 1  # lattice points per axis
     evaluations = 0
+    packed = field.native_arrays() if method == "cubes" and hasattr(field, "native_arrays") else None
+    if packed is not None:
+        return _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells, measure,
+                           start)
 
     def pid(ijk):
         return ijk[..., 0] + dims[0] * (ijk[..., 1] + dims[1] * ijk[..., 2])
@@ -269,9 +275,7 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
     else:
         V, faces, edge = extract_tetrahedra(cells, vals, corner_ids, origin, h, T)
     if not len(faces):
-        raise ValueError("the surface is empty at this resolution: the field never crosses the "
-                         "threshold on the grid (elements cancel out, the threshold is at or above "
-                         "the field's maximum, or features are smaller than a cell)")
+        raise ValueError(_EMPTY)
     if edge_steps:
         # the root of F - T on each vertex's own edge (its ends straddle T): safeguarded Newton
         V, spent = _edge_roots(field, T, *edge, edge_steps)
@@ -290,20 +294,50 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
     if newton_steps:
         V, F, G, spent = _newton(field, T, V, F, G, newton_steps, h, on_edges=bool(edge_steps))
         evaluations += spent
+    return _result(field, V, faces, F, G, h, measure, start, cells=int(n_leaf),
+                   octree_cells=int(tested), field_evaluations=int(evaluations), method=method)
+
+
+def _result(field, V, faces, F, G, h, measure, start, **counts):
+    """The Polygonization of vertices ``V`` with ``F``, ``G`` there: normals, vertex residual,
+    the time so far, then the distance measurement (timed apart)."""
     gn = np.linalg.norm(G, axis=1, keepdims=True)
     normals = -G / np.where(gn > 0, gn, 1.0)
-    vertex_err = surface_error(_Known(T, F, G), V)
+    vertex_err = surface_error(_Known(field.threshold, F, G), V)
     nf = len(faces)
     elapsed = time.perf_counter() - start
     err, measured = {}, time.perf_counter()
     if measure:
         err = mesh_distance(field, V, faces, h, diagonal=vertex_err["diagonal"])
     return Polygonization(
-        positions=V, offsets=np.arange(0, 3 * nf + 1, 3, dtype=np.int64),
-        corners=faces.ravel(), normals=normals, cell_size=float(h), cells=int(n_leaf),
-        octree_cells=int(tested), error=err, field_evaluations=int(evaluations),
-        time_s=elapsed, vertex_error=vertex_err, measure_time_s=time.perf_counter() - measured,
-        method=method)
+        positions=V, offsets=np.arange(0, 3 * nf + 1, 3, dtype=np.int64), corners=faces.ravel(),
+        normals=normals, cell_size=float(h), error=err, time_s=elapsed, vertex_error=vertex_err,
+        measure_time_s=time.perf_counter() - measured, **counts)
+
+
+_EMPTY = ("the surface is empty at this resolution: the field never crosses the threshold on the "
+          "grid (elements cancel out, the threshold is at or above the field's maximum, or "
+          "features are smaller than a cell)")
+
+
+def _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells, measure, start):
+    """:func:`_run` for metaball fields in C (``native.mb_polygonize``): the same marching cubes,
+    face samples and edge roots, slab by slab, the field evaluated only in blocks of 4^3 cells
+    whose interval bound holds ``T`` (the octree's last level; ``adaptive=False``: one block).
+    The gradient Newton steps after the edge roots are left out: they move only vertices whose
+    residual is above rounding, which a metaball field's edge roots never leave."""
+    if not adaptive and int(np.prod(n)) > max_cells:
+        raise ValueError(f"a uniform grid of {int(np.prod(n))} cells is above the limit "
+                         f"{max_cells}; use a larger resolution or adaptive=True")
+    block = _NATIVE_BLOCK if adaptive else int(n.max())
+    amb, table, count = whole_table()
+    V, F, G, faces, stats = native.mb_polygonize(packed, origin, h, T, n, block, edge_steps,
+                                                 amb, table, count)
+    if not len(faces):
+        raise ValueError(_EMPTY)
+    return _result(field, V, faces, F, G, h, measure, start,
+                   cells=int(min(stats[6] * block ** 3, np.prod(n))), octree_cells=int(stats[5]),
+                   field_evaluations=int(stats[2] + stats[3] + stats[4]), method="cubes")
 
 
 def _octree(field, n, origin, h, T, max_cells):
