@@ -1,16 +1,18 @@
 #!/usr/bin/env python3
 """Metaball polygonization, true distance from the surface against run time, in one run.
 
-Ours (adaptive octree, marching cubes with face-centre decisions, vertices at the edge roots;
-and the older six-tetrahedra split) against Blender's own metaball mesh (timed as its depsgraph
+Ours (marching cubes with face-centre decisions, vertices at the edge roots: in C through the
+advgfx_native library, and the numpy fallback, which is the code before the C path; and the
+older six-tetrahedra split) against Blender's own metaball mesh (timed as its depsgraph
 evaluation), on the 100-ball benchmark (radius 2, stiffness 2, threshold 0.6, centres uniform in
 a 10-unit cube) and on the catalogue's 60-ball scene with six negative elements (radius 1.5),
 Blender's field. Every mesh, Blender's included, is measured the same way
 (:func:`addon.geometry.implicit.distance.mesh_distance`: face centroids and edge midpoints
 projected onto F = T; no root within a cell counts as the cell), in scene units, with its Euler
 characteristic. Times are the best of 3 runs (1 when a run takes > 2 s); ours on a fresh field,
-without the measurement. At equal error, our time is interpolated log-log between our runs at
-the peer's mean and at its max distance.
+without the measurement; "with error (s)" is one run of ours end to end with the distance
+measurement the operator and the CLI report (Blender reports none). At equal error, our time is
+interpolated log-log between our runs at the peer's mean and at its max distance.
 
     python scripts/bench_metaballs.py [--quick]
 
@@ -30,6 +32,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "scripts"))
 
+from addon.geometry import native  # noqa: E402
 from addon.geometry.implicit.distance import mesh_distance  # noqa: E402
 from addon.geometry.implicit.polygonize import polygonize  # noqa: E402
 from addon.geometry.mesh.invariants import invariants  # noqa: E402
@@ -37,8 +40,10 @@ from metaball_catalogue import blender_object, evaluate, field_of, scenes  # noq
 
 SCENES = ("100 balls (benchmark)", "60 balls, 6 negative")
 BLENDER = (0.2, 0.1, 0.05)
-OURS = {"ours cubes": ("cubes", (0.4, 0.28, 0.2, 0.14, 0.1, 0.07, 0.05)),
-        "ours tetrahedra": ("tetrahedra", (0.2, 0.1))}
+OURS = {"ours cubes": ("cubes", True, (0.4, 0.28, 0.2, 0.14, 0.1, 0.07, 0.05, 0.035)),
+        "ours cubes, numpy (before)": ("cubes", False, (0.28, 0.2, 0.14, 0.1)),
+        "ours tetrahedra": ("tetrahedra", True, (0.2,))}
+SERIES = ("ours cubes", "ours cubes, numpy (before)")  # compared at Blender's error
 
 
 def _best(run, repeats=3):
@@ -73,15 +78,21 @@ def _runs(name, quick):
     for res in BLENDER[:2] if quick else BLENDER:
         obj.data.resolution = res
         t, mesh = _best(lambda: evaluate(obj))
-        rows.append(("Blender", res, len(mesh[0]), t, *_measure(field, mesh, res)))
-    for series, (method, cells) in OURS.items():
-        for h in cells[:3] if quick else cells:
-            def run():
-                p = polygonize(field_of(spec), h, method=method, measure=False)  # cold hashes
-                return p.time_s, p
-            t, p = _best(run)
-            rows.append((series, h, len(p.positions), t,
-                         *_measure(field, (p.positions, p.offsets, p.corners), h)))
+        rows.append(("Blender", res, len(mesh[0]), t, *_measure(field, mesh, res), None))
+    for series, (method, fast, cells) in OURS.items():
+        old = native.use_native(fast)
+        try:
+            for h in cells[:3] if quick else cells:
+                def run():
+                    p = polygonize(field_of(spec), h, method=method, measure=False)  # cold hashes
+                    return p.time_s, p
+                t, p = _best(run)
+                full = polygonize(field_of(spec), h, method=method)
+                rows.append((series, h, len(p.positions), t,
+                             *_measure(field, (p.positions, p.offsets, p.corners), h),
+                             full.time_s + full.measure_time_s))
+        finally:
+            native.use_native(old)
     return rows
 
 
@@ -104,20 +115,23 @@ def main(argv=None):
         rows = _runs(name, args.quick)
         all_rows[name] = rows
         lines += [f"### {name}", "", "| method | cell | V | time (s) | mean distance | "
-                  "max distance | chi |", "|---|---:|---:|---:|---:|---:|---:|"]
-        lines += [f"| {s} | {h:g} | {n:,} | {t:.3f} | {mean:.2e} | {mx:.2e} | {chi} |"
-                  for s, h, n, t, mean, mx, chi in rows]
-        lines += ["", "At Blender's error, ours (cubes) interpolated: Blender's time / ours.", "",
-                  "| Blender cell | Blender time (s) | ours at its mean (s) | ratio | "
-                  "ours at its max (s) | ratio |", "|---:|---:|---:|---:|---:|---:|"]
-        for r in rows:
-            if r[0] != "Blender":
-                continue
-            cells = []
-            for col in (4, 5):
-                t = _time_at(rows, "ours cubes", col, r[col])
-                cells += ["–", "–"] if t is None else [f"{t:.3f}", f"{r[3] / t:.2f}x"]
-            lines.append(f"| {r[1]:g} | {r[3]:.3f} | " + " | ".join(cells) + " |")
+                  "max distance | chi | with error (s) |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+        lines += [f"| {s} | {h:g} | {n:,} | {t:.3f} | {mean:.2e} | {mx:.2e} | {chi} | "
+                  + ("–" if e2e is None else f"{e2e:.3f}") + " |"
+                  for s, h, n, t, mean, mx, chi, e2e in rows]
+        for series in SERIES:
+            lines += ["", f"At Blender's error, {series} interpolated: Blender's time / ours "
+                      "(> 1: ours faster).", "",
+                      "| Blender cell | Blender time (s) | ours at its mean (s) | ratio | "
+                      "ours at its max (s) | ratio |", "|---:|---:|---:|---:|---:|---:|"]
+            for r in rows:
+                if r[0] != "Blender":
+                    continue
+                cells = []
+                for col in (4, 5):
+                    t = _time_at(rows, series, col, r[col])
+                    cells += ["–", "–"] if t is None else [f"{t:.3f}", f"{r[3] / t:.2f}x"]
+                lines.append(f"| {r[1]:g} | {r[3]:.3f} | " + " | ".join(cells) + " |")
         lines.append("")
     table = "\n".join(lines)
     print(table)

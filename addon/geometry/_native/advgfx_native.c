@@ -386,11 +386,9 @@ static double mb_eval(const mb_field *fd, const double *x, double *G, double *S)
         const int64_t b = ix + fd->dims[0] * (iy + fd->dims[1] * iz);
         for (int64_t j = fd->start[b]; j < fd->start[b + 1]; ++j) {
             const double *e = fd->el + fd->items[j] * MB_STRIDE;
-            if (x[0] < e[18] || x[0] > e[21] || x[1] < e[19] || x[1] > e[22] ||
-                x[2] < e[20] || x[2] > e[23]) continue;
             const double dx = x[0] - e[9], dy = x[1] - e[10], dz = x[2] - e[11];
             double f, df;
-            if (e[24] != 0.0) {
+            if (e[24] != 0.0) {  /* q itself is the exact cut, no box test first */
                 const double q = (dx * dx + dy * dy + dz * dz) * e[25];
                 if (!(q < fd->qsup)) continue;
                 mb_force(fd->force, q, &f, &df);
@@ -402,6 +400,8 @@ static double mb_eval(const mb_field *fd, const double *x, double *G, double *S)
                 }
                 continue;
             }
+            if (x[0] < e[18] || x[0] > e[21] || x[1] < e[19] || x[1] > e[22] ||
+                x[2] < e[20] || x[2] > e[23]) continue;
             double d[3];
             for (int a = 0; a < 3; ++a) {
                 const double p = e[3 * a] * dx + e[3 * a + 1] * dy + e[3 * a + 2] * dz;

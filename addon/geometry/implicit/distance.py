@@ -24,10 +24,11 @@ _BARY = np.array([[1 / 3, 1 / 3, 1 / 3],
                   [0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.5, 0.0, 0.5],
                   [2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
 _ITER = 30
-_RTOL = 1e-3  # the last Newton step is below 1e-3 of t: t itself is good to ~1e-6
+_RTOL = 1e-2  # the last Newton step is below 1e-2 of t: t itself is good to ~1e-4 (quadratic)
 
 
-def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner=False):
+def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner=False,
+                  closed=False):
     """Distance of the triangles ``V[triangles]`` from ``field = field.threshold``.
 
     Parameters
@@ -48,6 +49,10 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
     inner : bool
         With the default samples, also the three points half-way from the centroid to the
         corners (more than twice the cost; they change the maximum by a few per cent).
+    closed : bool
+        The caller guarantees a closed, consistently oriented mesh (every edge once in each
+        direction, as the polygonizer's): its ``a < b`` half-edges are its edges, taken without
+        the check.
 
     Returns
     -------
@@ -71,7 +76,7 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
     if not (np.isfinite(reach) and reach > 0):
         raise ValueError(f"reach must be a finite number > 0 (got {reach})")
     if samples is None:
-        P = _default_samples(V, tri, inner)
+        P = _default_samples(V, tri, inner, closed)
     else:
         w = np.asarray(samples, dtype=np.float64).reshape(-1, 3)
         P = np.einsum("kj,mjd->mkd", w, V[tri]).reshape(-1, 3)
@@ -85,12 +90,16 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
             "unbracketed": int(unbracketed), "evaluations": int(spent)}
 
 
-def _default_samples(V, tri, inner):
+def _default_samples(V, tri, inner, closed=False):
     """Centroids, unique edge midpoints (and centroid-corner midpoints) of the triangles."""
     T = V[tri]
     c = T.mean(axis=1)
-    e = _unique_edges(tri, len(V))
-    mids = 0.5 * (V[e // len(V)] + V[e % len(V)])
+    if closed:
+        a, b = tri.ravel(), tri[:, [1, 2, 0]].ravel()
+        mids = 0.5 * (V[a[a < b]] + V[b[a < b]])
+    else:
+        e = _unique_edges(tri, len(V))
+        mids = 0.5 * (V[e // len(V)] + V[e % len(V)])
     if not inner:
         return np.concatenate([c, mids])
     return np.concatenate([c, mids, (0.5 * (T + c[:, None, :])).reshape(-1, 3)])

@@ -33,6 +33,7 @@ KINDS = ("BALL", "CAPSULE", "PLANE", "ELLIPSOID", "CUBE")
 _CHUNK = 16384
 _NATIVE_BUCKETS = 1 << 21  # cells of the native bucket grid, at most
 _NATIVE_REGISTRATIONS = 8_000_000
+_NATIVE_BUCKET_SCALE = 1.0  # bucket edge over half the median support (measured: 1/2 to 1/4 best)
 
 
 def metaball_field(centers=None, radius=2.0, stiffness=2.0, threshold=0.6, force="blender", *,
@@ -230,7 +231,7 @@ class MetaballField:
             el[self.iso, 25] = 1.0 / self.Riso2[self.iso]
             origin = self.box_lo.min(axis=0) if k else np.zeros(3)
             extent = (self.box_hi.max(axis=0) - origin) if k else np.ones(3)
-            bucket = max(self._bucket, float(extent.max()) / 128.0, 1e-300)
+            bucket = max(self._bucket * _NATIVE_BUCKET_SCALE, float(extent.max()) / 256.0, 1e-300)
             while True:
                 dims = np.floor(extent / bucket).astype(np.int64) + 1
                 i0 = np.clip(np.floor((self.box_lo - origin) / bucket).astype(np.int64), 0, dims - 1)

@@ -298,9 +298,10 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
                    octree_cells=int(tested), field_evaluations=int(evaluations), method=method)
 
 
-def _result(field, V, faces, F, G, h, measure, start, **counts):
+def _result(field, V, faces, F, G, h, measure, start, closed=False, **counts):
     """The Polygonization of vertices ``V`` with ``F``, ``G`` there: normals, vertex residual,
-    the time so far, then the distance measurement (timed apart)."""
+    the time so far, then the distance measurement (timed apart; ``closed``: the native
+    marcher's mesh, closed by construction, its edges taken without a sort)."""
     gn = np.linalg.norm(G, axis=1, keepdims=True)
     normals = -G / np.where(gn > 0, gn, 1.0)
     vertex_err = surface_error(_Known(field.threshold, F, G), V)
@@ -308,7 +309,7 @@ def _result(field, V, faces, F, G, h, measure, start, **counts):
     elapsed = time.perf_counter() - start
     err, measured = {}, time.perf_counter()
     if measure:
-        err = mesh_distance(field, V, faces, h, diagonal=vertex_err["diagonal"])
+        err = mesh_distance(field, V, faces, h, diagonal=vertex_err["diagonal"], closed=closed)
     return Polygonization(
         positions=V, offsets=np.arange(0, 3 * nf + 1, 3, dtype=np.int64), corners=faces.ravel(),
         normals=normals, cell_size=float(h), error=err, time_s=elapsed, vertex_error=vertex_err,
@@ -335,7 +336,7 @@ def _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells,
                                                  amb, table, count)
     if not len(faces):
         raise ValueError(_EMPTY)
-    return _result(field, V, faces, F, G, h, measure, start,
+    return _result(field, V, faces, F, G, h, measure, start, closed=True,
                    cells=int(min(stats[6] * block ** 3, np.prod(n))), octree_cells=int(stats[5]),
                    field_evaluations=int(stats[2] + stats[3] + stats[4]), method="cubes")
 

@@ -1,0 +1,123 @@
+"""The metaball kernels in C (advgfx_native ABI 6) against their numpy forms: the field and its
+gradient, the marching cubes mesh, the gradient-line distance; and the shortcuts of the fast
+path (interval culling of blocks, the closed mesh's edges) against the full computation."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+from addon.geometry import native
+from addon.geometry.implicit import distance
+from addon.geometry.implicit.forces import FORCES
+from addon.geometry.implicit.metaballs import KINDS, metaball_field
+from addon.geometry.implicit.polygonize import polygonize
+from addon.geometry.mesh.invariants import invariants
+
+pytestmark = pytest.mark.skipif(not native.available(), reason="advgfx_native is not installed here")
+
+
+def _rotation(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+def _mixed(force, seed=3):
+    """Every element kind, rotated and non-uniformly scaled, one negative; and one similarity
+    ball (the C fast path without the matrix)."""
+    rng = np.random.default_rng(seed)
+    k = len(KINDS) + 2
+    M = np.tile(np.eye(4), (k, 1, 1))
+    for i in range(k - 1):
+        M[i, :3, :3] = _rotation(rng) @ np.diag(rng.uniform(0.7, 1.4, 3))
+    M[-1, :3, :3] = 1.3 * _rotation(rng)
+    M[:, :3, 3] = rng.uniform(-1.5, 1.5, (k, 3))
+    return metaball_field(matrices=M, kinds=list(KINDS) + ["BALL", "BALL"],
+                          radius=rng.uniform(1, 2, k), stiffness=rng.uniform(1, 3, k),
+                          sizes=rng.uniform(0.3, 0.8, (k, 3)), negative=[False] * len(KINDS) + [True, False],
+                          threshold=0.5, force=force)
+
+
+def _both(run):
+    """``run()`` with the C kernels, then with numpy."""
+    fast = run()
+    old = native.use_native(False)
+    try:
+        slow = run()
+    finally:
+        native.use_native(old)
+    return fast, slow
+
+
+@pytest.mark.parametrize("force", FORCES)
+def test_field_and_gradient_match_numpy(force):
+    f = _mixed(force)
+    P = np.random.default_rng(1).uniform(-3, 3, (3000, 3))
+    (F, G), (F0, G0) = _both(lambda: f.values_and_gradients(P))
+    scale = np.abs(f.s).sum()
+    np.testing.assert_allclose(F, F0, rtol=0, atol=1e-13 * scale)
+    np.testing.assert_allclose(G, G0, rtol=0, atol=1e-12 * scale)
+    assert (F0 != 0).sum() > 700  # the points do reach the elements
+
+
+def _same_mesh(a, b, h):
+    assert len(a.positions) == len(b.positions) and len(a.corners) == len(b.corners)
+    d, idx = cKDTree(b.positions).query(a.positions)
+    assert d.max() < 1e-9 * h and len(np.unique(idx)) == len(idx)
+    # the same triangles once the vertices are matched
+    ta = np.sort(idx[a.corners.reshape(-1, 3)], axis=1)
+    tb = np.sort(b.corners.reshape(-1, 3), axis=1)
+    assert np.array_equal(np.unique(ta, axis=0), np.unique(tb, axis=0))
+    np.testing.assert_allclose(a.normals, b.normals[idx], atol=1e-9)
+
+
+@pytest.mark.parametrize("force", FORCES)
+def test_marching_cubes_in_c_is_the_numpy_mesh(force):
+    f = _mixed(force)
+    a, b = _both(lambda: polygonize(f, 0.15))
+    _same_mesh(a, b, 0.15)
+    inv = invariants(a.positions, a.offsets, a.corners)
+    assert inv.manifold and inv.oriented and inv.boundary_loops == 0
+    for key in ("max_abs", "mean_abs"):
+        assert a.error[key] == pytest.approx(b.error[key], rel=1e-6)
+    assert a.vertex_error["max_abs"] < 1e-12 and b.vertex_error["max_abs"] < 1e-12
+
+
+def test_negative_elements_and_linear_vertices_match_numpy():
+    rng = np.random.default_rng(5)
+    neg = np.zeros(40, bool)
+    neg[:5] = True
+    f = metaball_field(rng.uniform(0, 6, (40, 3)), radius=1.4, stiffness=2.0, threshold=0.6,
+                       negative=neg)
+    for steps in (0, 1):  # linear interpolation, edge roots
+        a, b = _both(lambda: polygonize(f, 0.2, newton_steps=steps))
+        _same_mesh(a, b, 0.2)
+
+
+def test_block_culling_changes_nothing():
+    f = _mixed("blender")
+    culled = polygonize(f, 0.12)
+    full = polygonize(f, 0.12, adaptive=False)
+    _same_mesh(culled, full, 0.12)
+    assert culled.field_evaluations < 0.6 * full.field_evaluations
+
+
+def test_gradient_line_distance_in_c_matches_numpy():
+    f = _mixed("blender")
+    p = polygonize(f, 0.2, measure=False)
+    P = distance._default_samples(p.positions, p.corners.reshape(-1, 3), True)
+    P = P + np.random.default_rng(2).normal(scale=0.05, size=P.shape)  # off the surface too
+    (d, unb, _), (d0, unb0, _) = _both(lambda: distance._project(f, P, 0.2))
+    assert unb == unb0
+    np.testing.assert_allclose(d, d0, rtol=1e-9, atol=1e-12)
+    assert d.max() > 0.05
+
+
+def test_closed_mesh_edges_are_the_unique_edges():
+    f = _mixed("soft")
+    p = polygonize(f, 0.2, measure=False)
+    tri = p.corners.reshape(-1, 3)
+    fast = distance.mesh_distance(f, p.positions, tri, 0.2, closed=True)
+    full = distance.mesh_distance(f, p.positions, tri, 0.2)
+    assert fast["samples"] == full["samples"] == len(tri) + 3 * len(tri) // 2
+    assert fast["mean_abs"] == pytest.approx(full["mean_abs"], rel=1e-12)
+    assert fast["max_abs"] == full["max_abs"]
