@@ -9,7 +9,7 @@ a 10-unit cube) and on the catalogue's 60-ball scene with six negative elements 
 Blender's field. Every mesh, Blender's included, is measured the same way
 (:func:`addon.geometry.implicit.distance.mesh_distance`: face centroids and edge midpoints
 projected onto F = T; no root within a cell counts as the cell), in scene units, with its Euler
-characteristic. Times are the best of 3 runs (1 when a run takes > 2 s); ours on a fresh field,
+characteristic. Times are the best of 5 runs (3 above 0.5 s, 1 above 2 s); ours on a fresh field,
 without the measurement; "with error (s)" is one run of ours end to end with the distance
 measurement the operator and the CLI report (Blender reports none). At equal error, our time is
 interpolated log-log between our runs at the peer's mean and at its max distance.
@@ -46,13 +46,13 @@ OURS = {"ours cubes": ("cubes", True, (0.4, 0.28, 0.2, 0.14, 0.1, 0.07, 0.05, 0.
 SERIES = ("ours cubes", "ours cubes, numpy (before)")  # compared at Blender's error
 
 
-def _best(run, repeats=3):
+def _best(run, repeats=5):
     best = None
-    for _ in range(repeats):
+    for i in range(repeats):
         t, out = run()
         if best is None or t < best[0]:
             best = (t, out)
-        if t > 2.0:
+        if t > 2.0 or (i >= 2 and t > 0.5):
             break
     return best
 

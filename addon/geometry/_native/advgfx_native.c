@@ -617,9 +617,9 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
     int64_t *stamp = malloc((size_t)(fd.k > 0 ? fd.k : 1) * sizeof(int64_t));
     double *val = malloc((size_t)(2 * P) * sizeof(double));
     int64_t *ids = malloc((size_t)(5 * P) * sizeof(int64_t));
-    uint8_t *need = malloc((size_t)P);
+    uint8_t *need = malloc((size_t)P), *ins = malloc((size_t)(2 * P));
     for (int a = 0; a < 8; ++a) stats[a] = 0;
-    if (!m || !flag || !stamp || !val || !ids || !need) goto fail;
+    if (!m || !flag || !stamp || !val || !ids || !need || !ins) goto fail;
     for (int64_t i = 0; i < fd.k; ++i) stamp[i] = -1;
     /* blocks the surface may cross */
     for (int64_t z = 0; z < bz; ++z)
@@ -661,26 +661,29 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
             need_count += need[i];
             v[i] = 0.0;
         }
+        uint8_t *in = ins + (l & 1) * P;
         stats[2] += need_count;
         if (need_count) mb_splat_layer(&fd, o, h, l, px, py, need, v);
+        for (int64_t i = 0; i < P; ++i) in[i] = v[i] > T;
         if (l == 0) continue;
         /* slab of cells between layers l - 1 (corners 0-3) and l (corners 4-7) */
         const int64_t cz = l - 1;
         const int lower = (l - 1) & 1, upper = l & 1;
         const double *v0 = lay[lower], *v1 = lay[upper];
+        const uint8_t *in0 = ins + lower * P, *in1 = ins + upper * P;
         for (int64_t i = 0; i < P; ++i) vz[i] = -1;
         const uint8_t *fl = flag + bx * by * (cz / B);
         for (int64_t cj = 0; cj < ny; ++cj)
             for (int64_t ci = 0; ci < nx; ++ci) {
                 if (!fl[bx * (cj / B) + ci / B]) { ci += B - 1 - ci % B; continue; }
-                double f[8];
-                int config = 0;
-                for (int c = 0; c < 8; ++c) {
-                    const double *vv = (c >> 2) ? v1 : v0;
-                    f[c] = vv[(ci + (c & 1)) + px * (cj + ((c >> 1) & 1))];
-                    if (f[c] > T) config |= 1 << c;
-                }
+                const int64_t p0 = ci + px * cj;
+                const int config = in0[p0] | in0[p0 + 1] << 1 | in0[p0 + px] << 2 |
+                                   in0[p0 + px + 1] << 3 | in1[p0] << 4 | in1[p0 + 1] << 5 |
+                                   in1[p0 + px] << 6 | in1[p0 + px + 1] << 7;
                 if (config == 0 || config == 255) continue;
+                double f[8];
+                for (int c = 0; c < 8; ++c)
+                    f[c] = ((c >> 2) ? v1 : v0)[p0 + (c & 1) + px * ((c >> 1) & 1)];
                 ++stats[7];
                 int64_t joined = 0;
                 const int64_t am = amb[config];
@@ -735,11 +738,11 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
             }
     }
     stats[0] = m->nv; stats[1] = m->nt;
-    free(flag); free(stamp); free(val); free(ids); free(need);
+    free(flag); free(stamp); free(val); free(ids); free(need); free(ins);
     return m;
 fail:
     if (m) { free(m->V); free(m->N); free(m->tri); free(m); }
-    free(flag); free(stamp); free(val); free(ids); free(need);
+    free(flag); free(stamp); free(val); free(ids); free(need); free(ins);
     return NULL;
 }
 

@@ -112,9 +112,10 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         Edge of the finest cells, in the field's units. Default: a function of the smallest
         feature (1/8 of the smallest element radius), at most 256 cells along the bounds.
     target_error : float, optional
-        Instead of ``cell_size``: halve the cell from the default until the measured maximum
-        distance of the mesh from the surface, relative to the bounding-box diagonal, is at
-        most this (up to 8 halvings).
+        Instead of ``cell_size``: the largest uniform cell (found within ~15 % by the error's
+        h^2 model, up to 8 runs from the default) whose measured maximum distance of the mesh
+        from the surface, relative to the bounding-box diagonal, is at most this. The grid is
+        uniform: no adaptive refinement towards curved regions (see README).
     adaptive : bool
         Octree with interval culling (default) or every cell of the uniform grid.
     newton_steps : int
@@ -182,17 +183,39 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
     target_error = float(target_error)
     if not (math.isfinite(target_error) and target_error > 0):
         raise ValueError(f"target error must be a finite number > 0 (got {target_error})")
-    result = None
-    for _ in range(9):
+    return _search(field, lo, hi, cell_size, target_error, opts, start)
+
+
+def _search(field, lo, hi, h, target, opts, start):
+    """The largest uniform cell (within ~15 %) whose measured maximum distance is <= ``target``.
+
+    The distance of a flat facet from a smooth surface goes as the square of the cell, so each
+    run predicts the next cell as ``h sqrt(target / max)`` (x 0.95, clamped to [h/2, 2h]):
+    smaller while the maximum is above the target, larger while it is well below. Returns the
+    passing run with the largest cell (its ``time_s`` counts every run and every measurement
+    but its own); the last run when none passes within 8 runs or before the cell limit."""
+    best = last = None
+    for _ in range(8):
         try:
-            result = _run(field, lo, hi, cell_size, *opts, start)
+            last = _run(field, lo, hi, h, *opts, start)
         except ValueError:
-            if result is None:
+            if last is None:
                 raise
             break  # finer would be too many cells: keep the best one found
-        if result.error["max"] <= target_error:
+        mx = last.error["max"]
+        ok = mx <= target
+        if ok and (best is None or last.cell_size > best.cell_size):
+            best = last
+        f = min(2.0, max(0.5, 0.95 * math.sqrt(target / mx))) if mx > 0 else 2.0
+        if ok and f < 1.15:
             break
-        cell_size /= 2.0
+        if not ok:
+            f = min(f, 0.9)
+            if best is not None and h * f <= best.cell_size:
+                break  # a larger passing cell is known
+        h *= f
+    result = best or last
+    result.time_s = time.perf_counter() - start - result.measure_time_s
     return result
 
 
