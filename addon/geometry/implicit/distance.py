@@ -24,10 +24,11 @@ _BARY = np.array([[1 / 3, 1 / 3, 1 / 3],
                   [0.5, 0.5, 0.0], [0.0, 0.5, 0.5], [0.5, 0.0, 0.5],
                   [2 / 3, 1 / 6, 1 / 6], [1 / 6, 2 / 3, 1 / 6], [1 / 6, 1 / 6, 2 / 3]])
 _ITER = 30
-_RTOL = 1e-3  # the last Newton step is below 1e-3 of t: t itself is good to ~1e-6
+_RTOL = 1e-2  # the last Newton step is below 1e-2 of t: t itself is good to ~1e-4 (quadratic)
 
 
-def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner=False):
+def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner=False,
+                  closed=False):
     """Distance of the triangles ``V[triangles]`` from ``field = field.threshold``.
 
     Parameters
@@ -48,6 +49,10 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
     inner : bool
         With the default samples, also the three points half-way from the centroid to the
         corners (more than twice the cost; they change the maximum by a few per cent).
+    closed : bool
+        The caller guarantees a closed, consistently oriented mesh (every edge once in each
+        direction, as the polygonizer's): its ``a < b`` half-edges are its edges, taken without
+        the check.
 
     Returns
     -------
@@ -71,7 +76,7 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
     if not (np.isfinite(reach) and reach > 0):
         raise ValueError(f"reach must be a finite number > 0 (got {reach})")
     if samples is None:
-        P = _default_samples(V, tri, inner)
+        P = _default_samples(V, tri, inner, closed)
     else:
         w = np.asarray(samples, dtype=np.float64).reshape(-1, 3)
         P = np.einsum("kj,mjd->mkd", w, V[tri]).reshape(-1, 3)
@@ -85,16 +90,33 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
             "unbracketed": int(unbracketed), "evaluations": int(spent)}
 
 
-def _default_samples(V, tri, inner):
+def _default_samples(V, tri, inner, closed=False):
     """Centroids, unique edge midpoints (and centroid-corner midpoints) of the triangles."""
     T = V[tri]
     c = T.mean(axis=1)
-    e = np.sort(np.stack([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]], 1).reshape(-1, 2), 1)
-    e = np.unique(e[:, 0] * len(V) + e[:, 1])
-    mids = 0.5 * (V[e // len(V)] + V[e % len(V)])
+    if closed:
+        a, b = tri.ravel(), tri[:, [1, 2, 0]].ravel()
+        mids = 0.5 * (V[a[a < b]] + V[b[a < b]])
+    else:
+        e = _unique_edges(tri, len(V))
+        mids = 0.5 * (V[e // len(V)] + V[e % len(V)])
     if not inner:
         return np.concatenate([c, mids])
     return np.concatenate([c, mids, (0.5 * (T + c[:, None, :])).reshape(-1, 3)])
+
+
+def _unique_edges(tri, n):
+    """Keys ``a * n + b`` (a < b) of the triangles' edges, each once. A closed, consistently
+    oriented mesh has every edge once in each direction, so its ``a < b`` half-edges are the
+    edges (checked against the ``a > b`` ones: two sorts, no hashing); any other mesh: unique."""
+    a = tri.ravel()
+    b = tri[:, [1, 2, 0]].ravel()
+    up = np.sort(a[a < b] * n + b[a < b])
+    down = np.sort(b[a > b] * n + a[a > b])
+    if len(up) + len(down) == len(a) and np.array_equal(up, down) and (len(up) < 2 or (np.diff(up) > 0).all()):
+        return up
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    return np.unique(lo * n + hi)
 
 
 def _project(field, P, reach):
@@ -106,6 +128,10 @@ def _project(field, P, reach):
     in the bracket, bisection otherwise; Numerical Recipes' rtsafe) converges whatever the
     gradient does. Returns the distances, the number of unbracketed points and the evaluations.
     """
+    fast = getattr(field, "gradient_line_distance", None)
+    fast = fast(P, reach, _RTOL, _ITER) if fast is not None else None
+    if fast is not None:
+        return fast  # the same search, point by point in C
     T = field.threshold
     F, G = field.values_and_gradients(P)
     spent = len(P)
