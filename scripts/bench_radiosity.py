@@ -1,6 +1,6 @@
 """Radiosity vs Cycles' Combined bake on a Cornell box (vertex colours), in one run.
 
-    python scripts/bench_radiosity.py [--quick] [--grid 12] [--reference-samples 4096]
+    python scripts/bench_radiosity.py [--quick] [--grid 12] [--reference-samples 4096] [--rounds 3]
 
 The box (1 m, open front): white floor, ceiling and back wall, red left and green right
 walls (Principled BSDF, Specular IOR Level 0: diffuse), the middle third of the ceiling emissive
@@ -8,7 +8,10 @@ walls (Principled BSDF, Specular IOR Level 0: diffuse), the middle third of the 
 reference is Cycles' own bake at high samples (adaptive sampling off, clamps 0, 64 bounces);
 error = mean over vertices and channels of |value - reference|. Cycles is baked at fewer samples
 and ours at several sample counts and patch sizes; the ratio is Cycles' time at our error
-(log-log interpolation) over ours.
+(log-log interpolation) over ours. Ours is timed as the user clicks it
+(``bpy.ops.advgfx.bake_radiosity`` on the selected walls), warm (the session's first call, which
+pays the ray engine's imports, is timed apart), as Cycles' rows are after its reference bake;
+every row under 5 s is the best of ``--rounds`` calls, on both sides.
 """
 
 from __future__ import annotations
@@ -119,14 +122,35 @@ def _colours(objects, name):
 
 
 def ours(bpy, pkg, objects, samples, patch_size):
+    """What the user clicks: ``bpy.ops.advgfx.bake_radiosity`` on the selected walls (the
+    package registered); (seconds, values, stderr, the first wall's report)."""
     import importlib
 
-    radiosity = importlib.import_module(pkg + ".operators.radiosity")
-    settings = radiosity.settings_from(samples=samples, patch_size=patch_size, tolerance=1e-4)
+    reports = importlib.import_module(pkg + ".addon.reports")
+    bpy.ops.object.select_all(action="DESELECT")
+    for o in objects:
+        o.select_set(True)
+    bpy.context.view_layer.objects.active = objects[0]
     t = time.perf_counter()
-    reports = radiosity.bake_radiosity_reports(objects, settings)
+    got = bpy.ops.advgfx.bake_radiosity(samples=samples, patch_size=patch_size, tolerance=1e-4)
     dt = time.perf_counter() - t
-    return dt, _colours(objects, "radiosity"), _colours(objects, "radiosity_stderr"), reports[0]
+    if got != {"FINISHED"}:
+        raise RuntimeError(f"bake_radiosity returned {got}")
+    return (dt, _colours(objects, "radiosity"), _colours(objects, "radiosity_stderr"),
+            reports.get(objects[0], "bake_radiosity"))
+
+
+def best_of(run, rounds, cheap=5.0):
+    """``run()`` -> (seconds, ...): the fastest of ``rounds`` calls, or of one when a call takes
+    longer than ``cheap`` seconds (the long rows are less sensitive to the shared machine)."""
+    best = run()
+    for _ in range(rounds - 1):
+        if best[0] > cheap:
+            break
+        got = run()
+        if got[0] < best[0]:
+            best = got
+    return best
 
 
 def picture(bpy, objects, attribute, path, size=(480, 480)):
@@ -162,7 +186,10 @@ import bpy
 import _loader
 import bench_radiosity as b
 bpy.ops.wm.read_factory_settings(use_empty=True)
-pkg = _loader.load_package().__name__
+package = _loader.load_package()
+if hasattr(b, "best_of"):  # a checkout whose ours() calls the operator
+    package.register()
+pkg = package.__name__
 walls = b.cornell_box(bpy, int(sys.argv[2]))
 b._world_black(bpy)
 out = []
@@ -216,6 +243,7 @@ def main():
     parser.add_argument("--picture", default=str(ROOT / "docs" / "radiosity_cornell.png"))
     parser.add_argument("--baseline", default=None,
                         help="another checkout (e.g. /work/main) whose radiosity is timed too, rows 'before'")
+    parser.add_argument("--rounds", type=int, default=3, help="best of this many calls (rows under 5 s)")
     parser.add_argument("--scale", type=int, default=0,
                         help="only time ours on a box of this many wall quads (e.g. 100000), per phase")
     args = parser.parse_args()
@@ -223,7 +251,9 @@ def main():
     import _loader
 
     bpy.ops.wm.read_factory_settings(use_empty=True)
-    pkg = _loader.load_package().__name__
+    package = _loader.load_package()
+    package.register()
+    pkg = package.__name__
     if args.scale:
         grid = int(round((args.scale / 5) ** 0.5 / 3)) * 3
         walls = cornell_box(bpy, grid)
@@ -236,6 +266,10 @@ def main():
     walls = cornell_box(bpy, args.grid)
     _world_black(bpy)
     objects = walls
+    # the first call in the session pays the ray engine's imports and Embree's device (timed
+    # apart); every timed row is warm, as Cycles' rows are after its reference bake
+    cold = ours(bpy, pkg, objects, 16, 0.0)[0]
+    print(f"ours: first call in the session (16 rays) {cold:.3f} s", file=sys.stderr)
     ref_samples = 256 if args.quick else args.reference_samples
     t_ref, ref = cycles_bake(bpy, objects, ref_samples)
     for o in objects:  # keep the reference for the picture
@@ -246,13 +280,13 @@ def main():
     print(f"reference: Cycles {ref_samples} samples, {t_ref:.1f} s, mean {ref.mean():.4f}", file=sys.stderr)
     rows = []
     for s in ((16, 64) if args.quick else (16, 64, 256, 1024)):
-        dt, values = cycles_bake(bpy, objects, s)
+        dt, values = best_of(lambda: cycles_bake(bpy, objects, s), args.rounds)
         rows.append(dict(method="cycles", samples=s, patch=None, time=dt, error=float(np.abs(values - ref).mean()),
                          stderr=None))
     cycles_rows = list(rows)
     for patch, counts in ((0.0, (16, 64, 256, 1024)), (0.04, (16, 64, 256))):
         for s in ((16, 64) if args.quick else counts):
-            dt, values, err, rep = ours(bpy, pkg, objects, s, patch)
+            dt, values, err, rep = best_of(lambda: ours(bpy, pkg, objects, s, patch), args.rounds)
             rows.append(dict(method="ours", samples=s, patch=patch, time=dt, error=float(np.abs(values - ref).mean()),
                              stderr=float(err.mean()), patches=rep["patches"], rays=rep["rays"],
                              iterations=rep["iterations"], residual=rep["residual"],
@@ -278,7 +312,8 @@ def main():
         ratio = f"{abs(tc) / r['time']:.1f}x" + (" (extrapolated)" if tc < 0 else "")
         print(f"| {r['method']}: {r['samples']} rays, patch {r['patch']} | {r['time']:.3f} | {r['error']:.4f} | "
               f"{abs(tc):.2f}{' (extrapolated)' if tc < 0 else ''} | {ratio} |")
-    print(json.dumps({"reference_time": t_ref, "reference_samples": ref_samples, "rows": rows}), file=sys.stderr)
+    print(f"\nours, first call in the session (16 rays, faces): {cold:.3f} s", file=sys.stderr)
+    print(json.dumps({"reference_time": t_ref, "first_call_time": cold, "reference_samples": ref_samples, "rows": rows}), file=sys.stderr)
 
 
 if __name__ == "__main__":
