@@ -98,6 +98,7 @@ class _Job:
             report = reports.base_report(OP, obj.name, self.counts[obj.name], result.time_s)
             report.update(result.summary())
             report.update({"target": self.target.lower(), "samples": self.settings.samples,
+                           "patch_samples": self.settings.patch_rays(),
                            "patch_size": self.settings.patch_size, "tolerance": self.settings.tolerance,
                            "receivers": len(self.receivers), "unsupported_materials": sorted(self.unsupported),
                            "object_stderr_mean": float(err.mean()), "object_radiance_mean": float(L.mean())})
@@ -138,10 +139,10 @@ class _Job:
 
 
 def settings_from(samples=64, patch_size=0.0, tolerance=1e-4, max_iterations=1000, bounces=0, seed=0,
-                  engine="auto", two_sided=True):
+                  engine="auto", two_sided=True, patch_samples=0):
     return RadiositySettings(patch_size=float(patch_size), samples=int(samples), tolerance=float(tolerance),
                              max_iterations=int(max_iterations), bounces=int(bounces), seed=int(seed),
-                             engine=engine, two_sided=bool(two_sided)).validate()
+                             engine=engine, two_sided=bool(two_sided), patch_samples=int(patch_samples)).validate()
 
 
 def bake_radiosity_reports(receivers, settings=None, others="REFLECTORS", target="VERTEX", image_size=512,
@@ -178,7 +179,10 @@ class ADVGFX_OT_bake_radiosity(bpy.types.Operator):
     patch_size: bpy.props.FloatProperty(name="Patch Size", default=0.0, min=0.0, subtype="DISTANCE",
                                         description="Largest patch edge (0: the faces as they are)")
     samples: bpy.props.IntProperty(name="Samples", default=64, min=1, soft_max=4096,
-                                   description="Rays per patch (form factors) and per vertex or texel (gather)")
+                                   description="Rays per vertex or texel (the final gather)")
+    patch_samples: bpy.props.IntProperty(name="Patch Samples", default=0, min=0, soft_max=4096,
+                                         description="Rays per patch (form factors); 0: a quarter of the "
+                                                     "samples, at least 8")
     tolerance: bpy.props.FloatProperty(name="Tolerance", default=1e-4, min=0.0, precision=6,
                                        description="Stop when the unshot power is below this share of the emitted")
     max_iterations: bpy.props.IntProperty(name="Max Iterations", default=1000, min=1)
@@ -196,7 +200,7 @@ class ADVGFX_OT_bake_radiosity(bpy.types.Operator):
 
     def _job(self, context):
         settings = settings_from(self.samples, self.patch_size, self.tolerance, self.max_iterations, self.bounces,
-                                 self.seed, two_sided=self.two_sided)
+                                 self.seed, two_sided=self.two_sided, patch_samples=self.patch_samples)
         return _Job(selected_meshes(context), settings, self.others, self.target, self.image_size, self.margin)
 
     def _finish(self):
@@ -267,7 +271,9 @@ def cli_family():
     def add_arguments(parser):
         parser.add_argument("--target", choices=("vertex", "image"), default="vertex")
         parser.add_argument("--patch-size", type=float, default=0.0, help="largest patch edge (0: the faces)")
-        parser.add_argument("--samples", type=int, default=64, help="rays per patch and per output point")
+        parser.add_argument("--samples", type=int, default=64, help="rays per output point (the final gather)")
+        parser.add_argument("--patch-samples", type=int, default=0,
+                            help="rays per patch (0: a quarter of --samples, at least 8)")
         parser.add_argument("--tolerance", type=float, default=1e-4, help="residual (unshot / emitted) to stop at")
         parser.add_argument("--max-iterations", type=int, default=1000)
         parser.add_argument("--bounces", type=int, default=0, help="indirect bounces at most (0: no limit)")
@@ -302,7 +308,7 @@ def cli_family():
 
             folder = str(Path(args.output or args.inputs[0]).resolve().parent)
             settings = settings_from(args.samples, args.patch_size, args.tolerance, args.max_iterations,
-                                     args.bounces, args.seed, args.engine, not args.one_sided)
+                                     args.bounces, args.seed, args.engine, not args.one_sided, args.patch_samples)
             done.clear()
             key = uuid.uuid4().hex
             done[key] = {r["object"]: r for r in bake_radiosity_reports(
