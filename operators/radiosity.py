@@ -325,7 +325,22 @@ def cli_family():
 
 
 def demo(objects):
-    return []
+    """A small bake of the demo objects under the scene's sun (16 rays; the other meshes, the
+    fractured torus, reflect): each gets the colour attribute ``radiosity``, while the active
+    and rendered colour attribute stays the one the demo picture shows (the AO bake's)."""
+    meshes = [o for o in objects if o.type == "MESH"]
+    if not meshes:
+        return []
+    shown = {o.data.name: (o.data.color_attributes.active_color_name, o.data.color_attributes.render_color_index)
+             for o in meshes}
+    reports = bake_radiosity_reports(meshes, settings_from(samples=16, seed=0))
+    for o in meshes:
+        name, render = shown[o.data.name]
+        colours = o.data.color_attributes
+        if name and name in colours:
+            colours.active_color_name = name
+            colours.render_color_index = render
+    return reports
 
 
 classes = (ADVGFX_OT_bake_radiosity,)

@@ -1,0 +1,221 @@
+"""What ``advgfx.bake_radiosity`` reads from a scene, each against an independent answer:
+Blender's four light types against Cycles' own bake, an image texture through the UV map and
+the Emission shader against closed forms, Esc in the modal run, and the patch-size bias
+falling with the patch size."""
+
+import math
+import sys
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.bpy
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts"))
+
+
+def _mod(blender):
+    import importlib
+
+    return importlib.import_module(blender.__name__ + ".operators.radiosity")
+
+
+def _colours(objects, name):
+    from bench_radiosity import _colours as read
+
+    return read(objects, name)
+
+
+def _grey_plane(bpy, n=4, size=2.0, grey=0.5):
+    from bench_radiosity import _material, _world_black
+
+    _world_black(bpy)
+    bpy.ops.mesh.primitive_grid_add(x_subdivisions=n + 1, y_subdivisions=n + 1, size=size)
+    plane = bpy.context.object
+    plane.data.materials.append(_material(bpy, "grey", (grey, grey, grey)))  # Specular IOR Level 0: diffuse
+    return plane
+
+
+def _light(bpy, kind, energy, location=(0, 0, 1), rotation=(0, 0, 0), **props):
+    data = bpy.data.lights.new(kind.lower(), kind)
+    data.energy = energy
+    for key, value in props.items():
+        setattr(data, key, value)
+    obj = bpy.data.objects.new(kind.lower(), data)
+    obj.location, obj.rotation_euler = location, rotation
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+@pytest.mark.parametrize("kind, energy, props", [
+    ("POINT", 100.0, {"shadow_soft_size": 0.0}),
+    ("SPOT", 100.0, {"shadow_soft_size": 0.0, "spot_size": math.radians(100), "spot_blend": 0.3}),
+    ("SUN", 2.0, {"angle": 0.0}),
+    ("AREA", 100.0, {"shape": "RECTANGLE", "size": 0.5, "size_y": 0.25}),
+])
+def test_lights_against_cycles(blender, kind, energy, props):
+    # a 0.5 grey diffuse plane 1 m under each light, bounces 0: Cycles' Combined bake per vertex
+    # (the spot's cone edge, 50 degrees off its axis, crosses the plane: its blend is compared too)
+    import bpy
+
+    from bench_radiosity import cycles_bake
+
+    plane = _grey_plane(bpy)
+    _light(bpy, kind, energy, **props)
+    _, ref = cycles_bake(bpy, [plane], 256 if kind == "AREA" else 16, bounces=0)
+    rep = _mod(blender).bake_radiosity_reports([plane], _mod(blender).settings_from(samples=16))[0]
+    got = _colours([plane], "radiosity")
+    assert ref.mean() > 0.01
+    # per vertex within 2% of the brightest (Cycles' area-light noise at 256 samples ~0.5%)
+    assert np.abs(got - ref).max() < 0.02 * ref.max(), (kind, np.abs(got - ref).max(), ref.max())
+    assert abs(got.mean() / ref.mean() - 1) < 0.01, (kind, got.mean(), ref.mean())
+    assert rep["stderr_mean"] < 0.01 * ref.max() or kind == "AREA"
+
+
+def test_image_texture_is_read_through_the_uv_map(blender):
+    # reflectance from an image texture on the Base Color, read through the object's UV map:
+    # under a sun straight down (E = S everywhere, nothing else to reflect) every vertex bakes
+    # to ρ(uv) S / π, with ρ the texture at that vertex's UV; the texture varies linearly
+    # across its pixel centres, so its bilinear value is known in closed form
+    import bpy
+
+    plane = _grey_plane(bpy, n=6)
+    _light(bpy, "SUN", 3.0, angle=0.0)
+    w, h = 16, 8
+    u = (np.arange(w) + 0.5) / w
+    v = (np.arange(h) + 0.5) / h
+    red = lambda u, v: 0.2 + 0.6 * u + 0 * v  # noqa: E731
+    green = lambda u, v: 0.7 - 0.5 * v + 0 * u  # noqa: E731
+    U, Vv = np.meshgrid(u, v)  # rows are v
+    pixels = np.stack([red(U, Vv), green(U, Vv), np.full_like(U, 0.4), np.ones_like(U)], axis=2)
+    img = bpy.data.images.new("ramp", w, h, float_buffer=True)
+    img.pixels.foreach_set(pixels.astype(np.float32).ravel())
+    mat = plane.data.materials[0]
+    tex = mat.node_tree.nodes.new("ShaderNodeTexImage")
+    tex.image = img
+    mat.node_tree.links.new(tex.outputs["Color"], mat.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+    # the grid's UVs squeezed into the texture's inside (no wrap-around between opposite edges),
+    # and turned by 90 degrees so that a mix-up of u and v, or of UV and position, shows
+    uv = plane.data.uv_layers.active.data
+    flat = np.empty(2 * len(uv), np.float32)
+    uv.foreach_get("uv", flat)
+    flat = flat.reshape(-1, 2)
+    turned = np.stack([1 - flat[:, 1], flat[:, 0]], axis=1)
+    uv.foreach_set("uv", (0.2 + 0.6 * turned).astype(np.float32).ravel())
+    corner_uv = (0.2 + 0.6 * turned).astype(np.float64)
+    loops = np.empty(len(plane.data.loops), np.int64)
+    plane.data.loops.foreach_get("vertex_index", loops)
+    vert_uv = np.zeros((len(plane.data.vertices), 2))
+    vert_uv[loops] = corner_uv  # every corner of a grid vertex has the same UV
+    rho = np.stack([red(*vert_uv.T), green(*vert_uv.T), np.full(len(vert_uv), 0.4)], axis=1)
+    _mod(blender).bake_radiosity_reports([plane], _mod(blender).settings_from(samples=8))
+    got = _colours([plane], "radiosity")
+    assert np.allclose(got, rho * 3.0 / math.pi, rtol=1e-4, atol=1e-6), np.abs(got - rho * 3.0 / math.pi).max()
+
+
+def test_emission_shader_emits_its_colour_times_strength(blender):
+    # a surface with an Emission shader bakes to exactly its emission (ρ = 0: Cycles' Emission
+    # shader reflects nothing) and lights the plane under it as a Principled BSDF emitting the
+    # same radiance does (same seed: the same rays)
+    import bpy
+
+    plane = _grey_plane(bpy, n=4)
+    bpy.ops.mesh.primitive_plane_add(size=0.5, location=(0, 0, 0.5), rotation=(math.pi, 0, 0))
+    lamp = bpy.context.object
+    shader = bpy.data.materials.new("emission shader")
+    if shader.node_tree is None:
+        shader.use_nodes = True
+    nodes = shader.node_tree.nodes
+    nodes.remove(nodes["Principled BSDF"])
+    emission = nodes.new("ShaderNodeEmission")
+    emission.inputs["Color"].default_value = (1.0, 0.5, 0.25, 1.0)
+    emission.inputs["Strength"].default_value = 4.0
+    shader.node_tree.links.new(emission.outputs["Emission"], nodes["Material Output"].inputs["Surface"])
+    lamp.data.materials.append(shader)
+    mod = _mod(blender)
+    settings = mod.settings_from(samples=32, seed=3)
+    rep = mod.bake_radiosity_reports([plane, lamp], settings)
+    assert not rep[0]["unsupported_materials"]
+    assert np.allclose(_colours([lamp], "radiosity"), [4.0, 2.0, 1.0], rtol=1e-6)
+    lit = _colours([plane], "radiosity")
+    assert lit.mean() > 0.01
+    principled = bpy.data.materials.new("principled")
+    if principled.node_tree is None:
+        principled.use_nodes = True
+    bsdf = principled.node_tree.nodes["Principled BSDF"]
+    bsdf.inputs["Base Color"].default_value = (0.0, 0.0, 0.0, 1.0)
+    bsdf.inputs["Emission Color"].default_value = (1.0, 0.5, 0.25, 1.0)
+    bsdf.inputs["Emission Strength"].default_value = 4.0
+    lamp.data.materials[0] = principled
+    mod.bake_radiosity_reports([plane, lamp], settings)
+    assert np.allclose(_colours([plane], "radiosity"), lit, rtol=1e-6, atol=1e-9)
+
+
+def test_esc_in_the_modal_run_writes_nothing(blender):
+    # the operator's own modal() on timer events, then Esc: nothing written; run to the end
+    # instead: written. (A background Blender has no window to run it modally, so modal() is
+    # called as the window manager would, with stand-ins for the window and its events.)
+    import bpy
+
+    from bench_radiosity import _world_black, cornell_box
+
+    walls = cornell_box(bpy, 3)
+    _world_black(bpy)
+    mod = _mod(blender)
+    op_class = mod.ADVGFX_OT_bake_radiosity
+    context = SimpleNamespace(window_manager=SimpleNamespace(progress_update=lambda value: None))
+
+    def operator():
+        op = SimpleNamespace(messages=[], _stop=lambda context: None)
+        op.report = lambda kind, text: op.messages.append((kind, text))
+        op._finish = lambda: op_class._finish(op)
+        op._job_obj = mod._Job(walls, mod.settings_from(samples=8))
+        return op
+
+    timer, esc = SimpleNamespace(type="TIMER"), SimpleNamespace(type="ESC")
+    op = operator()
+    for _ in range(3):
+        assert op_class.modal(op, context, timer) == {"RUNNING_MODAL"}
+    assert op_class.modal(op, context, esc) == {"CANCELLED"}
+    assert all("radiosity" not in w.data.color_attributes for w in walls)
+    assert op.messages and "nothing was changed" in op.messages[-1][1]
+    op = operator()
+    for _ in range(1000):
+        got = op_class.modal(op, context, timer)
+        if got != {"RUNNING_MODAL"}:
+            break
+    assert got == {"FINISHED"}
+    assert all("radiosity" in w.data.color_attributes for w in walls)
+
+
+def test_patch_size_bias_falls_with_the_patch_size(blender):
+    # the flat patches' bias, seen without the gather's re-lighting of near hits (near=0), at
+    # the Cornell box's creases against Cycles: halving the patch size shrinks it
+    import bpy
+
+    from bench_radiosity import _world_black, cornell_box, cycles_bake
+
+    n = 6
+    walls = cornell_box(bpy, n)
+    _world_black(bpy)
+    _, ref = cycles_bake(bpy, walls, 64)
+    from importlib import import_module
+
+    settings_class = import_module(blender.__name__ + ".addon.geometry.radiosity.bake").RadiositySettings
+    k = n + 1
+    i, j = np.meshgrid(np.arange(k), np.arange(k), indexing="ij")
+    first, last = (i == 0) | (j == 0), (i == k - 1) | (j == k - 1)
+    # grid axes of floor (x, y), ceiling (y, x), back (x, z), left (y, z), right (z, y); y = 0 open
+    edges = [(i == 0) | (i == k - 1) | (j == k - 1), (i == k - 1) | (j == 0) | (j == k - 1), first | last,
+             (i == k - 1) | (j == 0) | (j == k - 1), (i == 0) | (i == k - 1) | (j == k - 1)]
+    crease = np.concatenate([e.ravel() for e in edges])
+    bias = {}
+    for patch in (0.0, 0.5 / n, 0.25 / n):
+        settings = settings_class(samples=128, near=0, patch_size=patch, seed=1)
+        _mod(blender).bake_radiosity_reports(walls, settings)
+        bias[patch] = (_colours(walls, "radiosity") - ref)[crease].mean()
+    assert bias[0.0] > bias[0.5 / n] > bias[0.25 / n], bias
+    assert bias[0.25 / n] < 0.6 * bias[0.0], bias
