@@ -72,7 +72,26 @@ def test_lights_against_cycles(blender, kind, energy, props):
     # per vertex within 2% of the brightest (Cycles' area-light noise at 256 samples ~0.5%)
     assert np.abs(got - ref).max() < 0.02 * ref.max(), (kind, np.abs(got - ref).max(), ref.max())
     assert abs(got.mean() / ref.mean() - 1) < 0.01, (kind, got.mean(), ref.mean())
-    assert rep["stderr_mean"] < 0.01 * ref.max() or kind == "AREA"
+    if kind != "AREA":  # exact: no samples, no error to report
+        assert rep["stderr_mean"] == 0.0
+
+
+def test_area_light_stderr_against_the_spread_of_independent_runs(blender):
+    # an area light is sampled (16 stratified points per point): its part of radiosity_stderr
+    # against the spread of the bake over seeds
+    import bpy
+
+    plane = _grey_plane(bpy, n=6)
+    _light(bpy, "AREA", 100.0, location=(0.3, 0, 0.6), rotation=(0.4, 0, 0), shape="SQUARE", size=0.8)
+    mod = _mod(blender)
+    runs, reported = [], []
+    for seed in range(8):
+        mod.bake_radiosity_reports([plane], mod.settings_from(samples=16, seed=seed))
+        runs.append(_colours([plane], "radiosity"))
+        reported.append(_colours([plane], "radiosity_stderr"))
+    actual = np.std(runs, axis=0, ddof=1).mean()
+    ratio = np.mean(reported) / actual
+    assert actual > 0 and 0.5 < ratio < 2.0, (np.mean(reported), actual)
 
 
 def test_image_texture_is_read_through_the_uv_map(blender):

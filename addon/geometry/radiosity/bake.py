@@ -351,8 +351,10 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
         if len(lights):
             visible = _visibility(engine, centre, scale)
             lift = N * (1e-5 / scale)
-            E_l = irradiance(lights, P + lift, N, visible, settings.light_samples, settings.seed + 1)
+            E_l, E_var = irradiance(lights, P + lift, N, visible, settings.light_samples, settings.seed + 1,
+                                    with_variance=True)
             radiance = radiance + rho_p * E_l / math.pi
+            stderr = np.sqrt(stderr**2 + rho_p**2 * E_var / math.pi**2)
             rays += len(P) * len(lights) * settings.light_samples
     phases["gather"] = time.perf_counter() - t0
     yield 1.0

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .emitters import strata_variance
+
 __all__ = ["Light", "irradiance"]
 
 
@@ -60,8 +62,10 @@ def _smoothstep(x):
     return x * x * (3 - 2 * x)
 
 
-def irradiance(lights, P, N, visible, samples=16, seed=0):
-    """(k, 3) float64 irradiance (W/m², RGB) of the lights at points ``P`` with normals ``N``.
+def irradiance(lights, P, N, visible, samples=16, seed=0, with_variance=False):
+    """(k, 3) float64 irradiance (W/m², RGB) of the lights at points ``P`` with normals ``N``
+    (with ``with_variance``: and the variance of that estimate, (k, 3); only area lights are
+    sampled, the others are exact).
 
     Parameters
     ----------
@@ -76,6 +80,7 @@ def irradiance(lights, P, N, visible, samples=16, seed=0):
     P = np.asarray(P, dtype=np.float64)
     N = np.asarray(N, dtype=np.float64)
     E = np.zeros((len(P), 3))
+    var = np.zeros((len(P), 3))
     rng = np.random.default_rng([seed, 77])
     for light in lights:
         colour = np.asarray(light.color, dtype=np.float64)[:3] * light.energy
@@ -100,26 +105,29 @@ def irradiance(lights, P, N, visible, samples=16, seed=0):
             ok[ok] = visible(P[ok], D[ok], r[ok])
             E += np.where(ok, f, 0.0)[:, None] * colour
         elif light.kind == "AREA":
-            E += _area(light, P, N, visible, samples, rng)[:, None] * colour
+            mean, v = _area(light, P, N, visible, samples, rng)
+            E += mean[:, None] * colour
+            var += v[:, None] * colour**2  # the lights' samples are independent of each other
         else:
             raise ValueError(f"unknown light type '{light.kind}'")
-    return E
+    return (E, var) if with_variance else E
 
 
 def _area(light, P, N, visible, samples, rng):
-    """Irradiance per watt of an area light, by ``samples`` stratified points of it per point."""
+    """Irradiance per watt of an area light, by ``samples`` stratified points of it per point,
+    and the variance of that mean (the strata's, :func:`.emitters.strata_variance`): (k,) each."""
     M = np.asarray(light.matrix, dtype=np.float64)
     sx = light.size
     sy = light.size if light.shape in ("SQUARE", "DISK") else light.size_y
     k1 = max(1, int(round(math.sqrt(samples))))
-    out = np.zeros(len(P))
+    out = np.zeros((len(P), k1 * k1))  # stratum (a, b) in column a k1 + b
     ex, ey = M[:3, 0] * sx, M[:3, 1] * sy  # the light's edges in world space (object scale included)
     area = np.linalg.norm(np.cross(ex, ey))
     disk = light.shape in ("DISK", "ELLIPSE")
     if disk:
         area *= math.pi / 4
     if area <= 0:
-        return out
+        return np.zeros(len(P)), np.zeros(len(P))
     radiance = 1.0 / (math.pi * area)  # per watt
     for a in range(k1):
         for b in range(k1):
@@ -137,5 +145,6 @@ def _area(light, P, N, visible, samples, rng):
             f = np.where((cos > 0) & (cos_l > 0), cos * cos_l / np.maximum(r, 1e-12) ** 2, 0.0)
             ok = f > 0
             ok[ok] = visible(P[ok], D[ok], r[ok] * (1 - 1e-6))
-            out += np.where(ok, f, 0.0)
-    return out * radiance * area / k1**2
+            out[:, a * k1 + b] = np.where(ok, f, 0.0)
+    out *= radiance * area
+    return out.mean(axis=1), strata_variance(out[:, :, None])[:, 0]
