@@ -238,3 +238,41 @@ def test_patch_size_bias_falls_with_the_patch_size(blender):
         bias[patch] = (_colours(walls, "radiosity") - ref)[crease].mean()
     assert bias[0.0] > bias[0.5 / n] > bias[0.25 / n], bias
     assert bias[0.25 / n] < 0.6 * bias[0.0], bias
+
+
+def _corner_factor(a, b):
+    """Form factor from a point to an a x b rectangle parallel to it at distance 1, the point
+    under one corner (Howell's catalogue, C-12); 0 when a side is 0."""
+    p, q = math.sqrt(1 + a * a), math.sqrt(1 + b * b)
+    return (a / p * math.atan(b / p) + b / q * math.atan(a / q)) / (2 * math.pi)
+
+
+def test_the_other_meshes_reflect_occlude_or_are_left_out(blender):
+    # the floor is the receiver; a unit lamp 1 m above it (Principled, base colour 0.8, emission
+    # 2) is the rest of the scene. As an occluder it emits but reflects nothing: the floor is
+    # its direct light alone, ρ E F with Howell's F under the lamp; as a reflector it also sends
+    # back the floor's light (more, with the same rays); left out, the floor is black
+    import bpy
+
+    from bench_radiosity import _material
+
+    floor = _grey_plane(bpy, n=4)
+    bpy.ops.mesh.primitive_plane_add(size=1.0, location=(0, 0, 1), rotation=(math.pi, 0, 0))
+    lamp = bpy.context.object
+    lamp.data.materials.append(_material(bpy, "lamp", (0.8, 0.8, 0.8), emission=2.0))
+    mod = _mod(blender)
+    settings = mod.settings_from(samples=64, seed=2)
+    got, err, reports = {}, {}, {}
+    for others in ("OCCLUDERS", "REFLECTORS", "NONE"):
+        reports[others] = mod.bake_radiosity_reports([floor], settings, others=others)[0]
+        got[others], err[others] = _colours([floor], "radiosity"), _colours([floor], "radiosity_stderr")
+    V = np.array([v.co[:] for v in floor.data.vertices])
+    under = (np.abs(V[:, 0]) <= 0.5 + 1e-9) & (np.abs(V[:, 1]) <= 0.5 + 1e-9)
+    F = np.array([sum(_corner_factor(0.5 + sx * x, 0.5 + sy * y) for sx in (-1, 1) for sy in (-1, 1))
+                  for x, y in V[under, :2]])
+    exact = 0.5 * 2.0 * F
+    assert np.all(np.abs(got["OCCLUDERS"][under] - exact[:, None]) < 4 * err["OCCLUDERS"][under] + 1e-6), (
+        got["OCCLUDERS"][under, 0], exact)
+    more = got["REFLECTORS"] - got["OCCLUDERS"]
+    assert more.min() > -1e-6 and more.mean() > 1e-3 * got["OCCLUDERS"].mean(), more.mean()
+    assert np.all(got["NONE"] == 0) and reports["NONE"]["emitted"] == 0
