@@ -284,7 +284,7 @@ def main():
         rows.append(dict(method="cycles", samples=s, patch=None, time=dt, error=float(np.abs(values - ref).mean()),
                          stderr=None))
     cycles_rows = list(rows)
-    for patch, counts in ((0.0, (16, 64, 256, 1024)), (0.04, (16, 64, 256))):
+    for patch, counts in ((0.0, (16, 32, 64, 256, 1024)), (0.04, (16, 64, 256))):
         for s in ((16, 64) if args.quick else counts):
             dt, values, err, rep = best_of(lambda: ours(bpy, pkg, objects, s, patch), args.rounds)
             rows.append(dict(method="ours", samples=s, patch=patch, time=dt, error=float(np.abs(values - ref).mean()),
