@@ -178,6 +178,48 @@ def picture(bpy, objects, attribute, path, size=(480, 480)):
     bpy.ops.render.render(write_still=True)
 
 
+def split_study(bpy, pkg, samples=256, size=64, sizes=(0.0, 0.5, 0.1, 0.05)):
+    """Whether a finer (or adaptive) patch split would pay where the light changes fast: a 4 m
+    floor of 2 triangles with a red cube on it in a small lamp's sharp shadow, a ceiling
+    reflector, baked to ``size``² images at each patch size; printed: each one's mean difference
+    from the finest, relative to the finest's mean."""
+    import importlib
+    import math
+
+    radiosity = importlib.import_module(pkg + ".operators.radiosity")
+    _world_black(bpy)
+    white, red = _material(bpy, "white", (0.8, 0.8, 0.8)), _material(bpy, "red", (0.8, 0.1, 0.1))
+    bpy.ops.mesh.primitive_plane_add(size=4)
+    floor = bpy.context.object
+    floor.data.materials.append(white)
+    bpy.ops.mesh.primitive_cube_add(size=0.8, location=(0.3, 0, 0.4))
+    cube = bpy.context.object
+    cube.data.materials.append(red)
+    bpy.ops.mesh.primitive_plane_add(size=2, location=(0, 0, 4), rotation=(math.pi, 0, 0))
+    bpy.context.object.data.materials.append(white)
+    bpy.ops.mesh.primitive_plane_add(size=0.3, location=(-0.6, 0, 2), rotation=(math.pi, 0, 0))
+    bpy.context.object.data.materials.append(_material(bpy, "lamp", (0.8, 0.8, 0.8), emission=40.0))
+
+    def pixels(obj):
+        image = bpy.data.images[obj.name + "_radiosity"]
+        buf = np.empty(4 * size * size, np.float32)
+        image.pixels.foreach_get(buf)
+        return buf.reshape(size, size, 4)[..., :3].astype(np.float64)
+
+    got = {}
+    for patch in sizes:
+        settings = radiosity.settings_from(samples=samples, patch_size=patch)
+        t = time.perf_counter()
+        rep = radiosity.bake_radiosity_reports([floor, cube], settings, target="IMAGE", image_size=size)[0]
+        got[patch] = (time.perf_counter() - t, rep["patches"], pixels(floor), pixels(cube))
+    finest = got[sizes[-1]]
+    for patch in sizes[:-1]:
+        dt, count, a, b = got[patch]
+        print(f"patch size {patch}: {count:,} patches, {dt:.2f} s; mean difference from {sizes[-1]} "
+              f"({finest[1]:,} patches): floor {np.abs(a - finest[2]).mean() / finest[2].mean():.2%}, "
+              f"cube {np.abs(b - finest[3]).mean() / finest[3].mean():.2%}")
+
+
 BASELINE = """
 import json, sys, time
 import numpy as np
@@ -244,6 +286,8 @@ def main():
     parser.add_argument("--baseline", default=None,
                         help="another checkout (e.g. /work/main) whose radiosity is timed too, rows 'before'")
     parser.add_argument("--rounds", type=int, default=3, help="best of this many calls (rows under 5 s)")
+    parser.add_argument("--split-study", action="store_true",
+                        help="only: would a finer or adaptive patch split pay (a sharp shadow on big faces)")
     parser.add_argument("--scale", type=int, default=0,
                         help="only time ours on a box of this many wall quads (e.g. 100000), per phase")
     args = parser.parse_args()
@@ -254,6 +298,9 @@ def main():
     package = _loader.load_package()
     package.register()
     pkg = package.__name__
+    if args.split_study:
+        split_study(bpy, pkg)
+        return
     if args.scale:
         grid = int(round((args.scale / 5) ** 0.5 / 3)) * 3
         walls = cornell_box(bpy, grid)
