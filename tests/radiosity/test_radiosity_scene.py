@@ -276,3 +276,25 @@ def test_the_other_meshes_reflect_occlude_or_are_left_out(blender):
     more = got["REFLECTORS"] - got["OCCLUDERS"]
     assert more.min() > -1e-6 and more.mean() > 1e-3 * got["OCCLUDERS"].mean(), more.mean()
     assert np.all(got["NONE"] == 0) and reports["NONE"]["emitted"] == 0
+
+
+def test_lights_cast_shadows(blender):
+    # a point light 1 m over the plane and a 0.5 m square occluder (it absorbs) 0.5 m under
+    # it: the vertices whose line to the light crosses the square get nothing, the others the
+    # point light's closed form ρ I cos θ / (π r²)
+    import bpy
+
+    plane = _grey_plane(bpy, n=8)
+    _light(bpy, "POINT", 100.0, shadow_soft_size=0.0)
+    bpy.ops.mesh.primitive_plane_add(size=0.5, location=(0.1, 0.05, 0.5))
+    mod = _mod(blender)
+    mod.bake_radiosity_reports([plane], mod.settings_from(samples=8), others="OCCLUDERS")
+    got = _colours([plane], "radiosity")[:, 0]
+    V = np.array([v.co[:] for v in plane.data.vertices])
+    r2 = (V[:, :2] ** 2).sum(axis=1) + 1
+    lit = 0.5 * 100 / (4 * math.pi) / r2**1.5 / math.pi
+    crossing = V[:, :2] * 0.5  # where the line to the light passes z = 0.5
+    inside = np.all(np.abs(crossing - [0.1, 0.05]) < 0.25 - 1e-3, axis=1)
+    outside = np.any(np.abs(crossing - [0.1, 0.05]) > 0.25 + 1e-3, axis=1)
+    assert inside.sum() >= 9 and np.all(got[inside] == 0)
+    assert np.allclose(got[outside], lit[outside], rtol=5e-4)
