@@ -161,13 +161,15 @@ def test_cli_bake_radiosity(tmp_path, blender):
     bpy.ops.wm.save_as_mainfile(filepath=str(src))
     out = tmp_path / "baked.blend"
     proc = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "16",
-                           "--patch-size", "0.2", "-o", str(out)], capture_output=True, text=True, timeout=120)
+                           "--patch-size", "0.2", "--patch-samples", "8", "-o", str(out)], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     lines = [json.loads(s) for s in proc.stdout.strip().splitlines()]
     assert sorted(r["object"] for r in lines) == ["back", "ceiling", "floor", "left", "right"]
     for key in ("patches", "rays", "iterations", "residual", "energy_balance", "stderr_mean", "time_s"):
         assert key in lines[0]
     assert lines[0]["patch_size"] == 0.2 and out.is_file()
+    assert lines[0]["samples"] == 16 and lines[0]["patch_samples"] == 8
+    assert lines[0]["rays"] >= lines[0]["patches"] * 8 + sum(r["V"] for r in lines) * 16
     bad = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "0"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "samples" in bad.stderr
