@@ -59,9 +59,10 @@ class RadiositySettings:
         most ``samples``; ``samples`` when there is no final gather). Why fewer: a patch's
         noise reaches an output point only through the few of its gather rays that meet that
         patch, averaged with the rest, while the gather's own noise reaches it whole. On the
-        Cornell box (845 vertices, 1,440 patches) at 64 gather rays, 16 patch rays give the
-        error of 64 (0.0019 against 0.0019, against a 2,048-ray bake) at 55% of the CPU time;
-        8 at 64 already cost 0.0001 more, and at 32 gather rays 4 patch rays cost 0.0025 more.
+        Cornell box (845 vertices, 1,440 patches; error against a 2,048-ray bake, 3 seeds): at
+        64 gather rays 16 patch rays give 0.00193 against 0.00186 with 64, at 55% of the CPU
+        time; at 256, 64 patch rays 0.00072 against 0.00071, at 68%; at 32, 4 patch rays
+        0.00357 against 0.00339 with 8 (hence the floor of 8).
     tolerance : float
         Stop when unshot / emitted power is below this.
     max_iterations : int
