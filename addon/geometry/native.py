@@ -18,7 +18,7 @@ import ctypes
 import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
-           "intersect8", "mb_eval", "mb_polygonize", "mb_project"]
+           "intersect8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance"]
 
 VERSION = 7  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -42,6 +42,7 @@ _SIGNATURES = {
     "advgfx_mb_take": [_PTR] * 4,
     "advgfx_mb_project": [_PTR] * 5 + [_I64, _PTR, ctypes.c_double, ctypes.c_double,
                                         ctypes.c_double, _I64, _PTR, _PTR],
+    "advgfx_mb_mesh_distance": [_PTR] * 6 + [_I64, _PTR, _I64, _PTR, _PTR, _I64, _I64, _PTR, _PTR],
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p}
 
@@ -284,3 +285,25 @@ def mb_project(packed, P, T, reach, rtol, iters):
     _load().advgfx_mb_project(*_field_args(packed), len(P), P.ctypes.data, float(T), float(reach),
                               float(rtol), int(iters), dist.ctypes.data, stats.ctypes.data)
     return dist, int(stats[0]), int(stats[1])
+
+
+def mb_mesh_distance(packed, V, tri, edges, T, reach, delta, rtol, iters, on_surface):
+    """``implicit.distance.mesh_distance``'s default samples (centroids of ``tri`` (m, 3), midpoints
+    of ``edges`` (k, 2) int64, or None: of the ``a < b`` half-edges of ``tri``) measured in one
+    pass. Returns (max upper bound, sum of estimates, samples, unbracketed, evaluations,
+    first-order estimates accepted)."""
+    V = np.ascontiguousarray(V, dtype=np.float64).reshape(-1, 3)
+    tri = np.ascontiguousarray(tri, dtype=np.int64).reshape(-1, 3)
+    if edges is not None:
+        edges = np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2)
+    par = np.array([T, reach, delta, rtol], dtype=np.float64)
+    out = np.zeros(2)
+    stats = np.zeros(4, dtype=np.int64)
+    _load().advgfx_mb_mesh_distance(*_field_args(packed), V.ctypes.data, len(tri), tri.ctypes.data,
+                                    0 if edges is None else len(edges),
+                                    None if edges is None else edges.ctypes.data, par.ctypes.data,
+                                    int(iters), int(bool(on_surface)), out.ctypes.data,
+                                    stats.ctypes.data)
+    if out[0] < 0:
+        raise MemoryError("advgfx_mb_mesh_distance: out of memory")
+    return float(out[0]), float(out[1]), *(int(x) for x in stats)

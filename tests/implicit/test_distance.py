@@ -111,3 +111,47 @@ def test_target_error_is_met_by_the_measured_distance(centers):
     p = polygonize(f, target_error=5e-4)
     assert p.error["max"] <= 5e-4
     assert p.cells > 0 and p.time_s > 0
+
+
+def _reference_distance(field, h_ref):
+    """Distance to a reference surface: skimage's Lewiner marching cubes of the field at cell
+    ``h_ref`` (its own error ~(h_ref / h)^2 of a mesh at cell h), queried by libigl."""
+    import igl
+    from skimage.measure import marching_cubes
+
+    lo, hi = (np.asarray(b) for b in field.bounds())
+    lo, hi = lo - 2 * h_ref, hi + 2 * h_ref
+    n = np.ceil((hi - lo) / h_ref).astype(int) + 1
+    axes = [lo[a] + h_ref * np.arange(n[a]) for a in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    vol = field.values(grid).reshape(tuple(n))
+    verts, faces, _, _ = marching_cubes(vol, level=field.threshold, spacing=(h_ref,) * 3)
+    V, Fc = np.ascontiguousarray(verts + lo), np.ascontiguousarray(faces, dtype=np.int64)
+    return lambda P: np.sqrt(igl.point_mesh_squared_distance(np.ascontiguousarray(P), V, Fc)[0])
+
+
+@pytest.mark.parametrize("centers, negative", [
+    ([[x, y, z] for x in (0, 2.0) for y in (0, 2.0) for z in (0, 2.0)], None),
+    (np.random.default_rng(1).uniform(0, 5, (12, 3)), [True, True] + [False] * 10)],
+    ids=["cube of 8 (saddles)", "12 balls, 2 negative"])
+def test_reported_maximum_is_the_true_maximum_near_saddles(centers, negative):
+    # where gradient lines turn (saddles, negative elements) the line distance overshoots and a
+    # line may miss the surface within a cell: the reported maximum must still be the distance
+    # of the mesh from the surface (here against a mesh 6x finer), not the cell size
+    f = metaball_field(centers, radius=1.5, stiffness=2.0, negative=negative, threshold=0.6)
+    p = polygonize(f, 0.2)
+    d = _reference_distance(f, 0.2 / 6)(_dense_points(p, order=4))
+    assert p.error["unbracketed"] == 0
+    assert d.max() / 1.25 <= p.error["max_abs"] <= 1.25 * d.max()
+    _within_2x(p.error["mean_abs"], d.mean())
+
+
+def test_benchmark_scene_has_no_sample_without_a_root():
+    # the 100-ball benchmark: every sample finds its surface point (before: two samples near a
+    # saddle counted as the cell size, and were the maximum)
+    f = metaball_field(np.random.default_rng(1).uniform(0, 10, (100, 3)), radius=2.0,
+                       stiffness=2.0, threshold=0.6)
+    p = polygonize(f, 0.2)
+    assert p.error["unbracketed"] == 0
+    assert p.error["max_abs"] < 0.75 * 0.2
+    assert p.error["first_order"] > 0.98 * p.error["samples"]  # one evaluation more, mostly

@@ -104,12 +104,31 @@ def test_block_culling_changes_nothing():
 def test_gradient_line_distance_in_c_matches_numpy():
     f = _mixed("blender")
     p = polygonize(f, 0.2, measure=False)
-    P = distance._default_samples(p.positions, p.corners.reshape(-1, 3), True)
+    P, _ = distance._default_samples(p.positions, p.corners.reshape(-1, 3), True)
     P = P + np.random.default_rng(2).normal(scale=0.05, size=P.shape)  # off the surface too
-    (d, unb, _), (d0, unb0, _) = _both(lambda: distance._project(f, P, 0.2))
+    (d, _, unb, _, _), (d0, _, unb0, _, _) = _both(lambda: distance._project(f, P, 0.2))
     assert unb == unb0
     np.testing.assert_allclose(d, d0, rtol=1e-9, atol=1e-12)
     assert d.max() > 0.05
+
+
+@pytest.mark.parametrize("closed", [True, False])
+def test_face_distance_in_one_c_pass_matches_numpy(closed):
+    # the whole measurement (first-order shortcut, line roots, gradient paths, foot points,
+    # vertex bounds) in C against the numpy steps, on a mesh of every element kind
+    f = _mixed("blender")
+    p = polygonize(f, 0.2, measure=False)
+    tri = p.corners.reshape(-1, 3)
+    fast, slow = _both(lambda: distance.mesh_distance(f, p.positions, tri, 0.2, closed=closed,
+                                                      on_surface=True))
+    assert fast["samples"] == slow["samples"] == len(tri) + 3 * len(tri) // 2
+    # samples on the plane and cube elements' flat faces sit on the surface to rounding: which
+    # side their check point falls is rounding (C and numpy sum the terms in another order)
+    assert abs(fast["first_order"] - slow["first_order"]) <= 1e-2 * fast["samples"]
+    assert fast["first_order"] > 0.9 * fast["samples"]
+    assert fast["unbracketed"] == slow["unbracketed"]
+    assert fast["max_abs"] == pytest.approx(slow["max_abs"], rel=1e-9)
+    assert fast["mean_abs"] == pytest.approx(slow["mean_abs"], rel=1e-6)
 
 
 def test_closed_mesh_edges_are_the_unique_edges():

@@ -494,6 +494,44 @@ static inline int64_t mb_cell(double x, double o, double inv_b, int64_t n)
     return (u >= 0.0 && u < (double)n) ? (int64_t)u : -1;
 }
 
+/* element e's term s f(q) at x, added into *F, G (when G) and *sum (|s f|) */
+static inline void mb_add(const mb_field *fd, const double *e, const double *x, double *F,
+                          double *G, double *sum)
+{
+    const double dx = x[0] - e[9], dy = x[1] - e[10], dz = x[2] - e[11];
+    double f, df;
+    if (e[24] != 0.0) {  /* q itself is the exact cut, no box test first */
+        const double q = (dx * dx + dy * dy + dz * dz) * e[25];
+        if (!(q < fd->qsup)) return;
+        mb_force(fd->force, q, &f, &df);
+        *F += e[16] * f;
+        *sum += fabs(e[16] * f);
+        if (G) {
+            const double w = 2.0 * e[16] * df * e[25];
+            G[0] += w * dx; G[1] += w * dy; G[2] += w * dz;
+        }
+        return;
+    }
+    if (x[0] < e[18] || x[0] > e[21] || x[1] < e[19] || x[1] > e[22] ||
+        x[2] < e[20] || x[2] > e[23]) return;
+    double d[3];
+    for (int a = 0; a < 3; ++a) {
+        const double p = e[3 * a] * dx + e[3 * a + 1] * dy + e[3 * a + 2] * dz;
+        const double ex = e[12 + a];
+        d[a] = p - (p < -ex ? -ex : (p > ex ? ex : p));
+    }
+    const double q = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * e[15];
+    if (!(q < fd->qsup)) return;
+    mb_force(fd->force, q, &f, &df);
+    *F += e[16] * f;
+    *sum += fabs(e[16] * f);
+    if (G) {
+        const double w = 2.0 * e[16] * df * e[15];
+        for (int a = 0; a < 3; ++a)
+            G[a] += w * (e[a] * d[0] + e[3 + a] * d[1] + e[6 + a] * d[2]);
+    }
+}
+
 /* F at x, its gradient into G (when G) and sum |s f| (the size of F's rounding) into S */
 static double mb_eval(const mb_field *fd, const double *x, double *G, double *S)
 {
@@ -504,60 +542,31 @@ static double mb_eval(const mb_field *fd, const double *x, double *G, double *S)
     const int64_t iz = mb_cell(x[2], fd->org[2], fd->inv_bucket, fd->dims[2]);
     if (ix >= 0 && iy >= 0 && iz >= 0) {
         const int64_t b = ix + fd->dims[0] * (iy + fd->dims[1] * iz);
-        for (int64_t j = fd->start[b]; j < fd->start[b + 1]; ++j) {
-            const double *e = fd->el + fd->items[j] * MB_STRIDE;
-            const double dx = x[0] - e[9], dy = x[1] - e[10], dz = x[2] - e[11];
-            double f, df;
-            if (e[24] != 0.0) {  /* q itself is the exact cut, no box test first */
-                const double q = (dx * dx + dy * dy + dz * dz) * e[25];
-                if (!(q < fd->qsup)) continue;
-                mb_force(fd->force, q, &f, &df);
-                F += e[16] * f;
-                sum += fabs(e[16] * f);
-                if (G) {
-                    const double w = 2.0 * e[16] * df * e[25];
-                    G[0] += w * dx; G[1] += w * dy; G[2] += w * dz;
-                }
-                continue;
-            }
-            if (x[0] < e[18] || x[0] > e[21] || x[1] < e[19] || x[1] > e[22] ||
-                x[2] < e[20] || x[2] > e[23]) continue;
-            double d[3];
-            for (int a = 0; a < 3; ++a) {
-                const double p = e[3 * a] * dx + e[3 * a + 1] * dy + e[3 * a + 2] * dz;
-                const double ex = e[12 + a];
-                d[a] = p - (p < -ex ? -ex : (p > ex ? ex : p));
-            }
-            const double q = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * e[15];
-            if (!(q < fd->qsup)) continue;
-            mb_force(fd->force, q, &f, &df);
-            F += e[16] * f;
-            sum += fabs(e[16] * f);
-            if (G) {
-                const double w = 2.0 * e[16] * df * e[15];
-                for (int a = 0; a < 3; ++a)
-                    G[a] += w * (e[a] * d[0] + e[3 + a] * d[1] + e[6 + a] * d[2]);
-            }
-        }
+        for (int64_t j = fd->start[b]; j < fd->start[b + 1]; ++j)
+            mb_add(fd, fd->el + fd->items[j] * MB_STRIDE, x, &F, G, &sum);
     }
     if (S) *S = sum;
     return F;
 }
 
-/* MetaballField.interval for one cube (centre C, half-width half): every element within
- * rho = half sqrt 3 of C, each visited once (stamp) */
-static void mb_interval(const mb_field *fd, const double *C, double half, int64_t *stamp,
-                        int64_t tag, double *lo, double *hi)
+/* The elements that can reach a box: a short list for the many evaluations of one edge root
+ * (a ball under a similarity kept when its support sphere meets the box, any other element when
+ * its support box does), so each evaluation visits the few live elements instead of a whole
+ * bucket; and the elements an interval bound sums. e: room for every element (k); n = -1: no
+ * list (mb_eval_local is mb_eval). Each element is taken once (stamp[element] = tag). */
+typedef struct { int64_t n; const double **e; } mb_local;
+
+static void mb_gather(const mb_field *fd, const double *lo, const double *hi, int64_t *stamp,
+                      int64_t tag, mb_local *L)
 {
-    const double rho = half * sqrt(3.0);
     int64_t i0[3], i1[3];
-    *lo = *hi = 0.0;
+    L->n = 0;
     for (int a = 0; a < 3; ++a) {
-        double u0 = floor((C[a] - rho - fd->org[a]) / fd->bucket);
-        double u1 = floor((C[a] + rho - fd->org[a]) / fd->bucket);
+        double u0 = floor((lo[a] - fd->org[a]) * fd->inv_bucket);
+        double u1 = floor((hi[a] - fd->org[a]) * fd->inv_bucket);
         if (u0 < 0.0) u0 = 0.0;
         if (u1 > (double)(fd->dims[a] - 1)) u1 = (double)(fd->dims[a] - 1);
-        if (u1 < u0) return;
+        if (u1 < u0) return;  /* outside the grid: no element reaches */
         i0[a] = (int64_t)u0; i1[a] = (int64_t)u1;
     }
     for (int64_t z = i0[2]; z <= i1[2]; ++z)
@@ -569,27 +578,60 @@ static void mb_interval(const mb_field *fd, const double *C, double half, int64_
                     if (stamp[it] == tag) continue;
                     stamp[it] = tag;
                     const double *e = fd->el + it * MB_STRIDE;
-                    if (C[0] < e[18] - rho || C[0] > e[21] + rho || C[1] < e[19] - rho ||
-                        C[1] > e[22] + rho || C[2] < e[20] - rho || C[2] > e[23] + rho) continue;
-                    const double dx = C[0] - e[9], dy = C[1] - e[10], dz = C[2] - e[11];
-                    double r2 = 0.0;
-                    for (int a = 0; a < 3; ++a) {
-                        const double p = e[3 * a] * dx + e[3 * a + 1] * dy + e[3 * a + 2] * dz;
-                        const double ex = e[12 + a];
-                        const double d = p - (p < -ex ? -ex : (p > ex ? ex : p));
-                        r2 += d * d;
-                    }
-                    const double r = sqrt(r2), spread = e[17] * rho;
-                    const double near = r - spread > 0.0 ? r - spread : 0.0;
-                    const double qn = near * near * e[15], qf = (r + spread) * (r + spread) * e[15];
-                    double fmax = 0.0, fmin = 0.0, dd;
-                    if (qn < fd->qsup) mb_force(fd->force, qn, &fmax, &dd);
-                    if (qf < fd->qsup) mb_force(fd->force, qf, &fmin, &dd);
-                    const double s = e[16];
-                    if (s > 0) { *lo += s * fmin; *hi += s * fmax; }
-                    else { *lo += s * fmax; *hi += s * fmin; }
+                    if (e[24] != 0.0) {
+                        double r2 = 0.0;
+                        for (int a = 0; a < 3; ++a) {
+                            const double c = e[9 + a], u = c < lo[a] ? lo[a] - c : (c > hi[a] ? c - hi[a] : 0.0);
+                            r2 += u * u;
+                        }
+                        if (!(r2 * e[25] < fd->qsup)) continue;
+                    } else if (hi[0] < e[18] || lo[0] > e[21] || hi[1] < e[19] || lo[1] > e[22] ||
+                               hi[2] < e[20] || lo[2] > e[23]) continue;
+                    L->e[L->n++] = e;
                 }
             }
+}
+
+/* mb_eval at a point of the box L was gathered for */
+static double mb_eval_local(const mb_field *fd, const mb_local *L, const double *x, double *G, double *S)
+{
+    if (L->n < 0) return mb_eval(fd, x, G, S);
+    double F = 0.0, sum = 0.0;
+    if (G) G[0] = G[1] = G[2] = 0.0;
+    for (int64_t j = 0; j < L->n; ++j) mb_add(fd, L->e[j], x, &F, G, &sum);
+    if (S) *S = sum;
+    return F;
+}
+
+/* MetaballField.interval for one cube (centre C, half-width half): the elements gathered over
+ * the cube (L's room), each bounded over the sphere of radius half sqrt 3 around C */
+static void mb_interval(const mb_field *fd, const double *C, double half, int64_t *stamp,
+                        int64_t tag, mb_local *L, double *lo, double *hi)
+{
+    const double rho = half * sqrt(3.0);
+    const double blo[3] = {C[0] - rho, C[1] - rho, C[2] - rho}, bhi[3] = {C[0] + rho, C[1] + rho, C[2] + rho};
+    *lo = *hi = 0.0;
+    mb_gather(fd, blo, bhi, stamp, tag, L);
+    for (int64_t j = 0; j < L->n; ++j) {
+        const double *e = L->e[j];
+        const double dx = C[0] - e[9], dy = C[1] - e[10], dz = C[2] - e[11];
+        double r2 = 0.0;
+        for (int a = 0; a < 3; ++a) {
+            const double p = e[3 * a] * dx + e[3 * a + 1] * dy + e[3 * a + 2] * dz;
+            const double ex = e[12 + a];
+            const double d = p - (p < -ex ? -ex : (p > ex ? ex : p));
+            r2 += d * d;
+        }
+        const double r = sqrt(r2), spread = e[17] * rho;
+        const double near = r - spread > 0.0 ? r - spread : 0.0;
+        const double qn = near * near * e[15], qf = (r + spread) * (r + spread) * e[15];
+        double fmax = 0.0, fmin = 0.0, dd;
+        if (qn < fd->qsup) mb_force(fd->force, qn, &fmax, &dd);
+        if (qf < fd->qsup) mb_force(fd->force, qf, &fmin, &dd);
+        const double s = e[16];
+        if (s > 0) { *lo += s * fmin; *hi += s * fmax; }
+        else { *lo += s * fmax; *hi += s * fmin; }
+    }
 }
 
 /* F and gradient at n points (G may be NULL) */
@@ -603,15 +645,16 @@ void advgfx_mb_eval(const int64_t *ipar, const double *fpar, const double *el, c
 
 /* polygonize._edge_roots for one edge: the root of F - T on pa + t e, t in [0, 1], from the
  * linear interpolation t (safeguarded Newton, NR's rtsafe); its point into V, F and G there */
-static int64_t mb_edge_root(const mb_field *fd, const double *pa, const double *e, int a_inside,
-                            double T, double t, int64_t steps, double *V, double *G, double *Fv)
+static int64_t mb_edge_root(const mb_field *fd, const mb_local *L, const double *pa,
+                            const double *e, int a_inside, double T, double t, int64_t steps,
+                            double *V, double *G, double *Fv)
 {
     const double eps = 2.220446049250313e-16, sign = a_inside ? 1.0 : -1.0;
     double lo = 0.0, hi = 1.0, dx_old = 1.0, x[3], S;
     int64_t spent = 0;
     for (int64_t it = 0; it < steps; ++it) {
         for (int a = 0; a < 3; ++a) x[a] = pa[a] + t * e[a];
-        const double F = mb_eval(fd, x, G, &S);
+        const double F = mb_eval_local(fd, L, x, G, &S);
         ++spent;
         const double u = sign * (F - T), du = sign * (G[0] * e[0] + G[1] * e[1] + G[2] * e[2]);
         if (u > 0) lo = t;
@@ -628,7 +671,7 @@ static int64_t mb_edge_root(const mb_field *fd, const double *pa, const double *
     }
     t = t < lo ? lo : (t > hi ? hi : t);
     for (int a = 0; a < 3; ++a) V[a] = pa[a] + t * e[a];
-    *Fv = mb_eval(fd, V, G, NULL);  /* F and the normal at the vertex itself */
+    *Fv = mb_eval_local(fd, L, V, G, NULL);  /* F and the normal at the vertex itself */
     return spent + 1;
 }
 
@@ -738,8 +781,10 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
     double *val = malloc((size_t)(2 * P) * sizeof(double));
     int64_t *ids = malloc((size_t)(5 * P) * sizeof(int64_t));
     uint8_t *need = malloc((size_t)P), *ins = malloc((size_t)(2 * P));
+    mb_local local;
+    local.e = malloc((size_t)(fd.k > 0 ? fd.k : 1) * sizeof(double *));
     for (int a = 0; a < 8; ++a) stats[a] = 0;
-    if (!m || !flag || !stamp || !val || !ids || !need || !ins) goto fail;
+    if (!m || !flag || !stamp || !val || !ids || !need || !ins || !local.e) goto fail;
     for (int64_t i = 0; i < fd.k; ++i) stamp[i] = -1;
     /* blocks the surface may cross */
     for (int64_t z = 0; z < bz; ++z)
@@ -750,7 +795,7 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                                      o[2] + ((double)(z * B) + 0.5 * (double)B) * h};
                 double lo, hi;
                 const int64_t b = x + bx * (y + by * z);
-                mb_interval(&fd, C, 0.5 * (double)B * h, stamp, b, &lo, &hi);
+                mb_interval(&fd, C, 0.5 * (double)B * h, stamp, b, &local, &lo, &hi);
                 flag[b] = lo <= T && hi >= T;
                 stats[6] += flag[b];
             }
@@ -839,7 +884,13 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                             const double t0 = (T - f[a]) / (f[b] - f[a]);
                             double *V = m->V + 3 * m->nv, *N = m->N + 4 * m->nv, Fv;
                             if (steps > 0) {
-                                stats[4] += mb_edge_root(&fd, pa, e, f[a] > T, T,
+                                double elo[3], ehi[3];
+                                for (int q = 0; q < 3; ++q) {
+                                    elo[q] = pa[q] + (e[q] < 0.0 ? e[q] : 0.0);
+                                    ehi[q] = pa[q] + (e[q] > 0.0 ? e[q] : 0.0);
+                                }
+                                mb_gather(&fd, elo, ehi, stamp, bx * by * bz + m->nv, &local);
+                                stats[4] += mb_edge_root(&fd, &local, pa, e, f[a] > T, T,
                                                          t0 < 0.0 ? 0.0 : (t0 > 1.0 ? 1.0 : t0),
                                                          steps, V, G, &Fv);
                             } else {
@@ -858,11 +909,11 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
             }
     }
     stats[0] = m->nv; stats[1] = m->nt;
-    free(flag); free(stamp); free(val); free(ids); free(need); free(ins);
+    free(flag); free(stamp); free(val); free(ids); free(need); free(ins); free(local.e);
     return m;
 fail:
     if (m) { free(m->V); free(m->N); free(m->tri); free(m); }
-    free(flag); free(stamp); free(val); free(ids); free(need); free(ins);
+    free(flag); free(stamp); free(val); free(ids); free(need); free(ins); free(local.e);
     return NULL;
 }
 
@@ -878,54 +929,229 @@ void advgfx_mb_take(void *handle, double *V, double *N, int64_t *tri)
     free(m->V); free(m->N); free(m->tri); free(m);
 }
 
-/* distance._project per point: the distance from P[i] to F = T along its gradient line, at
- * most reach (a bracket sought at 2 |F - T| / |grad F|, then at reach; then safeguarded Newton
- * to a step below rtol t). dist[i]; stats = {unbracketed, evaluations}. */
+/* The root of F - T along the gradient line from x (r = F(x) - T != 0 and G its gradient, not
+ * 0): a bracket at 2 |r| / |G| (capped at reach), then at reach, and inside it safeguarded
+ * Newton (NR's rtsafe) to a step below rtol t. Returns t (the distance along the line, its unit
+ * direction into d), or -1 without a bracket within reach. */
+static double mb_line_root(const mb_field *fd, const mb_local *L, const double *x, double r,
+                           const double *G0, double T, double reach, double rtol, int64_t iters,
+                           double *d, int64_t *spent)
+{
+    double G[3], q[3];
+    const double g = sqrt(G0[0] * G0[0] + G0[1] * G0[1] + G0[2] * G0[2]), s = r > 0 ? 1.0 : -1.0;
+    for (int a = 0; a < 3; ++a) d[a] = -(s / g) * G0[a];
+    const double t1 = fabs(r) / g;
+    double lo = 0.0, hi = -1.0;
+    const double trials[2] = {2.0 * t1 < reach ? 2.0 * t1 : reach, reach};
+    for (int tr = 0; tr < 2 && hi < 0.0; ++tr) {
+        for (int a = 0; a < 3; ++a) q[a] = x[a] + trials[tr] * d[a];
+        const double uq = s * (mb_eval_local(fd, L, q, NULL, NULL) - T);
+        ++*spent;
+        if (uq <= 0) hi = trials[tr];
+        else lo = trials[tr];
+        if (trials[tr] == reach) break;  /* the second trial would be the same point */
+    }
+    if (hi < 0.0) return -1.0;
+    double a0 = lo, b0 = hi, t = t1;
+    if (!(t > a0 && t < b0)) t = 0.5 * (a0 + b0);
+    for (int64_t it = 0; it < iters; ++it) {
+        for (int a = 0; a < 3; ++a) q[a] = x[a] + t * d[a];
+        const double u = s * (mb_eval_local(fd, L, q, G, NULL) - T);
+        ++*spent;
+        const double du = s * (G[0] * d[0] + G[1] * d[1] + G[2] * d[2]);
+        if (u > 0) a0 = t;
+        if (u <= 0) b0 = t;
+        double tn = t - u / du;
+        if (u == 0) tn = t;
+        else if (!(tn >= a0 && tn <= b0)) tn = 0.5 * (a0 + b0);
+        const double step = fabs(tn - t);
+        t = tn;
+        const double scale = t > reach * 1e-6 ? t : reach * 1e-6;
+        if (step <= rtol * scale || u == 0) break;
+    }
+    return t < 0.0 ? 0.0 : (t > reach ? reach : t);
+}
+
+/* distance._project for one point p: its distance from F = T, *est (the figure the mean takes)
+ * and *up (an upper bound: the maximum takes it), at most reach; returns 1 when no root was
+ * found within reach (both are reach then). In order:
+ * - delta > 0: the first-order estimate t1 = |F - T| / |grad F|, accepted when F has crossed T
+ *   at (1 + delta) t1 <= reach / 10 along the gradient line (one evaluation: *up =
+ *   (1 + delta) t1); a point farther off may have the surface nearer in another direction;
+ * - mb_line_root along the gradient line;
+ * - no root on that line within reach (the field flattens along it, near a saddle): a polyline
+ *   along the gradient curve, steps of t1 clamped to [reach / 32, reach / 8], until F crosses T;
+ *   the root bisected on the last step (6 halvings, the upper end kept);
+ * - after either of those two (the surface point y found is not the nearest one when the
+ *   gradient turns): up to 4 foot-point steps (p projected onto the tangent plane at y, that
+ *   point's line root the next y) while they bring y nearer; the distance to y, a point of the
+ *   surface, bounds the distance. */
+static int mb_sample(const mb_field *fd, const mb_local *L, const double *p, double T, double reach,
+                     double delta, double rtol, int64_t iters, double *est, double *up,
+                     int64_t *spent)
+{
+    double G[3], d[3], q[3], y[3];
+    const double r = mb_eval_local(fd, L, p, G, NULL) - T;
+    ++*spent;
+    *est = *up = reach;
+    if (r == 0.0) { *est = *up = 0.0; return 0; }
+    double g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
+    if (g == 0.0) return 1;
+    const double s = r > 0 ? 1.0 : -1.0;
+    const double t1 = fabs(r) / g;
+    if (delta > 0.0 && (1.0 + delta) * t1 <= 0.1 * reach) {  /* far points: the full search */
+        for (int a = 0; a < 3; ++a) q[a] = p[a] - (s / g) * (1.0 + delta) * t1 * G[a];
+        ++*spent;
+        if (s * (mb_eval_local(fd, L, q, NULL, NULL) - T) <= 0) {
+            *est = t1; *up = (1.0 + delta) * t1;
+            return 0;
+        }
+    }
+    double best = mb_line_root(fd, L, p, r, G, T, reach, rtol, iters, d, spent);
+    if (best >= 0.0) {
+        for (int a = 0; a < 3; ++a) y[a] = p[a] + best * d[a];
+    } else {  /* the polyline along the gradient curve */
+        double x[3] = {p[0], p[1], p[2]}, path = 0.0, tk = t1;
+        for (int a = 0; a < 3; ++a) d[a] = -(s / g) * G[a];
+        while (best < 0.0 && path < reach * (1.0 - 1e-12)) {
+            double step = tk < reach / 32.0 ? reach / 32.0 : (tk > reach / 8.0 ? reach / 8.0 : tk);
+            if (step > reach - path) step = reach - path;
+            for (int a = 0; a < 3; ++a) q[a] = x[a] + step * d[a];
+            const double rn = mb_eval_local(fd, L, q, G, NULL) - T;
+            ++*spent;
+            if (s * rn <= 0) {
+                double a0 = 0.0, b0 = step;
+                for (int k = 0; k < 6; ++k) {
+                    const double m = 0.5 * (a0 + b0);
+                    double z[3];
+                    for (int a = 0; a < 3; ++a) z[a] = x[a] + m * d[a];
+                    ++*spent;
+                    if (s * (mb_eval_local(fd, L, z, NULL, NULL) - T) <= 0) b0 = m;
+                    else a0 = m;
+                }
+                for (int a = 0; a < 3; ++a) y[a] = x[a] + b0 * d[a];
+                best = path + b0;
+                break;
+            }
+            for (int a = 0; a < 3; ++a) x[a] = q[a];
+            path += step;
+            g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
+            if (g == 0.0) break;
+            for (int a = 0; a < 3; ++a) d[a] = -(s / g) * G[a];
+            tk = fabs(rn) / g;
+        }
+        if (best < 0.0) return 1;
+        double e2 = 0.0;  /* the straight distance to the surface point is shorter than the path */
+        for (int a = 0; a < 3; ++a) e2 += (y[a] - p[a]) * (y[a] - p[a]);
+        best = sqrt(e2);
+    }
+    for (int it = 0; it < 4; ++it) {  /* foot-point steps */
+        double Gy[3], w = 0.0, off = 0.0;
+        const double ry = mb_eval_local(fd, L, y, Gy, NULL) - T;
+        ++*spent;
+        const double gy = sqrt(Gy[0] * Gy[0] + Gy[1] * Gy[1] + Gy[2] * Gy[2]);
+        if (gy == 0.0) break;
+        for (int a = 0; a < 3; ++a) w += (p[a] - y[a]) * Gy[a] / gy;
+        for (int a = 0; a < 3; ++a) {
+            q[a] = p[a] - w * Gy[a] / gy;
+            off += (q[a] - y[a]) * (q[a] - y[a]);
+        }
+        if (sqrt(off) <= 1e-3 * best) break;  /* p is (nearly) on y's normal: y is the foot */
+        double Gq[3], dq[3];
+        const double rq = mb_eval_local(fd, L, q, Gq, NULL) - T;
+        ++*spent;
+        double z[3];
+        if (rq == 0.0) {
+            for (int a = 0; a < 3; ++a) z[a] = q[a];
+        } else {
+            if (Gq[0] == 0.0 && Gq[1] == 0.0 && Gq[2] == 0.0) break;
+            const double tq = mb_line_root(fd, L, q, rq, Gq, T, reach, rtol, iters, dq, spent);
+            if (tq < 0.0) break;
+            for (int a = 0; a < 3; ++a) z[a] = q[a] + tq * dq[a];
+        }
+        double dz = 0.0;
+        for (int a = 0; a < 3; ++a) dz += (z[a] - p[a]) * (z[a] - p[a]);
+        dz = sqrt(dz);
+        (void)ry;
+        if (!(dz < best * (1.0 - 1e-3))) break;
+        best = dz;
+        for (int a = 0; a < 3; ++a) y[a] = z[a];
+    }
+    *est = *up = best;
+    return 0;
+}
+
+/* distance._project per point (no first-order shortcut): dist[i] (mb_sample's *up);
+ * stats = {unbracketed, evaluations} */
 void advgfx_mb_project(const int64_t *ipar, const double *fpar, const double *el, const int64_t *start,
                        const int64_t *items, int64_t n, const double *P, double T, double reach,
                        double rtol, int64_t iters, double *dist, int64_t *stats)
 {
     const mb_field fd = mb_make(ipar, fpar, el, start, items);
+    mb_local all = {-1, NULL};
     stats[0] = 0; stats[1] = 0;
     for (int64_t i = 0; i < n; ++i) {
-        const double *p = P + 3 * i;
-        double G[3], d[3], q[3];
-        const double r = mb_eval(&fd, p, G, NULL) - T;
-        ++stats[1];
-        if (r == 0.0) { dist[i] = 0.0; continue; }
-        const double g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
-        if (g == 0.0) { dist[i] = reach; ++stats[0]; continue; }
-        const double s = r > 0 ? 1.0 : -1.0;
-        for (int a = 0; a < 3; ++a) d[a] = -(s / g) * G[a];
-        double lo = 0.0, hi = -1.0;
-        const double first = 2.0 * fabs(r) / g < reach ? 2.0 * fabs(r) / g : reach;
-        const double trials[2] = {first, reach};
-        for (int tr = 0; tr < 2 && hi < 0.0; ++tr) {
-            for (int a = 0; a < 3; ++a) q[a] = p[a] + trials[tr] * d[a];
-            const double uq = s * (mb_eval(&fd, q, NULL, NULL) - T);
-            ++stats[1];
-            if (uq <= 0) hi = trials[tr];
-            else lo = trials[tr];
-            if (trials[tr] == reach) break;  /* the second trial would be the same point */
-        }
-        if (hi < 0.0) { dist[i] = reach; ++stats[0]; continue; }
-        double a0 = lo, b0 = hi, t = fabs(r) / g;
-        if (!(t > a0 && t < b0)) t = 0.5 * (a0 + b0);
-        for (int64_t it = 0; it < iters; ++it) {
-            for (int a = 0; a < 3; ++a) q[a] = p[a] + t * d[a];
-            const double u = s * (mb_eval(&fd, q, G, NULL) - T);
-            ++stats[1];
-            const double du = s * (G[0] * d[0] + G[1] * d[1] + G[2] * d[2]);
-            if (u > 0) a0 = t;
-            if (u <= 0) b0 = t;
-            double tn = t - u / du;
-            if (u == 0) tn = t;
-            else if (!(tn >= a0 && tn <= b0)) tn = 0.5 * (a0 + b0);
-            const double step = fabs(tn - t);
-            t = tn;
-            const double scale = t > reach * 1e-6 ? t : reach * 1e-6;
-            if (step <= rtol * scale || u == 0) break;
-        }
-        dist[i] = t < 0.0 ? 0.0 : (t > reach ? reach : t);
+        double est;
+        stats[0] += mb_sample(&fd, &all, P + 3 * i, T, reach, 0.0, rtol, iters, &est, dist + i,
+                              stats + 1);
     }
+}
+
+/* distance.mesh_distance's default samples in one pass: each triangle's centroid, and each
+ * edge's midpoint (edges (ne, 2), or NULL: the a < b half-edges of the triangles, a closed
+ * consistently oriented mesh's edges), measured by mb_sample. on_surface: the vertices lie on F = T (to
+ * rounding), so the distance to the nearest vertex of the face also bounds a sample's (a
+ * centroid's: to its nearest corner, a midpoint's: half its edge). out = {max of the upper
+ * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order}. */
+void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const double *el,
+                             const int64_t *start, const int64_t *items, const double *V,
+                             int64_t nt, const int64_t *tri, int64_t ne, const int64_t *edges,
+                             const double *par, int64_t iters, int64_t on_surface, double *out,
+                             int64_t *stats)
+{
+    const mb_field fd = mb_make(ipar, fpar, el, start, items);
+    const double T = par[0], reach = par[1], delta = par[2], rtol = par[3];
+    mb_local all = {-1, NULL};  /* each point's own bucket: a list per face measured no faster */
+    double mx = 0.0, sum = 0.0;
+    for (int a = 0; a < 4; ++a) stats[a] = 0;
+    for (int64_t i = 0; i < nt + (edges ? ne : 0); ++i) {
+        /* the samples of triangle i: its centroid and (edges == NULL) its a < b edges; of edge
+         * i - nt: its midpoint */
+        const int is_edge = i >= nt;
+        const int64_t *ids = is_edge ? edges + 2 * (i - nt) : tri + 3 * i;
+        for (int k = is_edge ? 1 : 0; k < (is_edge ? 2 : (edges ? 1 : 4)); ++k) {
+            double p[3], bound = INFINITY;
+            if (k == 0) {
+                for (int a = 0; a < 3; ++a)
+                    p[a] = (V[3 * ids[0] + a] + V[3 * ids[1] + a] + V[3 * ids[2] + a]) / 3.0;
+                for (int c = 0; c < 3; ++c) {
+                    double r2 = 0.0;
+                    for (int a = 0; a < 3; ++a) r2 += (p[a] - V[3 * ids[c] + a]) * (p[a] - V[3 * ids[c] + a]);
+                    if (sqrt(r2) < bound) bound = sqrt(r2);
+                }
+            } else {
+                const int64_t u = is_edge ? ids[0] : ids[k - 1], w = is_edge ? ids[1] : ids[k % 3];
+                if (!is_edge && u > w) continue;
+                double r2 = 0.0;
+                for (int a = 0; a < 3; ++a) {
+                    p[a] = 0.5 * (V[3 * u + a] + V[3 * w + a]);
+                    r2 += (V[3 * u + a] - V[3 * w + a]) * (V[3 * u + a] - V[3 * w + a]);
+                }
+                bound = 0.5 * sqrt(r2);
+            }
+            double est, up;
+            const int64_t before = stats[2];
+            const int miss = mb_sample(&fd, &all, p, T, reach, delta, rtol, iters, &est, &up, stats + 2);
+            stats[3] += !miss && stats[2] - before == 2 && delta > 0.0;
+            stats[1] += miss;
+            if (on_surface) {
+                if (up > bound) up = bound;
+                if (est > bound) est = bound;
+            }
+            if (up > mx) mx = up;
+            sum += est;
+            ++stats[0];
+        }
+    }
+    out[0] = mx; out[1] = sum;
 }
