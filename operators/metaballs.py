@@ -185,7 +185,8 @@ PANEL = {
     "report_op": OP,
     "report_fields": (
         ("surface_error_max", "Distance max (rel.)"), ("surface_error_mean", "Distance mean (rel.)"),
-        ("surface_error_max_abs", "Distance max"), ("vertex_error_max", "Vertex residual (rel.)"),
+        ("surface_error_max_abs", "Distance max"), ("surface_error_mean_abs", "Distance mean"),
+        ("vertex_error_max", "Vertex residual (rel.)"), ("time_s", "Time (s)"),
         ("polygonize_time_s", "Polygonize time (s)"), ("measure_time_s", "Measure time (s)"),
         ("cells", "Cells"), ("components", "Components"),
         ("manifold", "Manifold"), ("cell_size", "Cell size"),

@@ -7,12 +7,14 @@ older six-tetrahedra split) against Blender's own metaball mesh (timed as its de
 evaluation), on the 100-ball benchmark (radius 2, stiffness 2, threshold 0.6, centres uniform in
 a 10-unit cube) and on the catalogue's 60-ball scene with six negative elements (radius 1.5),
 Blender's field. Every mesh, Blender's included, is measured the same way
-(:func:`addon.geometry.implicit.distance.mesh_distance`: face centroids and edge midpoints
-projected onto F = T; no root within a cell counts as the cell), in scene units, with its Euler
-characteristic. Times are the best of 5 runs (3 above 0.5 s, 1 above 2 s); ours on a fresh field,
-without the measurement; "with error (s)" is one run of ours end to end with the distance
-measurement the operator and the CLI report (Blender reports none). At equal error, our time is
-interpolated log-log between our runs at the peer's mean and at its max distance.
+(:func:`addon.geometry.implicit.distance.mesh_distance`: face centroids and edge midpoints, each
+one's distance from F = T bracketed: the first-order estimate checked by one evaluation, else
+the gradient line's root, a path along the gradient curve and foot-point steps; no root within a
+cell counts as the cell), in scene units, with its Euler characteristic. Times are the best of 5 runs (3 above 0.5 s, 1 above 2 s); ours on a fresh field,
+without the measurement; "with error (s)" is ours end to end with the distance
+measurement the operator and the CLI report (best of the same rounds; Blender reports none). At
+equal error, our time (without and with the error figure) is interpolated log-log between our
+runs at the peer's mean and at its max distance.
 
     python scripts/bench_metaballs.py [--quick]
 
@@ -41,9 +43,9 @@ from metaball_catalogue import blender_object, evaluate, field_of, scenes  # noq
 SCENES = ("100 balls (benchmark)", "60 balls, 6 negative")
 BLENDER = (0.2, 0.1, 0.05)
 OURS = {"ours cubes": ("cubes", True, (0.4, 0.28, 0.2, 0.14, 0.1, 0.07, 0.05, 0.035)),
-        "ours cubes, numpy (before)": ("cubes", False, (0.28, 0.2, 0.14, 0.1)),
+        "ours cubes, numpy fallback": ("cubes", False, (0.28, 0.2)),
         "ours tetrahedra": ("tetrahedra", True, (0.2,))}
-SERIES = ("ours cubes", "ours cubes, numpy (before)")  # compared at Blender's error
+SERIES = ("ours cubes",)  # compared at Blender's error
 
 
 def _best(run, repeats=5):
@@ -86,19 +88,22 @@ def _runs(name, quick):
                 def run():
                     p = polygonize(field_of(spec), h, method=method, measure=False)  # cold hashes
                     return p.time_s, p
+                def run_measured():
+                    p = polygonize(field_of(spec), h, method=method)  # as the operator runs it
+                    return p.time_s + p.measure_time_s, p
                 t, p = _best(run)
-                full = polygonize(field_of(spec), h, method=method)
+                e2e, full = _best(run_measured)
                 rows.append((series, h, len(p.positions), t,
-                             *_measure(field, (p.positions, p.offsets, p.corners), h),
-                             full.time_s + full.measure_time_s))
+                             *_measure(field, (p.positions, p.offsets, p.corners), h), e2e))
         finally:
             native.use_native(old)
     return rows
 
 
-def _time_at(rows, series, col, error):
-    """Our time at ``error`` in column ``col`` (4 mean, 5 max): log-log between our runs."""
-    pts = sorted((r[col], r[3]) for r in rows if r[0] == series)
+def _time_at(rows, series, col, error, tcol=3):
+    """Our time (column ``tcol``: 3 polygonization, 7 with the error figure) at ``error`` in
+    column ``col`` (4 mean, 5 max): log-log between our runs."""
+    pts = sorted((r[col], r[tcol]) for r in rows if r[0] == series)
     e, t = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
     if not pts or np.log(error) < e.min() or np.log(error) > e.max():
         return None
@@ -120,17 +125,20 @@ def main(argv=None):
                   + ("–" if e2e is None else f"{e2e:.3f}") + " |"
                   for s, h, n, t, mean, mx, chi, e2e in rows]
         for series in SERIES:
-            lines += ["", f"At Blender's error, {series} interpolated: Blender's time / ours "
-                      "(> 1: ours faster).", "",
+            lines += ["", f"At Blender's error, {series} interpolated (log-log between its runs): "
+                      "Blender's time / ours (> 1: ours faster); ours without, then with the "
+                      "error figure the operator reports.", "",
                       "| Blender cell | Blender time (s) | ours at its mean (s) | ratio | "
-                      "ours at its max (s) | ratio |", "|---:|---:|---:|---:|---:|---:|"]
+                      "with error (s) | ratio | ours at its max (s) | ratio | with error (s) | "
+                      "ratio |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
             for r in rows:
                 if r[0] != "Blender":
                     continue
                 cells = []
                 for col in (4, 5):
-                    t = _time_at(rows, series, col, r[col])
-                    cells += ["–", "–"] if t is None else [f"{t:.3f}", f"{r[3] / t:.2f}x"]
+                    for tcol in (3, 7):
+                        t = _time_at(rows, series, col, r[col], tcol)
+                        cells += ["–", "–"] if t is None else [f"{t:.3f}", f"{r[3] / t:.2f}x"]
                 lines.append(f"| {r[1]:g} | {r[3]:.3f} | " + " | ".join(cells) + " |")
         lines.append("")
     table = "\n".join(lines)
@@ -148,8 +156,11 @@ def main(argv=None):
         for i, (col, what) in enumerate(((4, "mean"), (5, "max"))):
             ax = axes[i, j]
             for series in dict.fromkeys(r[0] for r in all_rows[name]):
-                pts = sorted((r[3], r[col]) for r in all_rows[name] if r[0] == series)
-                ax.loglog(*zip(*pts), "o-", label=series)
+                for tcol, label in ((3, series), (7, f"{series}, with the error figure")):
+                    pts = sorted((r[tcol], r[col]) for r in all_rows[name]
+                                 if r[0] == series and r[tcol] is not None)
+                    if pts and (tcol == 3 or series in SERIES):
+                        ax.loglog(*zip(*pts), "o-" if tcol == 3 else "s--", label=label)
             ax.set_title(f"{name}: {what} distance")
             ax.set_xlabel("run time (s)")
             ax.set_ylabel(f"{what} distance from the surface (scene units)")

@@ -34,6 +34,10 @@ CATALOGUE = [
         np.vstack([_SLAB, [[0, 0, 0]]]), radius=np.r_[np.full(len(_SLAB), 1.2), 1.6],
         stiffness=np.r_[np.full(len(_SLAB), 2.0), 3.0],
         negative=np.r_[np.zeros(len(_SLAB), bool), True]), 1, 0),
+    # the catalogue's 60 balls, six negative (Blender's own mesh at 0.2: 10 components, chi 12)
+    ("60 balls, 6 negative", lambda: _field(
+        np.random.default_rng(1).uniform(0, 8, (60, 3)),
+        negative=np.r_[np.ones(6, bool), np.zeros(54, bool)]), 9, 8),
 ]
 
 
