@@ -495,6 +495,9 @@ static inline int64_t mb_cell(double x, double o, double inv_b, int64_t n)
 }
 
 /* element e's term s f(q) at x, added into *F, G (when G) and *sum (|s f|) */
+#if defined(__GNUC__)
+__attribute__((always_inline))
+#endif
 static inline void mb_add(const mb_field *fd, const double *e, const double *x, double *F,
                           double *G, double *sum)
 {
