@@ -26,7 +26,8 @@ from ..addon.geometry.occlusion.ao import drive
 from ..addon.geometry.occlusion.texels import dilate
 from ..addon.geometry.radiosity.bake import RadiositySettings
 from ..addon.geometry.radiosity.scene import Surface, SurfaceMaterial, scene_steps
-from ._common import poll_selected_meshes, selected_meshes, start_modal, stop_modal
+from ._common import (check_editable, data_groups, data_users, poll_selected_meshes, run_on_objects,
+                      selected_meshes, shared_report, sharing_note, start_modal, stop_modal)
 
 OP = "bake_radiosity"
 RUN_KEY = "_advgfx_radiosity_run"  # CLI: which solve an object was baked in
@@ -57,35 +58,62 @@ def _surface(obj, role, depsgraph, evaluated):
         arrays.n_verts, len(arrays.edges), arrays.n_faces), [m.name for m in mats if not m.supported]
 
 
+def receivers_of(objects, active=None):
+    """``(receivers, refused)``: one receiver per mesh data block among ``objects`` (linked
+    duplicates share one bake, by the active object if it is one of them), and ``[(obj,
+    ValueError)]`` for those whose data comes from a library (they still take part as others)."""
+    receivers, refused = [], []
+    for obj, _others in data_groups(objects, active):
+        try:
+            check_editable(obj)
+        except ValueError as err:
+            refused.append((obj, err))
+            continue
+        receivers.append(obj)
+    return receivers, refused
+
+
 class _Job:
-    """The whole scene's bake (one solve for all receivers): steps, then ``write()``."""
+    """The whole scene's bake (one solve for all receivers): steps, then ``write()``.
+
+    Objects sharing a receiver's mesh (linked duplicates) are solved where they stand as
+    reflectors (whatever ``others`` says: the light they bounce is there) and not written: the
+    shared mesh holds the receiver's bake. ``use_modifiers`` bakes the receivers' evaluated
+    surfaces (modifiers, shape key mix) into their vertices, which needs modifiers that keep
+    the vertices (the image target always bakes the evaluated mesh)."""
 
     def __init__(self, receivers, settings, others="REFLECTORS", target="VERTEX", image_size=512, margin=8,
-                 image_dir=None, scene=None):
+                 image_dir=None, scene=None, use_modifiers=False):
         scene = scene or bpy.context.scene
         depsgraph = bpy.context.evaluated_depsgraph_get()
         self.receivers, self.target, self.margin, self.image_dir = [], target, int(margin), image_dir
         self.counts, self.unsupported, surfaces = {}, set(), []
-        image = target == "IMAGE"
+        evaluated = target == "IMAGE" or use_modifiers
         for obj in receivers:
-            got = _surface(obj, "RECEIVER", depsgraph, evaluated=image)
+            got = _surface(obj, "RECEIVER", depsgraph, evaluated=evaluated)
             if got is None:
                 raise ValueError(f"mesh '{obj.name}' has no faces: radiosity needs surfaces")
+            if target == "VERTEX" and got[1][0] != len(obj.data.vertices):
+                raise ValueError(f"the modifiers of '{obj.name}' change its vertex count ({len(obj.data.vertices)} "
+                                 f"-> {got[1][0]}), so its vertices cannot hold the radiosity of the evaluated mesh: "
+                                 "apply them, bake without modifiers, or bake to an image (target IMAGE)")
             surfaces.append(got[0])
             self.receivers.append(obj)
             self.counts[obj.name] = got[1]
             self.unsupported.update(got[2])
-        if others != "NONE":
-            role = "REFLECTOR" if others == "REFLECTORS" else "OCCLUDER"
-            for obj in scene.objects:
-                if obj.type == "MESH" and obj.visible_get() and obj not in receivers:
-                    got = _surface(obj, role, depsgraph, evaluated=True)
-                    if got is not None:
-                        surfaces.append(got[0])
-                        self.unsupported.update(got[2])
+        role = {"REFLECTORS": "REFLECTOR", "OCCLUDERS": "OCCLUDER"}.get(others)
+        for obj in scene.objects:
+            if obj.type != "MESH" or not obj.visible_get() or obj in receivers:
+                continue
+            duplicate = any(obj.data == r.data for r in receivers)
+            if duplicate or role is not None:
+                got = _surface(obj, "REFLECTOR" if duplicate else role, depsgraph, evaluated=True)
+                if got is not None:
+                    surfaces.append(got[0])
+                    self.unsupported.update(got[2])
         if target == "IMAGE" and not 1 <= int(image_size) <= 16384:
             raise ValueError(f"image size must be 1 to 16384 texels (got {image_size})")
-        self.settings = settings.validate()
+        self.settings, self.use_modifiers = settings.validate(), bool(use_modifiers)
         self.steps = scene_steps(surfaces, self.settings, bridge_shading.read_lights(scene), target, int(image_size))
         self.result = None
 
@@ -98,6 +126,7 @@ class _Job:
             report = reports.base_report(OP, obj.name, self.counts[obj.name], result.time_s)
             report.update(result.summary())
             report.update({"target": self.target.lower(), "samples": self.settings.samples,
+                           "use_modifiers": self.use_modifiers,
                            "patch_size": self.settings.patch_size, "tolerance": self.settings.tolerance,
                            "receivers": len(self.receivers), "unsupported_materials": sorted(self.unsupported),
                            "object_stderr_mean": float(err.mean()), "object_radiance_mean": float(L.mean())})
@@ -145,12 +174,13 @@ def settings_from(samples=64, patch_size=0.0, tolerance=1e-4, max_iterations=100
 
 
 def bake_radiosity_reports(receivers, settings=None, others="REFLECTORS", target="VERTEX", image_size=512,
-                           margin=8, image_dir=None, progress=None):
+                           margin=8, image_dir=None, progress=None, use_modifiers=False):
     """Bake the scene once for all ``receivers`` (compute first, write last); one report each.
 
     ``progress(fraction) -> False`` stops the bake (BakeCancelled; nothing is written).
     """
-    job = _Job(receivers, settings or RadiositySettings(), others, target, image_size, margin, image_dir)
+    job = _Job(receivers, settings or RadiositySettings(), others, target, image_size, margin, image_dir,
+               use_modifiers=use_modifiers)
     job.result = drive(job.steps, progress)
     return job.write()
 
@@ -191,37 +221,75 @@ class ADVGFX_OT_bake_radiosity(bpy.types.Operator):
     two_sided: bpy.props.BoolProperty(name="Two-Sided", default=True,
                                       description="Solve the back sides the light reaches (as Cycles shades both "
                                                   "sides); off: they are black and their light is reported lost")
+    use_modifiers: bpy.props.BoolProperty(
+        name="With Modifiers", default=False,
+        description="Bake the receivers' evaluated surfaces (modifiers, shape key mix) into their vertices; "
+                    "needs modifiers that keep the vertex count (Vertex target; the image target always does)")
 
     poll = classmethod(poll_selected_meshes)
 
-    def _job(self, context):
-        settings = settings_from(self.samples, self.patch_size, self.tolerance, self.max_iterations, self.bounces,
-                                 self.seed, two_sided=self.two_sided)
-        return _Job(selected_meshes(context), settings, self.others, self.target, self.image_size, self.margin)
+    def _settings(self):
+        return settings_from(self.samples, self.patch_size, self.tolerance, self.max_iterations, self.bounces,
+                             self.seed, two_sided=self.two_sided)
+
+    def _job(self, context, receivers):
+        return _Job(receivers, self._settings(), self.others, self.target, self.image_size, self.margin,
+                    use_modifiers=self.use_modifiers and self.target == "VERTEX")
 
     def _finish(self):
+        """Write the modal bake; linked duplicates get the report of the object baked for them."""
         try:
-            for report in self._job_obj.write():
-                self.report({"INFO"}, summary(report))
+            written = self._job_obj.write()
         except (ValueError, RuntimeError) as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
+        for obj, report in zip(self._job_obj.receivers, written):
+            others = [o for o in data_users(obj.data) if o != obj]
+            if others:
+                report.update(shared_with=[o.name for o in others], data=obj.data.name)
+            for shown in [obj] + [o for o in others if o in self._selected]:
+                copy = report if shown == obj else shared_report(report, shown, obj, others)
+                reports.store(shown, copy)
+                self.report({"INFO"}, summary(copy) + sharing_note(copy))
         return {"FINISHED"}
 
     def execute(self, context):
+        """One solve for every receiver, out of Edit Mode, once per shared mesh, library data
+        refused (see :mod:`._common`); each receiver's report (a copy for its duplicates)."""
         try:
-            self._job_obj = self._job(context)
-            self._job_obj.result = drive(self._job_obj.steps)
+            self._settings()
         except ValueError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
-        return self._finish()
+        objects, active = selected_meshes(context), context.view_layer.objects.active
+        baked = {}
+
+        def run(obj):
+            if not baked:
+                try:  # refused (library) receivers are reported by run_on_objects before they run
+                    job = self._job(context, receivers_of(objects, active)[0])
+                    job.result = drive(job.steps)
+                    baked.update((r["object"], r) for r in job.write())
+                except ValueError as err:
+                    baked["error"] = err
+            if "error" in baked:
+                raise baked["error"]  # nothing was written: the solve failed for every receiver
+            return baked[obj.name]
+
+        return run_on_objects(self, objects, run, summary, active=active)
 
     def invoke(self, context, event):
-        if bpy.app.background or context.window is None:
+        # the modal bake reads now and writes later: in Edit Mode it runs at once instead
+        if bpy.app.background or context.window is None or context.mode != "OBJECT":
             return self.execute(context)
+        self._selected = selected_meshes(context)
+        receivers, refused = receivers_of(self._selected, context.view_layer.objects.active)
+        for obj, err in refused:
+            self.report({"ERROR"}, str(err))
         try:
-            self._job_obj = self._job(context)
+            if not receivers:
+                return {"CANCELLED"}
+            self._job_obj = self._job(context, receivers)
         except ValueError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
@@ -279,6 +347,8 @@ def cli_family():
         parser.add_argument("--engine", choices=("auto", "embree", "bvhtree", "numpy"), default="auto")
         parser.add_argument("--one-sided", action="store_true",
                             help="do not solve back sides (their light is reported as lost_on_backs)")
+        parser.add_argument("--modifiers", action="store_true",
+                            help="vertex target: bake the evaluated surface (modifiers, shape key mix)")
 
     done = {}
 
@@ -288,8 +358,10 @@ def cli_family():
         key = obj.get(RUN_KEY)
         if key not in done:
             names = [args.object] if args.object else None
-            receivers = [o for o in bpy.context.scene.objects if o.type == "MESH"
-                         and (names is None or o.name in names)]
+            # one receiver per mesh, the first by name as each_report runs them (linked duplicates
+            # share its bake)
+            receivers = receivers_of(sorted((o for o in bpy.context.scene.objects if o.type == "MESH"
+                                             and (names is None or o.name in names)), key=lambda o: o.name))[0]
             marks = []
 
             def progress(fraction):
@@ -307,7 +379,7 @@ def cli_family():
             key = uuid.uuid4().hex
             done[key] = {r["object"]: r for r in bake_radiosity_reports(
                 receivers, settings, args.others.upper(), args.target.upper(), args.image_size, args.margin,
-                folder, progress)}
+                folder, progress, args.modifiers)}
             for o in receivers:
                 o[RUN_KEY] = key
         report = done[key][obj.name]
