@@ -13,7 +13,7 @@ import numpy as np
 from .. import node_groups
 from ..addon import reports
 from ..node_groups import _build, _compat
-from ._common import object_mode
+from ._common import check_editable, object_mode
 
 OP = "add_node_group"
 
@@ -114,12 +114,16 @@ def add_node_group_report(group_key, objects, context, attribute="gaussian_curva
     Raises
     ------
     ValueError
-        No object of the group's types, or shards outside a collection; nothing is changed then.
+        No object of the group's types, shards outside a collection, or a heat map on a mesh
+        linked from a library; nothing is changed then.
     """
     text, _, types, _ = GROUPS[group_key]
     targets = [o for o in objects if o.type in types]
     if not targets:
         raise ValueError(f"{text} goes on {' / '.join(t.lower() for t in types)} objects: select one")
+    if group_key == "HEAT_MAP":  # it gives the mesh its colour attribute: library meshes can't take one
+        for obj in targets:
+            check_editable(obj)
     with reports.stopwatch() as elapsed:
         if group_key == "SHATTER":
             collection = _shards_collection(targets)

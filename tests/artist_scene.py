@@ -117,8 +117,9 @@ def library_object(bpy, tmp_path, name="LibCube"):
     object_mode(bpy)
     path = str(tmp_path / "library.blend")
     mesh = bpy.data.meshes.new(name)
+    # a closed pyramid, faces oriented outwards (the base seen from below)
     mesh.from_pydata([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0.5, 0.5, 1)], [],
-                     [(0, 1, 2, 3), (0, 1, 4), (1, 2, 4), (2, 3, 4), (3, 0, 4)])
+                     [(3, 2, 1, 0), (0, 1, 4), (1, 2, 4), (2, 3, 4), (3, 0, 4)])
     bpy.data.libraries.write(path, {mesh})
     bpy.data.meshes.remove(mesh)
     with bpy.data.libraries.load(path, link=True) as (src, dst):

@@ -141,3 +141,50 @@ def test_chaikin_keeps_shared_curves_data_shared(blender):
     # Blender 4.2 replaces the Curves data (it cannot resize it): for both users
     assert a.data == b.data and len(a.data.points) == 8
     assert _report(a, "chaikin")["shared_with"] == ["Hair.001"]
+
+
+def test_ao_image_of_linked_duplicates_is_one_bake(blender, tmp_path):
+    import bpy
+
+    a, b = _pair(bpy)
+    assert bpy.ops.advgfx.bake_ao(target="IMAGE", samples=4, image_size=16, occluders="SELF",
+                                  image_path=str(tmp_path) + "/") == {"FINISHED"}
+    assert a.data == b.data and a.data.users == 2
+    assert "A_AO" in bpy.data.images and "A.001_AO" not in bpy.data.images
+    ra, rb = _report(a, "bake_ao"), _report(b, "bake_ao")
+    assert ra["shared_with"] == ["A.001"] and rb["shared_with"] == ["A"] and rb["image"] == "A_AO"
+    assert len(a.data.materials) == 1  # one material wired once, shared by both
+
+
+def test_heat_map_on_library_mesh_is_refused_untouched(blender, tmp_path):
+    import bpy
+
+    obj = scene.library_object(bpy, tmp_path)
+    names = sorted(a.name for a in obj.data.attributes)
+    with pytest.raises(RuntimeError, match="linked from .*library.blend"):
+        bpy.ops.advgfx.add_node_group(group="HEAT_MAP")
+    assert sorted(a.name for a in obj.data.attributes) == names and not obj.modifiers
+
+
+@pytest.mark.parametrize("op,kwargs", [("assign_shader", {"shader": "GOOCH"}),
+                                       ("voronoi_fracture", {"count": 3}),
+                                       ("add_node_group", {"group": "BLOBS"})])
+def test_families_that_change_only_the_object_work_on_library_meshes(blender, tmp_path, op, kwargs):
+    """The mesh is read (fracture: the shards are new meshes) or the object gets a setting or
+    a modifier: the object is this file's, so nothing of the library is changed."""
+    import bpy
+
+    if op == "voronoi_fracture":
+        from advanced_graphics_toolkit.operators.fracture import voronoi
+
+        if not voronoi.have_manifold():
+            pytest.skip("manifold3d missing")
+    obj = scene.library_object(bpy, tmp_path)
+    before, names = scene.positions(obj.data), sorted(a.name for a in obj.data.attributes)
+    assert getattr(bpy.ops.advgfx, op)(**kwargs) == {"FINISHED"}
+    assert obj.data.library is not None
+    np.testing.assert_array_equal(scene.positions(obj.data), before)
+    assert sorted(a.name for a in obj.data.attributes) == names
+    if op == "voronoi_fracture":
+        shards = bpy.data.collections["LibCube_shards"].objects
+        assert len(shards) == 3 and all(s.data.library is None for s in shards)
