@@ -103,6 +103,27 @@ def poly_curve(bpy, name="Zig", n=5):
     return obj, P
 
 
+def hair(bpy, name="Hair", seed=3):
+    """A Curves object of one 4-point curve at random points; returns it and the (4, 3) points."""
+    curves = bpy.data.hair_curves.new(name)
+    curves.add_curves([4])
+    P = np.random.default_rng(seed).normal(size=(4, 3))
+    curves.position_data.foreach_set("vector", P.astype(np.float32).ravel())
+    obj = bpy.data.objects.new(name, curves)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj, P
+
+
+def metaball(bpy, name="Blob"):
+    """A metaball object of one selected ball of radius 1 at the origin."""
+    mb = bpy.data.metaballs.new(name)
+    element = mb.elements.new()
+    element.radius, element.select = 1.0, True
+    obj = bpy.data.objects.new(name, mb)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
 def linked_duplicate(bpy, obj, offset=(4.0, 0.0, 0.0)):
     """A second object sharing ``obj``'s data (Alt+D), both selected, ``obj`` active."""
     other = obj.copy()

@@ -181,12 +181,7 @@ def test_chaikin_on_curves_in_edit_mode(blender):
 
     from addon.geometry.subdivision.chaikin import chaikin
 
-    curves = bpy.data.hair_curves.new("Hair")
-    curves.add_curves([4])
-    P = np.random.default_rng(3).normal(size=(4, 3))
-    curves.position_data.foreach_set("vector", P.astype(np.float32).ravel())
-    obj = bpy.data.objects.new("Hair", curves)
-    bpy.context.scene.collection.objects.link(obj)
+    obj, P = scene.hair(bpy)
     scene.only(bpy, obj)
     bpy.ops.object.mode_set(mode="EDIT")
     assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
@@ -199,11 +194,7 @@ def test_chaikin_on_curves_in_edit_mode(blender):
 def test_polygonize_a_metaball_in_edit_mode(blender):
     import bpy
 
-    mb = bpy.data.metaballs.new("Blob")
-    element = mb.elements.new()
-    element.radius, element.select = 1.0, True
-    obj = bpy.data.objects.new("Blob", mb)
-    bpy.context.scene.collection.objects.link(obj)
+    obj = scene.metaball(bpy)
     scene.only(bpy, obj)
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.transform.translate(value=MOVE)  # moves the selected element, in Edit Mode

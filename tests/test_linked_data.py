@@ -131,11 +131,7 @@ def test_cli_keeps_linked_duplicates_linked(blender, tmp_path):
 def test_chaikin_keeps_shared_curves_data_shared(blender):
     import bpy
 
-    curves = bpy.data.hair_curves.new("Hair")
-    curves.add_curves([4])
-    curves.position_data.foreach_set("vector", np.random.default_rng(4).normal(size=12).astype(np.float32))
-    a = bpy.data.objects.new("Hair", curves)
-    bpy.context.scene.collection.objects.link(a)
+    a, _ = scene.hair(bpy, seed=4)
     b = scene.linked_duplicate(bpy, a)
     assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
     # Blender 4.2 replaces the Curves data (it cannot resize it): for both users

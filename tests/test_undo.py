@@ -63,23 +63,6 @@ def _assert_same(a, b):
             assert x == y, f"{name}: {field}"
 
 
-def _curves(bpy):
-    curves = bpy.data.hair_curves.new("Hair")
-    curves.add_curves([4])
-    curves.position_data.foreach_set("vector", np.random.default_rng(5).normal(size=12).astype(np.float32))
-    obj = bpy.data.objects.new("Hair", curves)
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
-
-
-def _metaball(bpy):
-    mb = bpy.data.metaballs.new("Blob")
-    mb.elements.new().radius = 1.0
-    obj = bpy.data.objects.new("Blob", mb)
-    bpy.context.scene.collection.objects.link(obj)
-    return obj
-
-
 def _keyed_cube(bpy):
     return scene.add_shape_keys(scene.cube(bpy))
 
@@ -106,14 +89,14 @@ CASES = {
     "subdivide_loop": (scene.cube, "subdivide", {"scheme": "LOOP", "triangulate": True}),
     "subdivide_butterfly": (scene.cube, "subdivide", {"scheme": "BUTTERFLY", "triangulate": True}),
     "chaikin_curve": (lambda bpy: scene.poly_curve(bpy)[0], "chaikin", {}),
-    "chaikin_curves": (_curves, "chaikin", {}),
+    "chaikin_curves": (lambda bpy: scene.hair(bpy)[0], "chaikin", {}),
     "curvature": (scene.cube, "curvature", {}),
     "ao_vertex": (scene.cube, "bake_ao", {"samples": 4, "occluders": "SELF"}),
     "ao_image": (scene.cube, "bake_ao", {"samples": 4, "occluders": "SELF", "target": "IMAGE",
                                          "image_size": 16}),
     "radiosity_vertex": (_lit_cube, "bake_radiosity", {"samples": 4}),
     "radiosity_image": (_lit_cube, "bake_radiosity", {"samples": 4, "target": "IMAGE", "image_size": 16}),
-    "polygonize": (_metaball, "polygonize", {"resolution": 0.25}),
+    "polygonize": (scene.metaball, "polygonize", {"resolution": 0.25}),
     "fracture": (scene.cube, "voronoi_fracture", {"count": 3}),
     "node_group": (_curvature_cube, "add_node_group", {"group": "HEAT_MAP"}),
     "shader": (scene.cube, "assign_shader", {"shader": "GOOCH"}),
