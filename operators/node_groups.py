@@ -183,16 +183,21 @@ class ADVGFX_OT_add_node_group(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            with object_mode():  # the heat map reads the mesh's attributes
+            with object_mode() as editing:  # the heat map reads the mesh's attributes
                 done = add_node_group_report(self.group, list(context.selected_objects), context, self.attribute)
         except ValueError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
+        edited = {o.name for o in editing}
+        for report in done:  # a modifier acts on the whole object, whatever is selected in it
+            if report["object"] in edited:
+                report.update(edit_mode=True, scope="the whole object")
         if self.group == "HEAT_MAP" and self.solid_view:
             _show_attribute_colors(context)
         names = ", ".join(r["object"] for r in done)
+        note = " (Edit Mode: the whole object used)" if edited & {r["object"] for r in done} else ""
         self.report({"INFO"}, f"{done[0]['group']} (v{done[0]['version']}) on {names}, "
-                              f"{reports.format_time(sum(r['time_s'] for r in done))}")
+                              f"{reports.format_time(sum(r['time_s'] for r in done))}{note}")
         return {"FINISHED"}
 
 

@@ -276,3 +276,84 @@ def test_render_shader_image_draws_the_edited_shape(blender, tmp_path):
     pixels = np.array(bpy.data.images.load(str(path)).pixels[:]).reshape(32, 32, 4)
     ys, xs = np.nonzero(np.abs(pixels - pixels[0, 0]).max(-1) > 0.02)  # the cube, not the background
     assert xs.mean() > 16.5  # drawn where the edit moved it (+x: right of the centre)
+
+
+def _edited(bpy, kind):
+    """An object of ``kind`` in Edit Mode (a mesh with the unflushed edit)."""
+    if kind == "mesh":
+        return _moved_cube(bpy)[0]
+    obj = {"curve": lambda: scene.poly_curve(bpy)[0], "curves": lambda: scene.hair(bpy)[0],
+           "metaball": lambda: scene.metaball(bpy)}[kind]()
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    return obj
+
+
+@pytest.mark.parametrize("kind,op,kwargs,report_op,scope", [
+    ("mesh", "subdivide", {"levels": 1}, "subdivide", "the whole mesh"),
+    ("mesh", "subdivide", {"scheme": "DOO_SABIN"}, "subdivide", "the whole mesh"),
+    ("mesh", "curvature", {}, "curvature", "the whole mesh"),
+    ("mesh", "check_invariants", {}, "invariants", "the whole mesh"),
+    ("mesh", "bake_ao", {"samples": 4, "occluders": "SELF"}, "bake_ao", "the whole mesh"),
+    ("mesh", "bake_ao", {"samples": 4, "occluders": "SELF", "target": "IMAGE", "image_size": 16}, "bake_ao",
+     "the whole mesh"),
+    ("mesh", "bake_radiosity", {"samples": 4}, "bake_radiosity", "the whole mesh"),
+    ("mesh", "bake_radiosity", {"samples": 4, "target": "IMAGE", "image_size": 16}, "bake_radiosity",
+     "the whole mesh"),
+    ("mesh", "voronoi_fracture", {"count": 3}, "fracture", "the whole mesh"),
+    ("mesh", "add_node_group", {"group": "HEAT_MAP"}, "add_node_group", "the whole object"),
+    ("curve", "chaikin", {}, "chaikin", "the whole curve"),
+    ("curves", "chaikin", {}, "chaikin", "the whole curves"),
+    ("metaball", "polygonize", {"resolution": 0.25}, "polygonize", "the whole metaball"),
+])
+def test_from_edit_mode_the_report_says_the_whole_data_was_used(blender, tmp_path, kind, op, kwargs, report_op,
+                                                                scope):
+    """Families that cannot work on the selection only say so (selected-only variants:
+    test_ao_of_the_selected_vertices_only, subdivision/test_operators_subdivide_selected.py)."""
+    import bpy
+
+    from advanced_graphics_toolkit.operators._common import sharing_note
+
+    if op == "voronoi_fracture":
+        from advanced_graphics_toolkit.operators.fracture import voronoi
+
+        if not voronoi.have_manifold():
+            pytest.skip("manifold3d missing")
+    if op == "bake_ao" and kwargs.get("target") == "IMAGE":
+        kwargs = dict(kwargs, image_path=str(tmp_path) + "/")
+    obj = _edited(bpy, kind)
+    assert getattr(bpy.ops.advgfx, op)(**kwargs) == {"FINISHED"}
+    report = _report(obj, report_op)
+    assert report["edit_mode"] is True and report["scope"] == scope
+    if op != "add_node_group":  # its message is its own (several objects in one line)
+        assert sharing_note(report) == f" (Edit Mode: {scope} used)"
+    # back in Edit Mode, except fracture, whose original is hidden (tested above)
+    assert obj.mode == ("OBJECT" if op == "voronoi_fracture" else "EDIT")
+
+
+def test_ao_image_from_edit_mode_bakes_the_edited_shape(blender, tmp_path):
+    """The image target bakes the evaluated mesh: with the unflushed edit, as the same cube
+    placed where the edit moved it (same seed, same texels)."""
+    import bpy
+
+    options = {"samples": 8, "occluders": "SCENE", "target": "IMAGE", "image_size": 16, "seed": 2,
+               "use_material": False}
+
+    def texels(name):
+        img = bpy.data.images[f"{name}_AO"]
+        px = np.empty(4 * 16 * 16, np.float32)
+        img.pixels.foreach_get(px)
+        return px.reshape(16, 16, 4)[..., 0]
+
+    scene.object_mode(bpy)
+    bpy.ops.mesh.primitive_plane_add(size=20, location=(0, 0, -1.2))  # something to occlude it
+    reference = scene.cube(bpy, "Reference", location=MOVE)
+    scene.only(bpy, reference)
+    assert bpy.ops.advgfx.bake_ao(image_path=str(tmp_path / "ref.png"), **options) == {"FINISHED"}
+    bpy.data.objects.remove(reference)
+    obj, _ = _moved_cube(bpy)
+    assert bpy.ops.advgfx.bake_ao(image_path=str(tmp_path / "cube.png"), **options) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    ao = texels("Cube")
+    assert ao.min() < 0.9  # the floor occludes the lower texels: an oracle that can fail
+    np.testing.assert_allclose(ao, texels("Reference"), atol=1e-6)
