@@ -217,3 +217,64 @@ def test_hidden_faces_stay_hidden_and_are_never_refined(blender):
     assert len(obj.data.polygons) == 4 + 5 and f["select_face"].sum() == 4
     assert f["hide_face"].tolist() == [False] * 4 + [i == hidden for i in range(6) if i != 0]
     assert len(obj.data.polygons[4 + hidden - 1].vertices) == 5    # it gained the border point
+
+
+WHOLE_AND_SELECTED = [(scheme, options, selected_only) for scheme, options in
+                      [("CATMULL_CLARK", {}), ("CATMULL_CLARK", {"limit": True}), ("DOO_SABIN", {}),
+                       ("LOOP", {"triangulate": True}), ("BUTTERFLY", {"triangulate": True})]
+                      for selected_only in (False, True) if not (selected_only and scheme == "DOO_SABIN")]
+
+
+def _normals(mesh):
+    return scene.read(mesh.polygons, "normal", 3).astype(np.float64)
+
+
+@pytest.mark.parametrize("scheme,options,selected_only", WHOLE_AND_SELECTED)
+def test_selection_and_hidden_state_kept_by_every_scheme(blender, scheme, options, selected_only):
+    """From Edit Mode, face 0 selected and the opposite face hidden: the selected faces are
+    face 0's children (as many as the scheme makes of a quad, facing its way), the hidden ones
+    the opposite face's, and the vertex and edge flags agree with the faces as Blender keeps
+    them (selected: on a selected face; hidden: every face around hidden)."""
+    import bmesh
+    import bpy
+
+    obj = scene.cube(bpy)
+    n0 = _normals(obj.data)[0]
+    opposite = int(np.argmin(_normals(obj.data) @ n0))
+    scene.enter_edit_mode(bpy, obj, select_face=0)
+    bm = bmesh.from_edit_mesh(obj.data)
+    bm.faces.ensure_lookup_table()
+    bm.faces[opposite].hide_set(True)
+    bmesh.update_edit_mesh(obj.data)
+    assert bpy.ops.advgfx.subdivide(scheme=scheme, levels=1, selected_only=selected_only, **options) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    mesh = obj.data
+    f = scene.flags(mesh)
+    # children of one quad at one level: Doo-Sabin its one F-face, Loop and Butterfly the 4 of
+    # each of its 2 triangles; the hidden face is never refined by a selected-only run
+    children = {"DOO_SABIN": 1, "LOOP": 8, "BUTTERFLY": 8}.get(scheme, 4)
+    assert f["select_face"].sum() == children
+    assert f["hide_face"].sum() == (1 if selected_only else children)
+    normals = _normals(mesh)
+    assert (normals[f["select_face"]] @ n0 > 0.5).all() and (normals[f["hide_face"]] @ n0 < -0.5).all()
+    assert not (f["select_face"] & f["hide_face"]).any()
+    corner_vert = scene.read(mesh.loops, "vertex_index", 1, np.int32)
+    corner_face = np.repeat(np.arange(len(mesh.polygons)), scene.read(mesh.polygons, "loop_total", 1, np.int32))
+    on_selected = np.zeros(len(mesh.vertices), bool)
+    on_selected[corner_vert[f["select_face"][corner_face]]] = True
+    np.testing.assert_array_equal(f["select_vert"], on_selected)
+    visible_face = np.zeros(len(mesh.vertices), bool)
+    visible_face[corner_vert[~f["hide_face"][corner_face]]] = True
+    np.testing.assert_array_equal(f["hide_vert"], ~visible_face)
+    np.testing.assert_array_equal(f["select_edge"], _edge_on(mesh, f["select_face"]))
+    np.testing.assert_array_equal(f["hide_edge"], ~_edge_on(mesh, ~f["hide_face"]))
+
+
+def _edge_on(mesh, faces):
+    """(E,) bool: the edge belongs to one of ``faces`` ((F,) bool)."""
+    corner_edge = scene.read(mesh.loops, "edge_index", 1, np.int32)
+    corner_face = np.repeat(np.arange(len(mesh.polygons)), scene.read(mesh.polygons, "loop_total", 1, np.int32))
+    out = np.zeros(len(mesh.edges), bool)
+    out[corner_edge[faces[corner_face]]] = True
+    return out

@@ -76,11 +76,19 @@ def test_keys_refined_from_edit_mode(blender):
     assert list(keys) == ["Basis", "Up", "Twist"] and len(keys["Up"]) == 26
 
 
-@pytest.mark.parametrize("op,kwargs", [("curvature", {}), ("bake_ao", {"samples": 4, "occluders": "SELF"}),
-                                       ("check_invariants", {}), ("add_node_group", {"group": "HEAT_MAP"})])
-def test_other_families_leave_the_keys_as_they_were(blender, op, kwargs):
+@pytest.mark.parametrize("op,kwargs", [
+    ("curvature", {}), ("bake_ao", {"samples": 4, "occluders": "SELF"}),
+    ("bake_ao", {"samples": 4, "occluders": "SELF", "use_modifiers": True}),
+    ("bake_ao", {"samples": 4, "occluders": "SELF", "target": "IMAGE", "image_size": 16}),
+    ("bake_radiosity", {"samples": 4}), ("bake_radiosity", {"samples": 4, "use_modifiers": True}),
+    ("bake_radiosity", {"samples": 4, "target": "IMAGE", "image_size": 16}),
+    ("check_invariants", {}), ("add_node_group", {"group": "HEAT_MAP"}),
+    ("assign_shader", {"shader": "GOOCH"})])
+def test_other_families_leave_the_keys_as_they_were(blender, tmp_path, op, kwargs):
     import bpy
 
+    if kwargs.get("target") == "IMAGE" and op == "bake_ao":
+        kwargs = dict(kwargs, image_path=str(tmp_path) + "/")
     obj = scene.add_shape_keys(scene.cube(bpy))
     keys, settings = scene.key_positions(obj.data), _block_settings(obj.data)
     assert getattr(bpy.ops.advgfx, op)(**kwargs) == {"FINISHED"}
@@ -102,6 +110,23 @@ def test_fracture_leaves_the_keys_on_the_original(blender):
     assert bpy.ops.advgfx.voronoi_fracture(count=3) == {"FINISHED"}
     after = scene.key_positions(obj.data)
     assert all(np.array_equal(after[n], keys[n]) for n in keys)
+
+
+def test_chaikin_on_a_keyed_mesh_is_refused_untouched(blender):
+    """Chaikin on a mesh refines its loose edge chains: a mesh with keys is refused as a curve is."""
+    import bpy
+
+    mesh = bpy.data.meshes.new("Chain")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 1), (2, 0, 0), (3, 0, 1)], [(0, 1), (1, 2), (2, 3)], [])
+    obj = bpy.data.objects.new("Chain", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    scene.add_shape_keys(obj)
+    keys = scene.key_positions(obj.data)
+    scene.only(bpy, obj)
+    with pytest.raises(RuntimeError, match="shape keys.*Basis, Up, Twist"):
+        bpy.ops.advgfx.chaikin()
+    after = scene.key_positions(obj.data)
+    assert len(obj.data.vertices) == 4 and all(np.array_equal(after[k], keys[k]) for k in keys)
 
 
 def test_chaikin_refuses_keys_it_cannot_carry(blender):
