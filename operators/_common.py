@@ -48,6 +48,28 @@ def check_editable(obj, writes=True):
                              "be changed here (make it local first: Object > Relations > Make Local)")
 
 
+def refuse_dropped(obj, dropped, allow, option="Drop Attributes", flag="--drop-attributes"):
+    """Never drop data silently: raise ValueError naming the attributes of ``obj``'s data a family
+    cannot carry (``dropped``), before anything is written, unless the user opted in
+    (``allow``); they are then named in the report's ``dropped_attributes``."""
+    if not dropped or allow:
+        return
+    attributes = getattr(obj.data, "attributes", {})
+    named = []
+    for name in dropped:
+        attr = attributes.get(name)
+        named.append(f"{name} ({attr.domain.lower()} {attr.data_type.lower()})" if attr is not None else name)
+    raise ValueError(f"{obj.name}: {', '.join(named)} cannot be carried through (only float point and corner "
+                     f"data, face data, vertex groups and shape keys are): turn on {option} (CLI {flag}) to "
+                     "go on without them, or remove them first")
+
+
+def dropped_note(report):
+    """The summary's tail naming what was dropped (the user opted in)."""
+    dropped = report.get("dropped_attributes")
+    return f", dropped {', '.join(dropped)}" if dropped else ""
+
+
 def data_users(data):
     """The objects of this file using ``data`` (e.g. a mesh), in name order."""
     return sorted((o for o in bpy.data.objects if o.data == data), key=lambda o: o.name)

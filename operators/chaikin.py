@@ -9,7 +9,7 @@ import numpy as np
 
 from ..addon import bridge, reports
 from ..addon.geometry.subdivision.polylines import chaikin_limit_error, chaikin_polylines_operator, refine_loose_chains
-from ._common import run_on_selected
+from ._common import dropped_note, refuse_dropped, run_on_selected
 
 OP = "chaikin"
 TYPES = ("CURVE", "CURVES", "MESH")
@@ -20,6 +20,7 @@ class ChaikinSettings:
     iterations: int = 1
     ratio: float = 0.25
     keep_endpoints: bool = True
+    drop_attributes: bool = False
 
     def check(self):
         if not 0 <= int(self.iterations) <= 12:
@@ -96,12 +97,15 @@ def chaikin_report(obj, settings=ChaikinSettings()):
                 if attr.data_type in ("FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR"):
                     attr.values = (S @ attr.values.reshape(len(positions), -1)).reshape((-1,) + attr.values.shape[1:])
             keep = {n: a for n, a in attributes.items() if a.data_type in ("FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR")}
+            refuse_dropped(obj, [a.name for a in obj.data.attributes if a.domain == "POINT" and a.name not in keep
+                                 and a.name != "position" and not a.name.startswith(".")], settings.drop_attributes)
             dropped = bridge.write_curves(obj.data, points, offsets, keep, owner=obj)
             counts = (len(points), int(np.sum(np.diff(offsets) - ~cyclic)), 0)
         else:
             arrays = bridge.read_object(obj).validate()
             mesh, dropped, (offsets, cyclic, points) = refine_loose_chains(
                 arrays, settings.iterations, settings.ratio, settings.keep_endpoints)
+            refuse_dropped(obj, dropped, settings.drop_attributes)
             bridge.replace_object_mesh(obj, mesh)
             counts = (mesh.n_verts, len(mesh.edges), mesh.n_faces)
     report = reports.base_report(OP, obj.name, counts, elapsed())
@@ -118,7 +122,7 @@ def chaikin_report(obj, settings=ChaikinSettings()):
 def summary(r):
     err = f", limit error {r['limit_error']:.1e}" if r["limit_error"] is not None else ""
     return (f"{r['object']}: Chaikin x{r['iterations']} (ratio {r['ratio']:g}): {r['curves']} curves, "
-            f"{r['curve_points']} points{err}, {reports.format_time(r['time_s'])}")
+            f"{r['curve_points']} points{err}{dropped_note(r)}, {reports.format_time(r['time_s'])}")
 
 
 class ADVGFX_OT_chaikin(bpy.types.Operator):
@@ -134,6 +138,10 @@ class ADVGFX_OT_chaikin(bpy.types.Operator):
                                    description="Cut ratio; 1/4 converges to the quadratic B-spline")
     keep_endpoints: bpy.props.BoolProperty(name="Keep End Points", default=True,
                                            description="Open curves keep their first and last points")
+    drop_attributes: bpy.props.BoolProperty(
+        name="Drop Attributes", default=False,
+        description="Go on when point attributes can't be carried (integer or boolean data; a mesh's "
+                    "edge data): they are removed and named in the report; off, such objects are refused")
 
     @classmethod
     def poll(cls, context):
@@ -143,7 +151,7 @@ class ADVGFX_OT_chaikin(bpy.types.Operator):
         return True
 
     def execute(self, context):
-        settings = ChaikinSettings(self.iterations, self.ratio, self.keep_endpoints)
+        settings = ChaikinSettings(self.iterations, self.ratio, self.keep_endpoints, self.drop_attributes)
         return run_on_selected(self, context, lambda obj: chaikin_report(obj, settings), summary, TYPES)
 
 
@@ -166,9 +174,13 @@ def cli_family():
         parser.add_argument("--ratio", type=float, default=0.25)
         parser.add_argument("--no-endpoints", action="store_true",
                             help="open curves lose their end points (Chaikin's original rule)")
+        parser.add_argument("--drop-attributes", action="store_true",
+                            help="go on when attributes can't be carried: they are removed and listed in "
+                                 "dropped_attributes (default: refused)")
 
     def run(obj, args):
-        return chaikin_report(obj, ChaikinSettings(args.iterations, args.ratio, not args.no_endpoints))
+        return chaikin_report(obj, ChaikinSettings(args.iterations, args.ratio, not args.no_endpoints,
+                                                   args.drop_attributes))
 
     return OP, "Chaikin corner cutting of curves and loose edge chains", add_arguments, run
 

@@ -15,7 +15,7 @@ from ..addon.geometry.subdivision import doo_sabin as ds
 from ..addon.geometry.subdivision import loop as lp
 from ..addon.geometry.subdivision import partial as selection
 from ..addon.geometry.subdivision.transfer import refine_mesh, refine_vertex_groups
-from ._common import poll_selected_meshes, run_on_selected
+from ._common import dropped_note, poll_selected_meshes, refuse_dropped, run_on_selected
 
 OP = "subdivide"
 SCHEMES = {"CATMULL_CLARK": "Catmull-Clark", "DOO_SABIN": "Doo-Sabin", "LOOP": "Loop", "BUTTERFLY": "Butterfly"}
@@ -39,6 +39,7 @@ class SubdivideSettings:
     triangulate: bool = False
     selected_only: bool = False
     error_figures: bool = True
+    drop_attributes: bool = False
 
     def check(self):
         if self.scheme not in SCHEMES:
@@ -190,6 +191,7 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         if settings.selected_only:  # the faces left as they were keep their edge data and creases
             kept = selection.keep_rest_attributes(arrays, refined, ref, [*dropped, *CREASES])
             dropped = [k for k in dropped if k not in kept]
+        refuse_dropped(obj, dropped, settings.drop_attributes)  # nothing is written yet
         # vertex groups: the same operator as positions (names, order, locks, active kept);
         # shape keys went through it inside refine_mesh
         groups, weights, members = bridge.read_vertex_groups(obj)
@@ -238,7 +240,8 @@ def summary(r):
                     for name, k in r.get("split_corner_vertices", {}).items())
     scope = f" ({r['scope']})" if r.get("selected_faces") and not r.get("edit_mode") else ""
     return (f"{r['object']}: {SCHEMES[r['scheme']]} x{r['levels']}{scope}: {r['faces_in']} -> {r['F']} faces, "
-            f"euler {r['euler_in']} -> {r['euler']}{err}{split}{keys}, {reports.format_time(r['time_s'])}")
+            f"euler {r['euler_in']} -> {r['euler']}{err}{split}{keys}{dropped_note(r)}, "
+            f"{reports.format_time(r['time_s'])}")
 
 
 class ADVGFX_OT_subdivide(bpy.types.Operator):
@@ -282,6 +285,11 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
         name="Selected Faces Only", default=False,
         description="Subdivide only the selected faces (Edit Mode's face selection), their border held: "
                     "the faces around gain the new border vertices (Catmull-Clark, Loop, Butterfly)")
+    drop_attributes: bpy.props.BoolProperty(
+        name="Drop Attributes", default=False,
+        description="Subdivide even when some attributes can't be carried (edge data such as sharp "
+                    "edges and seams, integer or boolean point data): they are removed and named in "
+                    "the report; off, such meshes are refused with their names")
     error_figures: bpy.props.BoolProperty(
         name="Error Figures", default=True,
         description="Report the limit error (Catmull-Clark, Loop) or the level change (Butterfly); "
@@ -307,12 +315,14 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
         if self.scheme != "DOO_SABIN":
             layout.prop(self, "selected_only")
             layout.prop(self, "error_figures")
+        layout.prop(self, "drop_attributes")
 
     def execute(self, context):
         settings = SubdivideSettings(self.scheme, self.levels, self.boundary, self.use_creases,
                                      self.limit and self.scheme in LIMIT_SCHEMES, self.loop_beta,
                                      self.tension, self.butterfly_rules, self.triangulate,
-                                     selected_only=self.selected_only, error_figures=self.error_figures)
+                                     selected_only=self.selected_only, error_figures=self.error_figures,
+                                     drop_attributes=self.drop_attributes)
         return run_on_selected(self, context, lambda obj: subdivide_report(obj, settings), summary)
 
 
@@ -344,12 +354,15 @@ def cli_family():
                             help="fan-triangulate polygons first (Loop, Butterfly)")
         parser.add_argument("--no-error", action="store_true",
                             help="skip the error figures (limit_error, level_change are then null)")
+        parser.add_argument("--drop-attributes", action="store_true",
+                            help="go on when attributes can't be carried (edge data, integer/boolean point "
+                                 "data): they are removed and listed in dropped_attributes (default: refused)")
 
     def run(obj, args):
         settings = SubdivideSettings(args.scheme.upper().replace("-", "_"), args.levels,
                                      args.boundary.upper(), not args.no_creases, args.limit,
                                      args.beta.upper(), args.tension, args.rules.upper(), args.triangulate,
-                                     error_figures=not args.no_error)
+                                     error_figures=not args.no_error, drop_attributes=args.drop_attributes)
         return subdivide_report(obj, settings)
 
     return OP, "Catmull-Clark, Doo-Sabin, Loop and Butterfly subdivision", add_arguments, run

@@ -105,6 +105,25 @@ def test_mesh_loose_edges_refined_faces_kept(blender):
     assert r["closed_curves"] == 1 and r["euler"] == 2 and r["limit_error"] < 0.05
 
 
+def test_attributes_it_cannot_carry_are_refused_or_dropped_when_asked(blender):
+    """An integer point attribute of Curves can't be interpolated: refused with its name, the
+    curves untouched; with Drop Attributes it goes and the report names it (issue #20)."""
+    import artist_scene as scene
+    import bpy
+    from advanced_graphics_toolkit.addon import reports
+
+    obj, P = scene.hair(bpy)
+    obj.data.attributes.new("strand_id", "INT", "POINT")
+    scene.only(bpy, obj)
+    with pytest.raises(RuntimeError, match=r"strand_id \(point int\) cannot be carried.*Drop Attributes"):
+        bpy.ops.advgfx.chaikin(iterations=1)
+    assert len(obj.data.points) == 4 and "strand_id" in obj.data.attributes
+    np.testing.assert_array_equal(scene.read(obj.data.position_data, "vector", 3), P.astype(np.float32))
+    assert bpy.ops.advgfx.chaikin(iterations=1, drop_attributes=True) == {"FINISHED"}
+    assert len(obj.data.points) == 8 and "strand_id" not in obj.data.attributes
+    assert reports.get(obj, "chaikin")["dropped_attributes"] == ["strand_id"]
+
+
 def test_no_loose_edges_is_a_clear_error(blender):
     import bpy
 
