@@ -73,3 +73,38 @@ def test_with_modifiers_that_change_the_vertices_is_refused(blender):
     with pytest.raises(RuntimeError, match=r"change its vertex count \(8 -> 26\)"):
         bpy.ops.advgfx.bake_ao(samples=4, use_modifiers=True)
     assert "ao" not in obj.data.attributes
+
+
+def test_image_target_bakes_the_evaluated_mesh_where_it_stands(blender, tmp_path):
+    """The image target always bakes what renders, in world space: a keyed cube (its 'Up' key
+    lifting it by 0.5) under a parent gives the texels of a plain cube standing where that
+    puts it (same seed: the same rays through the same texels)."""
+    import bpy
+
+    def texels(obj):
+        scene.only(bpy, obj)
+        assert bpy.ops.advgfx.bake_ao(target="IMAGE", image_size=16, samples=8, occluders="SCENE", seed=3,
+                                      use_material=False, image_path=str(tmp_path) + "/") == {"FINISHED"}
+        px = np.empty(16 * 16 * 4, np.float32)
+        bpy.data.images[f"{obj.name}_AO"].pixels.foreach_get(px)
+        obj.hide_set(True)  # out of the next bake's scene
+        return px.reshape(16, 16, 4)[..., 0]
+
+    floor = _floor(bpy)
+    parent = bpy.data.objects.new("Parent", None)
+    bpy.context.scene.collection.objects.link(parent)
+    parent.location, parent.rotation_euler = (0.0, 0.0, 0.2), (0.0, 0.0, 0.7)
+    keyed = scene.add_shape_keys(scene.cube(bpy, "Keyed"))
+    keyed.data.shape_keys.key_blocks["Up"].value = 1.0
+    keyed.data.shape_keys.key_blocks["Up"].vertex_group = ""
+    keyed.parent = parent
+    bpy.context.view_layer.update()
+    got = texels(keyed)
+    plain = scene.cube(bpy, "Plain")
+    plain.matrix_world = keyed.matrix_world
+    plain.location.z += 0.5  # the key's lift
+    bpy.context.view_layer.update()
+    np.testing.assert_allclose(got, texels(plain), atol=1e-6)
+    grounded = scene.cube(bpy, "Grounded")  # where it would stand without parent and key
+    assert np.abs(got - texels(grounded)).max() > 0.1
+    assert floor.visible_get()

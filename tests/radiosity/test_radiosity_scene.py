@@ -99,6 +99,23 @@ def test_a_parented_plane_is_baked_in_world_space(blender):
     world, normal = _world(plane)
     exact = _exact(world, normal, lamp=np.array([3.0, -2.0, 0.6]))
     np.testing.assert_allclose(_radiance(plane), np.repeat(exact[:, None], 3, 1), rtol=5e-4)
+    # the image target (the evaluated mesh) too: the texels of the same plane unparented where
+    # the parent puts it, and not those of the plane where it would stand without the parent
+    images = {}
+    for case in ("parented", "unparented", "own matrix"):
+        if case == "unparented":
+            world_matrix = plane.matrix_world.copy()
+            plane.parent = None
+            plane.matrix_world = world_matrix
+        elif case == "own matrix":
+            plane.matrix_world = np.eye(4).T.tolist()
+        bpy.context.view_layer.update()
+        _bake(bpy, target="IMAGE", image_size=16)
+        px = np.empty(16 * 16 * 4, np.float32)
+        bpy.data.images["Plane_radiosity"].pixels.foreach_get(px)
+        images[case] = px.reshape(16, 16, 4)[..., 0]
+    np.testing.assert_allclose(images["parented"], images["unparented"], rtol=1e-5, atol=1e-7)
+    assert np.abs(images["parented"] - images["own matrix"]).max() > 0.1 * images["parented"].max()
 
 
 def test_with_modifiers_bakes_the_shape_key_mix_and_refuses_new_vertices(blender):

@@ -231,25 +231,34 @@ def _normals(mesh):
 
 @pytest.mark.parametrize("scheme,options,selected_only", WHOLE_AND_SELECTED)
 def test_selection_and_hidden_state_kept_by_every_scheme(blender, scheme, options, selected_only):
-    """From Edit Mode, face 0 selected and the opposite face hidden: the selected faces are
+    """From Edit Mode, face 0 selected and the opposite face hidden, the vertices moved: the
+    result is that of the same cube unmoved in Object Mode, moved; the selected faces are
     face 0's children (as many as the scheme makes of a quad, facing its way), the hidden ones
     the opposite face's, and the vertex and edge flags agree with the faces as Blender keeps
     them (selected: on a selected face; hidden: every face around hidden)."""
     import bmesh
     import bpy
 
+    options = dict(options, scheme=scheme, levels=1, selected_only=selected_only)
+    reference = scene.cube(bpy, "Reference")  # the same flags set in Object Mode, not moved
+    n0 = _normals(reference.data)[0]
+    opposite = int(np.argmin(_normals(reference.data) @ n0))
+    reference.data.polygons.foreach_set("select", np.arange(6) == 0)
+    reference.data.polygons.foreach_set("hide", np.arange(6) == opposite)
+    scene.only(bpy, reference)
+    assert bpy.ops.advgfx.subdivide(**options) == {"FINISHED"}
     obj = scene.cube(bpy)
-    n0 = _normals(obj.data)[0]
-    opposite = int(np.argmin(_normals(obj.data) @ n0))
     scene.enter_edit_mode(bpy, obj, select_face=0)
     bm = bmesh.from_edit_mesh(obj.data)
     bm.faces.ensure_lookup_table()
     bm.faces[opposite].hide_set(True)
     bmesh.update_edit_mesh(obj.data)
-    assert bpy.ops.advgfx.subdivide(scheme=scheme, levels=1, selected_only=selected_only, **options) == {"FINISHED"}
+    assert bpy.ops.advgfx.subdivide(**options) == {"FINISHED"}
     assert obj.mode == "EDIT"
     bpy.ops.object.mode_set(mode="OBJECT")
     mesh = obj.data
+    # the unflushed edit was subdivided: the reference's result moved by it (affine invariance)
+    np.testing.assert_allclose(scene.positions(mesh), scene.positions(reference.data) + MOVE, atol=1e-5)
     f = scene.flags(mesh)
     # children of one quad at one level: Doo-Sabin its one F-face, Loop and Butterfly the 4 of
     # each of its 2 triangles; the hidden face is never refined by a selected-only run
