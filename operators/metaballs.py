@@ -75,8 +75,11 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
                                 like=obj)
     report = reports.base_report(OP, obj.name, (arrays.n_verts, topo.n_edges, arrays.n_faces),
                                  elapsed())
+    # Blender's metaball family: 'Name.001' (a linked duplicate too) is polygonized with 'Name'
+    family = sorted(o.name for o in bpy.data.objects if obj.type == "META" and o != obj and o.type == "META"
+                    and bridge_meta._base_name(o.name) == obj.name)
     report.update(
-        output_object=out.name, force=force, cell_size=result.cell_size,
+        output_object=out.name, family=family, force=force, cell_size=result.cell_size,
         adaptive=bool(adaptive), newton_steps=int(newton_steps),
         # the distance of the faces from the surface (between vertices); the vertex residual
         # on its own

@@ -184,3 +184,21 @@ def test_families_that_change_only_the_object_work_on_library_meshes(blender, tm
     if op == "voronoi_fracture":
         shards = bpy.data.collections["LibCube_shards"].objects
         assert len(shards) == 3 and all(s.data.library is None for s in shards)
+
+
+def test_polygonize_a_linked_metaball_duplicate_with_its_family(blender):
+    """A metaball's linked duplicate 'Blob.001' belongs to the family of 'Blob' (Blender's
+    rule): one mesh holds both balls, where they stand, and the report names the family."""
+    import bpy
+
+    a = scene.metaball(bpy)
+    b = scene.linked_duplicate(bpy, a, offset=(5.0, 0.0, 0.0))
+    assert bpy.ops.advgfx.polygonize(resolution=0.25) == {"FINISHED"}
+    report = _report(a, "polygonize")
+    assert report["family"] == ["Blob.001"] and report["components"] == 2
+    out = bpy.data.objects[report["output_object"]]
+    M = np.array(out.matrix_world)
+    P = scene.positions(out.data) @ M[:3, :3].T + M[:3, 3]
+    near_b = np.linalg.norm(P - np.array(b.location), axis=1) < 1.0
+    assert 0 < near_b.sum() < len(P)  # both balls, each where its object stands
+    assert a.data == b.data and len(a.data.elements) == 1
