@@ -176,3 +176,24 @@ def test_library_mesh_is_refused_untouched(blender, tmp_path):
             bpy.ops.advgfx.bake_radiosity(samples=4, target=target, image_size=16)
     assert sorted(a.name for a in obj.data.attributes) == names
     assert not any(i.name.startswith("LibCube") for i in bpy.data.images)
+
+
+def test_cli_bakes_linked_duplicates_once(blender, tmp_path):
+    import bpy
+
+    from test_cli import run
+
+    a = _grey_plane(bpy, "A")
+    b = scene.linked_duplicate(bpy, a, offset=(6.0, 0.0, 0.0))
+    _lamp(bpy)
+    path, out = tmp_path / "pair.blend", tmp_path / "out.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(path))
+    code, lines, err = run("bake-radiosity", "--samples", "8", path, "-o", out)
+    assert code == 0, err
+    assert [(r["object"], r["shared_with"], r["receivers"]) for r in lines] == [("A", ["A.001"], 1),
+                                                                              ("A.001", ["A"], 1)]
+    bpy.ops.wm.open_mainfile(filepath=str(out))
+    a, b = bpy.data.objects["A"], bpy.data.objects["A.001"]
+    assert a.data == b.data and a.data.users == 2
+    world, normal = _world(a)
+    np.testing.assert_allclose(_radiance(a)[:, 0], _exact(world, normal), rtol=5e-4)  # A's bake, by name
