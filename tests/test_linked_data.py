@@ -87,8 +87,9 @@ def test_fracture_fractures_every_linked_duplicate_where_it_stands(blender):
     assert a.data == b.data and len(a.data.vertices) == 8
 
 
-@pytest.mark.parametrize("op,kwargs", [("subdivide", {}), ("curvature", {}),
-                                       ("bake_ao", {"samples": 4, "occluders": "SELF"}),
+@pytest.mark.parametrize("op,kwargs", [("subdivide", {}), ("subdivide", {"scheme": "DOO_SABIN"}),
+                                       ("curvature", {}), ("bake_ao", {"samples": 4, "occluders": "SELF"}),
+                                       ("bake_ao", {"samples": 4, "target": "IMAGE", "image_size": 16}),
                                        ("chaikin", {})])
 def test_library_data_is_refused_untouched(blender, tmp_path, op, kwargs):
     import bpy
@@ -101,6 +102,7 @@ def test_library_data_is_refused_untouched(blender, tmp_path, op, kwargs):
     assert obj.data.library is not None and obj.data == bpy.data.objects["LibCube"].data
     np.testing.assert_array_equal(scene.positions(obj.data), before)
     assert sorted(a.name for a in obj.data.attributes) == names
+    assert not bpy.data.images and not obj.data.materials  # the image target made nothing either
 
 
 def test_library_data_can_be_read(blender, tmp_path):
