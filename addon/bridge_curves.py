@@ -13,6 +13,8 @@ from .geometry.mesh.arrays import Attribute
 __all__ = ["read_splines", "write_splines", "read_curves", "write_curves"]
 
 _SPLINE_POINT_FLOATS = ("radius", "tilt", "weight_softbody")
+# Edit Mode flags of a point: record key -> its property on poly/NURBS points, on Bezier points
+_SPLINE_POINT_FLAGS = {"select": ("select", "select_control_point"), "hide": ("hide", "hide")}
 _SPLINE_SETTINGS = ("order_u", "resolution_u", "material_index", "use_smooth", "use_endpoint_u",
                     "use_bezier_u", "tilt_interpolation", "radius_interpolation")
 
@@ -22,7 +24,8 @@ def read_splines(curve):
 
     Each dict has ``type`` ('POLY', 'NURBS', 'BEZIER'), ``cyclic``, ``co`` ((k, 4) x, y, z, w
     for poly/NURBS; (k, 3) for Bezier), the point floats ``radius``, ``tilt``,
-    ``weight_softbody`` ((k,) each) and ``settings`` (order, resolution, material index, ...).
+    ``weight_softbody`` ((k,) each), the Edit Mode flags ``select`` and ``hide`` ((k,) bool;
+    a Bezier point's control point selection) and ``settings`` (order, resolution, ...).
     """
     out = []
     for spline in curve.splines:
@@ -35,6 +38,8 @@ def read_splines(curve):
         for name in _SPLINE_POINT_FLOATS:
             if hasattr(points[0] if k else None, name):
                 record[name] = _get(points, name, np.float32, k).astype(np.float64)
+        for key, props in _SPLINE_POINT_FLAGS.items():
+            record[key] = _get(points, props[spline.type == "BEZIER"], bool, k)
         out.append(record)
     return out
 
@@ -60,6 +65,10 @@ def write_splines(curve, splines):
         for name in _SPLINE_POINT_FLOATS:
             if name in record:
                 _set(points, name, record[name], np.float32)
+        for key, props in _SPLINE_POINT_FLAGS.items():
+            if key in record:
+                # as int32: a curve point's 'hide' takes no bool buffer (it is a short inside)
+                _set(points, props[record["type"] == "BEZIER"], record[key], np.int32)
         spline.use_cyclic_u = record["cyclic"]
         for setting, value in record["settings"].items():
             try:

@@ -55,9 +55,13 @@ def _refine_splines(curve, s):
                 columns[a:a + k, 4 + j] = r[name]
     S, new_offsets = chaikin_polylines_operator(offsets, cyclic, s.iterations, s.ratio, s.keep_endpoints)
     out = S @ columns
+    # Edit Mode flags: a new point is selected (hidden) when every point it is cut from is (the
+    # weights are positive, so the product with the unflagged points is exactly 0 just then)
+    flags = {key: S @ (~np.concatenate([r[key] for r in splines])).astype(np.float64) == 0
+             for key in ("select", "hide")}
     refined = []
     for r, a, b in zip(splines, new_offsets[:-1], new_offsets[1:]):
-        record = dict(r, co=out[a:b, :r["co"].shape[1]])
+        record = dict(r, co=out[a:b, :r["co"].shape[1]], **{key: f[a:b] for key, f in flags.items()})
         for j, name in enumerate(names):
             if name in r:
                 record[name] = out[a:b, 4 + j]

@@ -176,6 +176,25 @@ def test_chaikin_on_a_curve_in_edit_mode(blender):
     np.testing.assert_allclose(co, chaikin(P + MOVE, 2, False), atol=1e-5)
 
 
+def test_chaikin_keeps_the_point_selection_and_hidden_state(blender):
+    """Points 1 and 2 selected, end point 4 hidden: a cut point is selected (hidden) when both
+    points of its segment are, so the two cuts of segment 1-2 are selected and only the kept
+    end point is hidden (Chaikin's open curve: p0, two cuts per segment, p4)."""
+    import bpy
+
+    obj, _ = scene.poly_curve(bpy)
+    points = obj.data.splines[0].points
+    points.foreach_set("select", np.isin(np.arange(5), (1, 2)).astype(np.int32))
+    points.foreach_set("hide", (np.arange(5) == 4).astype(np.int32))
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
+    bpy.ops.object.mode_set(mode="OBJECT")
+    points = obj.data.splines[0].points
+    assert np.flatnonzero(scene.read(points, "select", 1, bool)).tolist() == [3, 4]
+    assert np.flatnonzero(scene.read(points, "hide", 1, bool)).tolist() == [9]
+
+
 def test_chaikin_on_curves_in_edit_mode(blender):
     import bpy
 
