@@ -195,6 +195,35 @@ def test_chaikin_keeps_the_point_selection_and_hidden_state(blender):
     assert np.flatnonzero(scene.read(points, "hide", 1, bool)).tolist() == [9]
 
 
+def test_chaikin_on_loose_mesh_edges_in_edit_mode(blender):
+    """A mesh's loose edge chain from Edit Mode: the moved chain is cut; its edge attribute
+    (the edges are new) is refused until the user opts in, then named (issue #20)."""
+    import bpy
+
+    from addon.geometry.subdivision.chaikin import chaikin
+
+    P = np.array([[0, 0, 0], [1, 0, 1], [2, 0, 0], [3, 0, 1]], float)
+    mesh = bpy.data.meshes.new("Chain")
+    mesh.from_pydata(P.tolist(), [(0, 1), (1, 2), (2, 3)], [])
+    mesh.attributes.new("bevel_weight_edge", "FLOAT", "EDGE")
+    obj = bpy.data.objects.new("Chain", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.transform.translate(value=MOVE)
+    with pytest.raises(RuntimeError, match=r"bevel_weight_edge \(edge float\) cannot be carried"):
+        bpy.ops.advgfx.chaikin(iterations=1)
+    assert obj.mode == "EDIT"
+    assert bpy.ops.advgfx.chaikin(iterations=1, drop_attributes=True) == {"FINISHED"}
+    assert obj.mode == "EDIT" and _report(obj, "chaikin")["dropped_attributes"] == ["bevel_weight_edge"]
+    bpy.ops.object.mode_set(mode="OBJECT")
+    co = scene.positions(obj.data)
+    expected = chaikin(P + MOVE, 1, False)
+    distance = np.linalg.norm(co[:, None] - expected[None], axis=2)  # the same points, in any order
+    assert len(co) == len(expected) and distance.min(0).max() < 1e-5 and distance.min(1).max() < 1e-5
+
+
 def test_chaikin_on_curves_in_edit_mode(blender):
     import bpy
 
