@@ -10,7 +10,7 @@ import numpy as np
 from .bridge_attributes import _LAYOUT, _get, _read_attribute, _set, _store
 from .geometry.mesh.arrays import Attribute
 
-__all__ = ["read_splines", "write_splines", "read_curves", "write_curves"]
+__all__ = ["read_splines", "write_splines", "read_curves", "write_curves", "point_attributes_left_out"]
 
 _SPLINE_POINT_FLOATS = ("radius", "tilt", "weight_softbody")
 # Edit Mode flags of a point: record key -> its property on poly/NURBS points, on Bezier points
@@ -97,6 +97,13 @@ def read_curves(curves):
     return positions, offsets, cyclic, attributes
 
 
+def point_attributes_left_out(curves, attributes):
+    """Names of the point attributes of ``curves`` (a user's, not Blender's internal ones) that
+    are not in ``attributes``: what :func:`write_curves` with ``attributes`` removes."""
+    return [a.name for a in curves.attributes if not a.name.startswith(".") and a.name != "position"
+            and a.domain == "POINT" and a.name not in attributes]
+
+
 def write_curves(curves, positions, offsets, attributes, owner=None):
     """Resize every curve of ``curves`` to ``offsets`` and write positions and point attributes.
 
@@ -106,18 +113,16 @@ def write_curves(curves, positions, offsets, attributes, owner=None):
     attributes, materials and surface (the old one is removed when nothing else uses it).
     """
     sizes = np.diff(np.asarray(offsets, dtype=np.int64))
+    # named before resizing: Blender 4.2's replacement data holds none of them already
+    dropped = point_attributes_left_out(curves, attributes)
     if hasattr(curves, "resize_curves"):
         curves.resize_curves(sizes.astype(np.int32).tolist())
     else:
         curves = _replace_curves(curves, sizes, owner)
     _set(curves.position_data, "vector", positions, np.float32)
-    dropped = []
-    for attr in list(curves.attributes):
-        name = attr.name
-        if name.startswith(".") or name == "position" or attr.domain != "POINT" or name in attributes:
-            continue
-        dropped.append(name)
-        curves.attributes.remove(curves.attributes[name])
+    for name in dropped:
+        if name in curves.attributes:
+            curves.attributes.remove(curves.attributes[name])
     for name, attr in attributes.items():
         _store(curves, name, attr)
     curves.update_tag()

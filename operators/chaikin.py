@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import bpy
 import numpy as np
 
-from ..addon import bridge, reports
+from ..addon import bridge, bridge_curves, reports
 from ..addon.geometry.subdivision.polylines import chaikin_limit_error, chaikin_polylines_operator, refine_loose_chains
 from ._common import dropped_note, refuse_dropped, run_on_selected
 
@@ -101,8 +101,7 @@ def chaikin_report(obj, settings=ChaikinSettings()):
                 if attr.data_type in ("FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR"):
                     attr.values = (S @ attr.values.reshape(len(positions), -1)).reshape((-1,) + attr.values.shape[1:])
             keep = {n: a for n, a in attributes.items() if a.data_type in ("FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR")}
-            refuse_dropped(obj, [a.name for a in obj.data.attributes if a.domain == "POINT" and a.name not in keep
-                                 and a.name != "position" and not a.name.startswith(".")], settings.drop_attributes)
+            refuse_dropped(obj, bridge_curves.point_attributes_left_out(obj.data, keep), settings.drop_attributes)
             dropped = bridge.write_curves(obj.data, points, offsets, keep, owner=obj)
             counts = (len(points), int(np.sum(np.diff(offsets) - ~cyclic)), 0)
         else:
