@@ -10,9 +10,11 @@ import numpy as np
 from .bridge_attributes import _LAYOUT, _get, _read_attribute, _set, _store
 from .geometry.mesh.arrays import Attribute
 
-__all__ = ["read_splines", "write_splines", "read_curves", "write_curves"]
+__all__ = ["read_splines", "write_splines", "read_curves", "write_curves", "point_attributes_left_out"]
 
 _SPLINE_POINT_FLOATS = ("radius", "tilt", "weight_softbody")
+# Edit Mode flags of a point: record key -> its property on poly/NURBS points, on Bezier points
+_SPLINE_POINT_FLAGS = {"select": ("select", "select_control_point"), "hide": ("hide", "hide")}
 _SPLINE_SETTINGS = ("order_u", "resolution_u", "material_index", "use_smooth", "use_endpoint_u",
                     "use_bezier_u", "tilt_interpolation", "radius_interpolation")
 
@@ -22,7 +24,8 @@ def read_splines(curve):
 
     Each dict has ``type`` ('POLY', 'NURBS', 'BEZIER'), ``cyclic``, ``co`` ((k, 4) x, y, z, w
     for poly/NURBS; (k, 3) for Bezier), the point floats ``radius``, ``tilt``,
-    ``weight_softbody`` ((k,) each) and ``settings`` (order, resolution, material index, ...).
+    ``weight_softbody`` ((k,) each), the Edit Mode flags ``select`` and ``hide`` ((k,) bool;
+    a Bezier point's control point selection) and ``settings`` (order, resolution, ...).
     """
     out = []
     for spline in curve.splines:
@@ -35,6 +38,8 @@ def read_splines(curve):
         for name in _SPLINE_POINT_FLOATS:
             if hasattr(points[0] if k else None, name):
                 record[name] = _get(points, name, np.float32, k).astype(np.float64)
+        for key, props in _SPLINE_POINT_FLAGS.items():
+            record[key] = _get(points, props[spline.type == "BEZIER"], bool, k)
         out.append(record)
     return out
 
@@ -60,6 +65,10 @@ def write_splines(curve, splines):
         for name in _SPLINE_POINT_FLOATS:
             if name in record:
                 _set(points, name, record[name], np.float32)
+        for key, props in _SPLINE_POINT_FLAGS.items():
+            if key in record:
+                # as int32: a curve point's 'hide' takes no bool buffer (it is a short inside)
+                _set(points, props[record["type"] == "BEZIER"], record[key], np.int32)
         spline.use_cyclic_u = record["cyclic"]
         for setting, value in record["settings"].items():
             try:
@@ -88,6 +97,13 @@ def read_curves(curves):
     return positions, offsets, cyclic, attributes
 
 
+def point_attributes_left_out(curves, attributes):
+    """Names of the point attributes of ``curves`` (a user's, not Blender's internal ones) that
+    are not in ``attributes``: what :func:`write_curves` with ``attributes`` removes."""
+    return [a.name for a in curves.attributes if not a.name.startswith(".") and a.name != "position"
+            and a.domain == "POINT" and a.name not in attributes]
+
+
 def write_curves(curves, positions, offsets, attributes, owner=None):
     """Resize every curve of ``curves`` to ``offsets`` and write positions and point attributes.
 
@@ -97,18 +113,16 @@ def write_curves(curves, positions, offsets, attributes, owner=None):
     attributes, materials and surface (the old one is removed when nothing else uses it).
     """
     sizes = np.diff(np.asarray(offsets, dtype=np.int64))
+    # named before resizing: Blender 4.2's replacement data holds none of them already
+    dropped = point_attributes_left_out(curves, attributes)
     if hasattr(curves, "resize_curves"):
         curves.resize_curves(sizes.astype(np.int32).tolist())
     else:
         curves = _replace_curves(curves, sizes, owner)
     _set(curves.position_data, "vector", positions, np.float32)
-    dropped = []
-    for attr in list(curves.attributes):
-        name = attr.name
-        if name.startswith(".") or name == "position" or attr.domain != "POINT" or name in attributes:
-            continue
-        dropped.append(name)
-        curves.attributes.remove(curves.attributes[name])
+    for name in dropped:
+        if name in curves.attributes:
+            curves.attributes.remove(curves.attributes[name])
     for name, attr in attributes.items():
         _store(curves, name, attr)
     curves.update_tag()

@@ -13,7 +13,7 @@ import numpy as np
 from .. import node_groups
 from ..addon import reports
 from ..node_groups import _build, _compat
-from ._common import object_mode
+from ._common import check_editable, object_mode
 
 OP = "add_node_group"
 
@@ -114,12 +114,16 @@ def add_node_group_report(group_key, objects, context, attribute="gaussian_curva
     Raises
     ------
     ValueError
-        No object of the group's types, or shards outside a collection; nothing is changed then.
+        No object of the group's types, shards outside a collection, or a heat map on a mesh
+        linked from a library; nothing is changed then.
     """
     text, _, types, _ = GROUPS[group_key]
     targets = [o for o in objects if o.type in types]
     if not targets:
         raise ValueError(f"{text} goes on {' / '.join(t.lower() for t in types)} objects: select one")
+    if group_key == "HEAT_MAP":  # it gives the mesh its colour attribute: library meshes can't take one
+        for obj in targets:
+            check_editable(obj)
     with reports.stopwatch() as elapsed:
         if group_key == "SHATTER":
             collection = _shards_collection(targets)
@@ -179,16 +183,21 @@ class ADVGFX_OT_add_node_group(bpy.types.Operator):
 
     def execute(self, context):
         try:
-            with object_mode():  # the heat map reads the mesh's attributes
+            with object_mode() as editing:  # the heat map reads the mesh's attributes
                 done = add_node_group_report(self.group, list(context.selected_objects), context, self.attribute)
         except ValueError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
+        edited = {o.name for o in editing}
+        for report in done:  # a modifier acts on the whole object, whatever is selected in it
+            if report["object"] in edited:
+                report.update(edit_mode=True, scope="the whole object")
         if self.group == "HEAT_MAP" and self.solid_view:
             _show_attribute_colors(context)
         names = ", ".join(r["object"] for r in done)
+        note = " (Edit Mode: the whole object used)" if edited & {r["object"] for r in done} else ""
         self.report({"INFO"}, f"{done[0]['group']} (v{done[0]['version']}) on {names}, "
-                              f"{reports.format_time(sum(r['time_s'] for r in done))}")
+                              f"{reports.format_time(sum(r['time_s'] for r in done))}{note}")
         return {"FINISHED"}
 
 

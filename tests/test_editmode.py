@@ -176,17 +176,60 @@ def test_chaikin_on_a_curve_in_edit_mode(blender):
     np.testing.assert_allclose(co, chaikin(P + MOVE, 2, False), atol=1e-5)
 
 
+def test_chaikin_keeps_the_point_selection_and_hidden_state(blender):
+    """Points 1 and 2 selected, end point 4 hidden: a cut point is selected (hidden) when both
+    points of its segment are, so the two cuts of segment 1-2 are selected and only the kept
+    end point is hidden (Chaikin's open curve: p0, two cuts per segment, p4)."""
+    import bpy
+
+    obj, _ = scene.poly_curve(bpy)
+    points = obj.data.splines[0].points
+    points.foreach_set("select", np.isin(np.arange(5), (1, 2)).astype(np.int32))
+    points.foreach_set("hide", (np.arange(5) == 4).astype(np.int32))
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
+    bpy.ops.object.mode_set(mode="OBJECT")
+    points = obj.data.splines[0].points
+    assert np.flatnonzero(scene.read(points, "select", 1, bool)).tolist() == [3, 4]
+    assert np.flatnonzero(scene.read(points, "hide", 1, bool)).tolist() == [9]
+
+
+def test_chaikin_on_loose_mesh_edges_in_edit_mode(blender):
+    """A mesh's loose edge chain from Edit Mode: the moved chain is cut; its edge attribute
+    (the edges are new) is refused until the user opts in, then named (issue #20)."""
+    import bpy
+
+    from addon.geometry.subdivision.chaikin import chaikin
+
+    P = np.array([[0, 0, 0], [1, 0, 1], [2, 0, 0], [3, 0, 1]], float)
+    mesh = bpy.data.meshes.new("Chain")
+    mesh.from_pydata(P.tolist(), [(0, 1), (1, 2), (2, 3)], [])
+    mesh.attributes.new("bevel_weight_edge", "FLOAT", "EDGE")
+    obj = bpy.data.objects.new("Chain", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.mesh.select_all(action="SELECT")
+    bpy.ops.transform.translate(value=MOVE)
+    with pytest.raises(RuntimeError, match=r"bevel_weight_edge \(edge float\) cannot be carried"):
+        bpy.ops.advgfx.chaikin(iterations=1)
+    assert obj.mode == "EDIT"
+    assert bpy.ops.advgfx.chaikin(iterations=1, drop_attributes=True) == {"FINISHED"}
+    assert obj.mode == "EDIT" and _report(obj, "chaikin")["dropped_attributes"] == ["bevel_weight_edge"]
+    bpy.ops.object.mode_set(mode="OBJECT")
+    co = scene.positions(obj.data)
+    expected = chaikin(P + MOVE, 1, False)
+    distance = np.linalg.norm(co[:, None] - expected[None], axis=2)  # the same points, in any order
+    assert len(co) == len(expected) and distance.min(0).max() < 1e-5 and distance.min(1).max() < 1e-5
+
+
 def test_chaikin_on_curves_in_edit_mode(blender):
     import bpy
 
     from addon.geometry.subdivision.chaikin import chaikin
 
-    curves = bpy.data.hair_curves.new("Hair")
-    curves.add_curves([4])
-    P = np.random.default_rng(3).normal(size=(4, 3))
-    curves.position_data.foreach_set("vector", P.astype(np.float32).ravel())
-    obj = bpy.data.objects.new("Hair", curves)
-    bpy.context.scene.collection.objects.link(obj)
+    obj, P = scene.hair(bpy)
     scene.only(bpy, obj)
     bpy.ops.object.mode_set(mode="EDIT")
     assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
@@ -199,11 +242,7 @@ def test_chaikin_on_curves_in_edit_mode(blender):
 def test_polygonize_a_metaball_in_edit_mode(blender):
     import bpy
 
-    mb = bpy.data.metaballs.new("Blob")
-    element = mb.elements.new()
-    element.radius, element.select = 1.0, True
-    obj = bpy.data.objects.new("Blob", mb)
-    bpy.context.scene.collection.objects.link(obj)
+    obj = scene.metaball(bpy)
     scene.only(bpy, obj)
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.transform.translate(value=MOVE)  # moves the selected element, in Edit Mode
@@ -285,3 +324,100 @@ def test_render_shader_image_draws_the_edited_shape(blender, tmp_path):
     pixels = np.array(bpy.data.images.load(str(path)).pixels[:]).reshape(32, 32, 4)
     ys, xs = np.nonzero(np.abs(pixels - pixels[0, 0]).max(-1) > 0.02)  # the cube, not the background
     assert xs.mean() > 16.5  # drawn where the edit moved it (+x: right of the centre)
+
+
+def _edited(bpy, kind):
+    """An object of ``kind`` in Edit Mode (a mesh with the unflushed edit)."""
+    if kind == "mesh":
+        return _moved_cube(bpy)[0]
+    obj = {"curve": lambda: scene.poly_curve(bpy)[0], "curves": lambda: scene.hair(bpy)[0],
+           "metaball": lambda: scene.metaball(bpy)}[kind]()
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    return obj
+
+
+@pytest.mark.parametrize("kind,op,kwargs,report_op,scope", [
+    ("mesh", "subdivide", {"levels": 1}, "subdivide", "the whole mesh"),
+    ("mesh", "subdivide", {"scheme": "DOO_SABIN"}, "subdivide", "the whole mesh"),
+    ("mesh", "curvature", {}, "curvature", "the whole mesh"),
+    ("mesh", "check_invariants", {}, "invariants", "the whole mesh"),
+    ("mesh", "bake_ao", {"samples": 4, "occluders": "SELF"}, "bake_ao", "the whole mesh"),
+    ("mesh", "bake_ao", {"samples": 4, "occluders": "SELF", "target": "IMAGE", "image_size": 16}, "bake_ao",
+     "the whole mesh"),
+    ("mesh", "bake_radiosity", {"samples": 4}, "bake_radiosity", "the whole mesh"),
+    ("mesh", "bake_radiosity", {"samples": 4, "target": "IMAGE", "image_size": 16}, "bake_radiosity",
+     "the whole mesh"),
+    ("mesh", "voronoi_fracture", {"count": 3}, "fracture", "the whole mesh"),
+    ("mesh", "add_node_group", {"group": "HEAT_MAP"}, "add_node_group", "the whole object"),
+    ("curve", "chaikin", {}, "chaikin", "the whole curve"),
+    ("curves", "chaikin", {}, "chaikin", "the whole curves"),
+    ("metaball", "polygonize", {"resolution": 0.25}, "polygonize", "the whole metaball"),
+])
+def test_from_edit_mode_the_report_says_the_whole_data_was_used(blender, tmp_path, kind, op, kwargs, report_op,
+                                                                scope):
+    """Families that cannot work on the selection only say so (selected-only variants:
+    test_ao_of_the_selected_vertices_only, subdivision/test_operators_subdivide_selected.py)."""
+    import bpy
+
+    from advanced_graphics_toolkit.operators._common import sharing_note
+
+    if op == "voronoi_fracture":
+        from advanced_graphics_toolkit.operators.fracture import voronoi
+
+        if not voronoi.have_manifold():
+            pytest.skip("manifold3d missing")
+    if op == "bake_ao" and kwargs.get("target") == "IMAGE":
+        kwargs = dict(kwargs, image_path=str(tmp_path) + "/")
+    obj = _edited(bpy, kind)
+    assert getattr(bpy.ops.advgfx, op)(**kwargs) == {"FINISHED"}
+    report = _report(obj, report_op)
+    assert report["edit_mode"] is True and report["scope"] == scope
+    if op != "add_node_group":  # its message is its own (several objects in one line)
+        assert sharing_note(report) == f" (Edit Mode: {scope} used)"
+    # back in Edit Mode, except fracture, whose original is hidden (tested above)
+    assert obj.mode == ("OBJECT" if op == "voronoi_fracture" else "EDIT")
+
+
+def test_ao_image_from_edit_mode_bakes_the_edited_shape(blender, tmp_path):
+    """The image target bakes the evaluated mesh: with the unflushed edit, as the same cube
+    placed where the edit moved it (same seed, same texels)."""
+    import bpy
+
+    options = {"samples": 8, "occluders": "SCENE", "target": "IMAGE", "image_size": 16, "seed": 2,
+               "use_material": False}
+
+    def texels(name):
+        img = bpy.data.images[f"{name}_AO"]
+        px = np.empty(4 * 16 * 16, np.float32)
+        img.pixels.foreach_get(px)
+        return px.reshape(16, 16, 4)[..., 0]
+
+    scene.object_mode(bpy)
+    bpy.ops.mesh.primitive_plane_add(size=20, location=(0, 0, -1.2))  # something to occlude it
+    reference = scene.cube(bpy, "Reference", location=MOVE)
+    scene.only(bpy, reference)
+    assert bpy.ops.advgfx.bake_ao(image_path=str(tmp_path / "ref.png"), **options) == {"FINISHED"}
+    bpy.data.objects.remove(reference)
+    obj, _ = _moved_cube(bpy)
+    assert bpy.ops.advgfx.bake_ao(image_path=str(tmp_path / "cube.png"), **options) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    ao = texels("Cube")
+    assert ao.min() < 0.9  # the floor occludes the lower texels: an oracle that can fail
+    np.testing.assert_allclose(ao, texels("Reference"), atol=1e-6)
+
+
+def test_a_refusal_in_edit_mode_leaves_the_edit_as_it_was(blender):
+    """Marked sharp edges can't be carried by subdivision: refused with their name, the user
+    still in Edit Mode with the unflushed edit, the selection and the marks (issue #20)."""
+    import bpy
+
+    obj, expected = _moved_cube(bpy)
+    bpy.ops.mesh.mark_sharp()  # the selected face's four edges
+    with pytest.raises(RuntimeError, match=r"sharp_edge \(edge boolean\) cannot be carried"):
+        bpy.ops.advgfx.subdivide(levels=1)
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    np.testing.assert_allclose(scene.positions(obj.data), expected, atol=1e-6)
+    assert scene.read(obj.data.attributes["sharp_edge"].data, "value", 1, bool).sum() == 4
+    assert scene.flags(obj.data)["select_face"].tolist() == [True] + [False] * 5

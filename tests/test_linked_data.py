@@ -87,8 +87,9 @@ def test_fracture_fractures_every_linked_duplicate_where_it_stands(blender):
     assert a.data == b.data and len(a.data.vertices) == 8
 
 
-@pytest.mark.parametrize("op,kwargs", [("subdivide", {}), ("curvature", {}),
-                                       ("bake_ao", {"samples": 4, "occluders": "SELF"}),
+@pytest.mark.parametrize("op,kwargs", [("subdivide", {}), ("subdivide", {"scheme": "DOO_SABIN"}),
+                                       ("curvature", {}), ("bake_ao", {"samples": 4, "occluders": "SELF"}),
+                                       ("bake_ao", {"samples": 4, "target": "IMAGE", "image_size": 16}),
                                        ("chaikin", {})])
 def test_library_data_is_refused_untouched(blender, tmp_path, op, kwargs):
     import bpy
@@ -101,6 +102,7 @@ def test_library_data_is_refused_untouched(blender, tmp_path, op, kwargs):
     assert obj.data.library is not None and obj.data == bpy.data.objects["LibCube"].data
     np.testing.assert_array_equal(scene.positions(obj.data), before)
     assert sorted(a.name for a in obj.data.attributes) == names
+    assert not bpy.data.images and not obj.data.materials  # the image target made nothing either
 
 
 def test_library_data_can_be_read(blender, tmp_path):
@@ -131,13 +133,74 @@ def test_cli_keeps_linked_duplicates_linked(blender, tmp_path):
 def test_chaikin_keeps_shared_curves_data_shared(blender):
     import bpy
 
-    curves = bpy.data.hair_curves.new("Hair")
-    curves.add_curves([4])
-    curves.position_data.foreach_set("vector", np.random.default_rng(4).normal(size=12).astype(np.float32))
-    a = bpy.data.objects.new("Hair", curves)
-    bpy.context.scene.collection.objects.link(a)
+    a, _ = scene.hair(bpy, seed=4)
     b = scene.linked_duplicate(bpy, a)
     assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
     # Blender 4.2 replaces the Curves data (it cannot resize it): for both users
     assert a.data == b.data and len(a.data.points) == 8
     assert _report(a, "chaikin")["shared_with"] == ["Hair.001"]
+
+
+def test_ao_image_of_linked_duplicates_is_one_bake(blender, tmp_path):
+    import bpy
+
+    a, b = _pair(bpy)
+    assert bpy.ops.advgfx.bake_ao(target="IMAGE", samples=4, image_size=16, occluders="SELF",
+                                  image_path=str(tmp_path) + "/") == {"FINISHED"}
+    assert a.data == b.data and a.data.users == 2
+    assert "A_AO" in bpy.data.images and "A.001_AO" not in bpy.data.images
+    ra, rb = _report(a, "bake_ao"), _report(b, "bake_ao")
+    assert ra["shared_with"] == ["A.001"] and rb["shared_with"] == ["A"] and rb["image"] == "A_AO"
+    assert len(a.data.materials) == 1  # one material wired once, shared by both
+
+
+def test_heat_map_on_library_mesh_is_refused_untouched(blender, tmp_path):
+    import bpy
+
+    obj = scene.library_object(bpy, tmp_path)
+    names = sorted(a.name for a in obj.data.attributes)
+    with pytest.raises(RuntimeError, match="linked from .*library.blend"):
+        bpy.ops.advgfx.add_node_group(group="HEAT_MAP")
+    assert sorted(a.name for a in obj.data.attributes) == names and not obj.modifiers
+
+
+@pytest.mark.parametrize("op,kwargs", [("assign_shader", {"shader": "GOOCH"}),
+                                       ("voronoi_fracture", {"count": 3}),
+                                       ("add_node_group", {"group": "BLOBS"})])
+def test_families_that_change_only_the_object_work_on_library_meshes(blender, tmp_path, op, kwargs):
+    """The mesh is read (fracture: the shards are new meshes) or the object gets a setting or
+    a modifier: the object is this file's, so nothing of the library is changed."""
+    import bpy
+
+    if op == "voronoi_fracture":
+        from advanced_graphics_toolkit.operators.fracture import voronoi
+
+        if not voronoi.have_manifold():
+            pytest.skip("manifold3d missing")
+    obj = scene.library_object(bpy, tmp_path)
+    before, names = scene.positions(obj.data), sorted(a.name for a in obj.data.attributes)
+    assert getattr(bpy.ops.advgfx, op)(**kwargs) == {"FINISHED"}
+    assert obj.data.library is not None
+    np.testing.assert_array_equal(scene.positions(obj.data), before)
+    assert sorted(a.name for a in obj.data.attributes) == names
+    if op == "voronoi_fracture":
+        shards = bpy.data.collections["LibCube_shards"].objects
+        assert len(shards) == 3 and all(s.data.library is None for s in shards)
+
+
+def test_polygonize_a_linked_metaball_duplicate_with_its_family(blender):
+    """A metaball's linked duplicate 'Blob.001' belongs to the family of 'Blob' (Blender's
+    rule): one mesh holds both balls, where they stand, and the report names the family."""
+    import bpy
+
+    a = scene.metaball(bpy)
+    b = scene.linked_duplicate(bpy, a, offset=(5.0, 0.0, 0.0))
+    assert bpy.ops.advgfx.polygonize(resolution=0.25) == {"FINISHED"}
+    report = _report(a, "polygonize")
+    assert report["family"] == ["Blob.001"] and report["components"] == 2
+    out = bpy.data.objects[report["output_object"]]
+    M = np.array(out.matrix_world)
+    P = scene.positions(out.data) @ M[:3, :3].T + M[:3, 3]
+    near_b = np.linalg.norm(P - np.array(b.location), axis=1) < 1.0
+    assert 0 < near_b.sum() < len(P)  # both balls, each where its object stands
+    assert a.data == b.data and len(a.data.elements) == 1
