@@ -16,6 +16,7 @@ from ..addon.geometry.subdivision import loop as lp
 from ..addon.geometry.subdivision import partial as selection
 from ..addon.geometry.subdivision.transfer import refine_mesh, refine_vertex_groups
 from ._common import poll_selected_meshes, run_on_selected
+from ..addon.geometry.mesh.bounds import bounding_box_diagonal
 
 OP = "subdivide"
 SCHEMES = {"CATMULL_CLARK": "Catmull-Clark", "DOO_SABIN": "Doo-Sabin", "LOOP": "Loop", "BUTTERFLY": "Butterfly"}
@@ -161,7 +162,7 @@ def _error_figures(settings, arrays, refined, ref):
         # with the limit option the result lies on the limit surface: what remains is 0, and
         # the distance the control points were moved is reported as limit_offset
         control = ref.apply(arrays.positions, limit=False) if settings.limit else refined.positions
-        diagonal = float(np.linalg.norm(control.max(axis=0) - control.min(axis=0)))
+        diagonal = bounding_box_diagonal(control)
         err = module.limit_error(control, ref, diagonal)
         figures.update(limit_error=0.0 if settings.limit else err, limit_offset=err if settings.limit else None)
     elif settings.scheme == "BUTTERFLY":

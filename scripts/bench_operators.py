@@ -8,6 +8,10 @@ with the refinement cache cleared (a first click, not a re-run). Beside it, in t
   subdivision schemes the fresh topology step and one application to the positions; for the
   others the function the operator calls (curvature, invariants, Voronoi fracture and its
   shard meshes, vertex AO, metaball polygonization);
+- **kernel + UVs** (subdivision): the operator's own bpy-free mathematics less its error
+  figures: both topology steps (the surface's and its UV map's, which is refined on its own
+  topology so seams stay seams) and every attribute carried, as ``refine`` + ``refine_mesh``
+  of operators/subdivide.py run them;
 - **peer**: Blender's own way to the same result where one exists (Subdivision Surface
   modifier added and applied, ``use_limit_surface=False``, creases on; ``object.convert`` of
   the metaball), else igl / pymeshlab through their Python APIs on the same arrays;
@@ -17,7 +21,8 @@ with the refinement cache cleared (a first click, not a re-run). Beside it, in t
 
 Meshes: a subdivided default cube with its UV map (64 and 128 quads along each side: 24,576
 and 98,304 quads), with and without semi-sharp creases (0.7) on the cube's twelve edges;
-icospheres of 81,920 triangles (with UVs) for Loop and Butterfly; a 104,544-quad cube for
+icospheres of 81,920 triangles for Loop and Butterfly, with their UV map and without (the
+arrays igl and pymeshlab get); a 104,544-quad cube for
 curvature, invariants and AO; a 20,480-triangle icosphere for fracture; eight metaballs.
 
 Prints one markdown table (ratios: ``op / kernel`` and ``op / peer``; below 1.0 the operator
@@ -48,7 +53,6 @@ from addon import bridge  # noqa: E402
 from addon.geometry.curvature import curvature  # noqa: E402
 from addon.geometry.mesh.invariants import invariants  # noqa: E402
 from addon.geometry.subdivision import butterfly, catmull_clark, doo_sabin, loop  # noqa: E402
-from addon.geometry.subdivision.refine import clear_cache  # noqa: E402
 
 
 # -- scene helpers ----------------------------------------------------------------------------
@@ -60,7 +64,8 @@ def clear_scene():
             if block.users == 0 or data is bpy.data.collections:
                 data.remove(block)
     bpy.context.view_layer.update()
-    clear_cache()
+    # the operators' own cache (the package loaded by _loader is not the ``addon`` imported above)
+    sys.modules[f"{_loader.PACKAGE}.addon.geometry.subdivision.refine"].clear_cache()
     gc.collect()
 
 
@@ -94,8 +99,8 @@ def template_cube(per_side, creases):
     return mesh
 
 
-def template_icosphere(subdivisions):
-    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=subdivisions)
+def template_icosphere(subdivisions, uvs=True):
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=subdivisions, calc_uvs=uvs)
     obj = bpy.context.active_object
     mesh = obj.data
     mesh.use_fake_user = True
@@ -141,23 +146,25 @@ class Table:
     def __init__(self):
         self.rows, self.phases = [], []
 
-    def add(self, family, case, faces, op_s, time_s=None, kernel_s=None, peer=None, peer_s=None, phases=None):
-        self.rows.append((family, case, faces, op_s, time_s, kernel_s, peer, peer_s))
+    def add(self, family, case, faces, op_s, time_s=None, kernel_s=None, peer=None, peer_s=None, phases=None,
+            full_s=None):
+        self.rows.append((family, case, faces, op_s, time_s, kernel_s, full_s, peer, peer_s))
         print("  ", self.format_row(self.rows[-1]), flush=True)
         if phases:
             self.phases.append((case, faces, phases))
 
     @staticmethod
     def format_row(r):
-        family, case, faces, op_s, time_s, kernel_s, peer, peer_s = r
+        family, case, faces, op_s, time_s, kernel_s, full_s, peer, peer_s = r
         f = lambda x: "" if x is None else f"{x:.3f}"  # noqa: E731
         ratio = lambda a, b: "" if a is None or b is None or b <= 0 else f"{a / b:.2f}"  # noqa: E731
         return (f"| {family} | {case} | {faces} | {f(op_s)} | {f(time_s)} | {f(kernel_s)} | {ratio(op_s, kernel_s)} "
-                f"| {peer or ''} | {f(peer_s)} | {ratio(op_s, peer_s)} |")
+                f"| {f(full_s)} | {ratio(op_s, full_s)} | {peer or ''} | {f(peer_s)} | {ratio(op_s, peer_s)} |")
 
     def markdown(self):
         head = ("| operator | case | faces in -> out | advgfx op (s) | report time_s (s) | kernel (s) "
-                "| op / kernel | peer | peer (s) | op / peer |\n|---|---|---:|---:|---:|---:|---:|---|---:|---:|")
+                "| op / kernel | kernel + UVs (s) | op / (kernel + UVs) | peer | peer (s) | op / peer |\n"
+                "|---|---|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|")
         lines = [head] + [self.format_row(r) for r in self.rows]
         if self.phases:
             names = list(self.phases[0][2])
@@ -198,6 +205,20 @@ def kernel_refinement(scheme, arrays, levels, use_creases=True):
     return lambda: doo_sabin.doo_sabin_refinement(n, off, cor, levels, cache=False).apply(arrays.positions)
 
 
+def kernel_with_corner_data(arrays, **settings):
+    """The operator's own bpy-free mathematics without its error figures: the topology steps
+    of the surface and of its UV map, and every attribute carried (``refine`` and
+    ``refine_mesh`` of operators/subdivide.py; the cache is cleared by the caller's setup)."""
+    ops = sys.modules[f"{_loader.PACKAGE}.operators.subdivide"]
+    s = ops.SubdivideSettings(**settings)
+
+    def run():
+        ref, corner = ops.refine(arrays, s)
+        return ops.refine_mesh(arrays, ref, corner, exclude=ops.CREASES, split_fans=s.scheme in ops.SPLIT_FANS)
+
+    return run
+
+
 def subsurf_apply(obj, levels):
     mod = obj.modifiers.new("Subdivision", "SUBSURF")
     mod.levels = mod.render_levels = levels
@@ -231,18 +252,22 @@ def bench_catmull_clark(table, sizes, levels_of, repeat):
                 clear_scene()
                 t_kernel, _ = best(lambda k: k(), lambda: (clear_scene(), kernel_refinement(
                     "CATMULL_CLARK", arrays, levels))[1], reps)
+                t_full, _ = best(lambda k: k(), lambda: (clear_scene(), kernel_with_corner_data(
+                    arrays, levels=levels))[1], reps)
                 case = f"Catmull-Clark L{levels}{', creases' if creases else ''}"
                 table.add("subdivide", case, f"{arrays.n_faces:,} -> {faces:,}", t_ours, time_s, t_kernel,
-                          "Subsurf add + apply", t_blender, report.get("phase_s"))
+                          "Subsurf add + apply", t_blender, report.get("phase_s"), full_s=t_full)
             bpy.data.meshes.remove(mesh)
             clear_scene()
 
 
-def bench_triangle_schemes(table, subdivisions, levels_list, repeat):
+def bench_triangle_schemes(table, subdivisions, levels_list, repeat, uvs=True):
+    """Loop and Butterfly on an icosphere, with its UV map (as Blender makes it) or without
+    (``uvs=False``: the same arrays igl and pymeshlab are given, positions only)."""
     import igl
     import pymeshlab
 
-    mesh = template_icosphere(subdivisions)
+    mesh = template_icosphere(subdivisions, uvs)
     arrays = bridge.read_mesh(mesh)
     V, F = arrays.positions, arrays.corners.reshape(-1, 3)
 
@@ -264,12 +289,16 @@ def bench_triangle_schemes(table, subdivisions, levels_list, repeat):
             clear_scene()
             t_kernel, _ = best(lambda k: k(), lambda: (clear_scene(), kernel_refinement(scheme, arrays, levels))[1],
                                repeat)
-            name = scheme.title()
+            t_full = None
+            if uvs:
+                t_full, _ = best(lambda k: k(), lambda: (clear_scene(), kernel_with_corner_data(
+                    arrays, scheme=scheme, levels=levels, **kw))[1], repeat)
+            name = scheme.title() + ("" if uvs else ", no UVs")
             for i, (peer, fn) in enumerate(peers):
                 t_peer, _ = best(lambda _: fn(levels), lambda: None, repeat)
                 table.add("subdivide", f"{name} L{levels}" if i == 0 else f"{name} L{levels} (same run)",
                           f"{arrays.n_faces:,} -> {faces:,}", t_ours, time_s, t_kernel, peer, t_peer,
-                          report.get("phase_s") if i == 0 else None)
+                          report.get("phase_s") if i == 0 else None, full_s=t_full)
     bpy.data.meshes.remove(mesh)
     clear_scene()
 
@@ -284,8 +313,10 @@ def bench_doo_sabin(table, levels_list, repeat):
         clear_scene()
         t_kernel, _ = best(lambda k: k(), lambda: (clear_scene(), kernel_refinement("DOO_SABIN", arrays, levels))[1],
                            repeat)
+        t_full, _ = best(lambda k: k(), lambda: (clear_scene(), kernel_with_corner_data(
+            arrays, scheme="DOO_SABIN", levels=levels))[1], repeat)
         table.add("subdivide", f"Doo-Sabin L{levels}", f"{arrays.n_faces:,} -> {faces:,}", t_ours, time_s, t_kernel,
-                  phases=report.get("phase_s"))
+                  phases=report.get("phase_s"), full_s=t_full)
     bpy.data.meshes.remove(mesh)
     clear_scene()
 
@@ -403,7 +434,8 @@ def main(argv=None):
             bench_catmull_clark(table, (64, 128), lambda k: (1, 2, 3), repeat)
     if "triangles" in only:
         # (Blender's subdivisions=7: 81,920 triangles; 5: 5,120)
-        bench_triangle_schemes(table, 5 if args.quick else 7, (1,) if args.quick else (1, 2), repeat)
+        for uvs in (True, False):
+            bench_triangle_schemes(table, 5 if args.quick else 7, (1,) if args.quick else (1, 2), repeat, uvs)
     if "doo_sabin" in only:
         bench_doo_sabin(table, (1,) if args.quick else (1, 2), repeat)
     if "attributes" in only:

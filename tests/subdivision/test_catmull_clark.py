@@ -374,3 +374,32 @@ def test_bad_input_is_refused():
         catmull_clark(V, off, cor, 1, boundary="SMOOTH")
     with pytest.raises(ValueError):
         catmull_clark(V[:4], off, cor, 1)
+
+
+@pytest.mark.parametrize("name", ALL_SHAPES)
+def test_local_limit_offsets_equal_the_assembled_masks(name):
+    # the error figure's fast path (summed over corners) against the CSR of the same limit masks
+    from addon.geometry.subdivision.catmull_clark import _limit_offsets, _limit_operator
+    m, topo, ec, vc = load_shape(name)
+    ref = catmull_clark_refinement(len(m.V), m.offsets, m.corners, 2, ec, vc, cache=False)
+    X = ref.apply(m.V)
+    x = ref.extra
+    want = _limit_operator(x["topology"], x["edge_sharpness"], x["vertex_sharpness"]) @ X - X
+    assert np.abs(_limit_offsets(ref, X) - want).max() <= 1e-12 * max(diagonal(m.V), 1.0)
+
+
+def test_corner_welding_matches_numpys_unique_rows():
+    # value vertices: corners sharing a vertex and an equal value (seams, repeated values,
+    # a vertex whose first corner is on the seam) partition the corners as np.unique would
+    from addon.geometry.subdivision.refine import corner_topology
+    V, off, cor = grid(5, 4)
+    rng = np.random.default_rng(4)
+    uv = np.round(V[cor, :2] + rng.integers(0, 3, (len(cor), 1)) * (rng.random((len(cor), 1)) < 0.2), 6)
+    zero = np.flatnonzero(uv.ravel() == 0)[::2]
+    uv.reshape(-1)[zero] = -0.0               # -0.0 welds with 0.0, as numpy compares them
+    assert zero.size and np.signbit(uv).any()
+    values, index, _ = corner_topology(off, cor, uv)
+    _, want = np.unique(np.column_stack([cor, uv + 0.0]), axis=0, return_inverse=True)
+    same = want.ravel()[:, None] == want.ravel()[None, :]
+    assert np.array_equal(index[:, None] == index[None, :], same)
+    assert np.array_equal(values[index], uv + 0.0) and len(values) == want.max() + 1

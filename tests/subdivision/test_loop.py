@@ -403,3 +403,17 @@ def test_non_manifold_edges_are_sharp(name):
     out1 = loop(V, o, c, 1)[0]
     # points of non-manifold (and boundary) edges are midpoints: those edges are creases
     np.testing.assert_allclose(out1[len(V) + nm], V[topo.edges[nm]].mean(1), atol=1e-15)
+
+
+@pytest.mark.parametrize("name", CLOSED + OPEN + NONMANIFOLD)
+def test_local_limit_offsets_equal_the_assembled_masks(name):
+    # the error figure's fast path (summed over corners) against the CSR of the same limit masks
+    from addon.geometry.subdivision.loop import _limit_offsets, _limit_operator
+    V, o, c = _shape(name)
+    ref = loop_refinement(len(V), o, c, 2, cache=False)
+    X = ref.apply(V)
+    x = ref.extra
+    args = (x["topology"], x["edge_sharpness"], x["vertex_sharpness"], x["beta"])
+    want = _limit_operator(*args) @ X - X
+    scale = max(float(np.ptp(V, axis=0).max()), 1.0)
+    assert np.abs(_limit_offsets(*args, x["manifold"], X) - want).max() <= 1e-12 * scale

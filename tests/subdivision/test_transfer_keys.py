@@ -41,3 +41,17 @@ def test_flags_follow_the_parent_faces():
     assert f["hide_face"].sum() == 4 and f["hide_vert"].sum() == 1 and f["hide_edge"].sum() == 4
     assert np.array_equal(f["select_face"], select_face[ref.face_parent])
     assert refine_mesh(_cube_arrays(), ref)[0].flags == {}
+
+
+def test_flags_of_a_mesh_selected_whole():
+    # every face selected (Edit Mode's usual state): every child face, vertex and edge is, as
+    # counted on the refined cube (6 * 4^2 faces, 98 vertices, 192 edges), and nothing hidden
+    arrays = _cube_arrays(flags={"select_face": np.ones(6, bool), "hide_face": np.zeros(6, bool)})
+    ref = catmull_clark_refinement(8, arrays.offsets, arrays.corners, 2)
+    f = refine_mesh(arrays, ref)[0].flags
+    assert f["select_face"].sum() == 96 and f["select_vert"].sum() == 98 and f["select_edge"].sum() == 192
+    assert not any(f[k].any() for k in ("hide_face", "hide_vert", "hide_edge"))
+    # one face hidden: the general rule again (its children hidden and unselected)
+    arrays.flags["hide_face"][2] = True
+    f = refine_mesh(arrays, ref)[0].flags
+    assert f["hide_face"].sum() == 16 and f["select_face"].sum() == 80

@@ -45,6 +45,7 @@ from .triangles import (_compressed, _corner_slots, _Halves, opposite_vertices, 
                         triangle_topology)
 from .refine import LevelStencil, Refinement, check_scheme_args, refine_positions, scheme_refinement
 from .sparse import CSR, OperatorChain
+from ..mesh.bounds import bounding_box_diagonal
 
 __all__ = ["butterfly", "butterfly_refinement", "level_change", "butterfly_weights",
            "boundary_weights", "zorin_weights", "crease_weights", "crease_vertex_weight",
@@ -205,7 +206,7 @@ def level_change(V_refined, ref, diagonal=None):
     moved = S @ V_refined
     mid = V_refined[topo.edges].mean(axis=1)
     if diagonal is None:
-        diagonal = float(np.linalg.norm(V_refined.max(0) - V_refined.min(0))) if len(V_refined) else 0.0
+        diagonal = bounding_box_diagonal(V_refined)
     d = np.linalg.norm(moved[n:] - mid, axis=1).max() if len(mid) else 0.0
     return float(d / diagonal) if diagonal > 0 else float(d)
 

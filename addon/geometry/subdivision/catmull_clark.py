@@ -47,6 +47,7 @@ from .sparse import CSR, LazyChain, Masks, OperatorChain
 from ..mesh.topology import Topology
 
 from .quad_stencil import _Stencil
+from ..mesh.bounds import bounding_box_diagonal
 
 
 BOUNDARY_MODES = ("ALL", "PRESERVE_CORNERS")
@@ -158,7 +159,7 @@ def limit_error(V_refined, ref, diagonal=None):
         return limit_distance(ref.limit_op, V_refined, diagonal)
     V = np.asarray(V_refined, dtype=np.float64)
     if diagonal is None:
-        diagonal = float(np.linalg.norm(V.max(0) - V.min(0))) if len(V) else 0.0
+        diagonal = bounding_box_diagonal(V)
     d = np.sqrt(np.einsum("ij,ij->i", *(2 * (_limit_offsets(ref, V),)))).max() if len(V) else 0.0
     return float(d / diagonal) if diagonal > 0 else float(d)
 
@@ -172,29 +173,34 @@ def _limit_offsets(ref, V):
     n, corners = topo.n_verts, topo.corners
     if topo.n_faces and np.any(topo.face_sizes != 4):
         raise ValueError("limit masks need an all-quad mesh (refine at least one level)")
-    smooth, _ = _limit_rules(topo, es, vs)
-    clean = smooth & (np.bincount(corners, minlength=n) == topo.vertex_degree)
+    rules = _limit_rules(topo, es, vs)
+    clean = rules[0] & (np.bincount(corners, minlength=n) == topo.vertex_degree)
     if not ref.extra.get("manifold"):   # (refining keeps a manifold, oriented mesh one)
         edges, ce = topo.edges, topo.corner_edge
         side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
         clean[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
     val = np.maximum(topo.vertex_degree, 1).astype(np.float64)
-    _, w_edge, w_diag = smooth_limit_weights(val)
-    w_edge, w_diag = np.where(clean, w_edge, 0.0), np.where(clean, w_diag, 0.0)
-    # all quads: a corner's edge neighbour is the next corner of its face, its diagonal the one
-    # after (columns rolled in place, no gather through corner_next)
-    quads = corners.reshape(-1, 4)
-    edge_nb, diag_nb = quads[:, [1, 2, 3, 0]].ravel(), quads[:, [2, 3, 0, 1]].ravel()
-    we, wd = w_edge[corners], w_diag[corners]
-    XT = np.ascontiguousarray(V.T)
+    # the smooth mask is (1 - 5 n f, 4 f per edge neighbour, f per diagonal), f = 1/(n (n + 5))
+    # (smooth_limit_weights): per corner of a clean vertex 4 x[next] + x[opposite], summed
+    # over its corners and scaled once per vertex; on all quads a corner's edge neighbour is
+    # the next corner of its face and its diagonal the one after, so one gather of the quads'
+    # values serves both (laid out corner slot by corner slot: every operation runs on whole
+    # contiguous rows, not on rows of four)
+    f = np.where(clean, 1.0 / (val * (val + 5.0)), 0.0)
+    slots = np.ascontiguousarray(corners.reshape(-1, 4).T)
+    flat = slots.ravel()
     out = np.empty((n, V.shape[1]))
-    for k, x in enumerate(XT):
-        part = we * x[edge_nb]
-        part += wd * x[diag_nb]
-        out[:, k] = np.bincount(corners, weights=part, minlength=n) - (w_edge + w_diag) * val * x
+    part = np.empty(slots.shape)
+    for k in range(V.shape[1]):
+        x = np.ascontiguousarray(V[:, k])
+        xq = x[slots]
+        for j in range(4):
+            np.multiply(xq[(j + 1) % 4], 4.0, out=part[j])
+            part[j] += xq[(j + 2) % 4]
+        out[:, k] = f * (np.bincount(flat, weights=part.ravel(), minlength=n) - 5.0 * val * x)
     sp = np.flatnonzero(~clean)
     if sp.size:
-        out[sp] = (_limit_operator(topo, es, vs, local=True, only=~clean) @ V)[sp] - V[sp]
+        out[sp] = (_limit_operator(topo, es, vs, local=True, only=~clean, rules=rules) @ V)[sp] - V[sp]
     return out
 
 
@@ -619,30 +625,32 @@ def _limit_rules(topo, es, vs):
     return smooth, rule == _CREASE
 
 
-def _limit_operator(topo, es, vs, local=False, only=None):
+def _limit_operator(topo, es, vs, local=False, only=None, rules=None):
     """Limit-position masks of every vertex of a quad mesh (OpenSubdiv PrimvarRefiner::Limit):
     a CSR, or with ``local`` the unassembled :class:`.sparse.Masks`; with ``only`` (n,) bool
-    the rows of those vertices alone (the others empty)."""
+    the rows of those vertices alone (the others empty; only their edges and corners are
+    visited). ``rules``: :func:`_limit_rules` when the caller has them."""
     if topo.n_faces and np.any(topo.face_sizes != 4):
         raise ValueError("limit masks need an all-quad mesh (refine at least one level)")
     n = topo.n_verts
-    smooth, crease = _limit_rules(topo, es, vs)
+    smooth, crease = _limit_rules(topo, es, vs) if rules is None else rules
     valence = topo.vertex_degree.astype(np.float64)
     val = np.maximum(valence, 1.0)
     w_self, w_edge, w_diag = smooth_limit_weights(val)
     self_w = np.where(smooth, w_self, np.where(crease, CREASE_LIMIT_WEIGHTS[0], 1.0))
-    own = topo.edges.ravel()
-    other = topo.edges[:, ::-1].ravel()
-    is_end = np.repeat(es > 0, 2)
-    edge_w = np.where(smooth[own], w_edge[own], 0.0) + np.where(crease[own] & is_end, CREASE_LIMIT_WEIGHTS[1], 0.0)
-    c = np.flatnonzero(smooth[topo.corners])
-    rows_self = np.arange(n)
-    if only is not None:
+    ends = topo.edges.ravel()
+    if only is None:
+        rows_self = np.arange(n)
+        half = np.arange(ends.size)
+        c = np.flatnonzero(smooth[topo.corners])
+    else:
         rows_self = np.flatnonzero(only)
-        keep = only[own]
-        own, other, edge_w = own[keep], other[keep], edge_w[keep]
-        c = c[only[topo.corners[c]]]
         self_w = self_w[rows_self]
+        half = np.flatnonzero(only[ends])
+        c = np.flatnonzero(only[topo.corners] & smooth[topo.corners])
+    own, other = ends[half], ends[half ^ 1]
+    is_end = es[half // 2] > 0
+    edge_w = np.where(smooth[own], w_edge[own], 0.0) + np.where(crease[own] & is_end, CREASE_LIMIT_WEIGHTS[1], 0.0)
     vc = topo.corners[c]
     diag = topo.corners[topo.corner_next[topo.corner_next[c]]]
     rows = np.concatenate([rows_self, own, vc])

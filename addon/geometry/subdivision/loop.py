@@ -46,6 +46,7 @@ from .sparse import Masks, OperatorChain
 from ..mesh.topology import Topology
 
 from .triangles import _Halves, _compressed, _corner_slots, opposite_vertices, split_topology, triangle_topology
+from ..mesh.bounds import bounding_box_diagonal
 
 
 BETAS = ("LOOP", "WARREN")
@@ -159,9 +160,44 @@ def limit_error(V_refined, ref, diagonal=None):
         es, vs = x["edge_sharpness"], x["vertex_sharpness"]
         if _semi_sharp(es, vs):
             L = _exact_limit_operator(x["topology"], es, vs, x["beta"], x["boundary"], x["manifold"])
-        else:  # the last level's masks are exact: apply them locally, no CSR
-            L = _limit_operator(x["topology"], es, vs, x["beta"], local=True)
+        else:  # the last level's masks are exact: apply them locally, no operator
+            V = np.asarray(V_refined, dtype=np.float64)
+            if diagonal is None:
+                diagonal = bounding_box_diagonal(V)
+            D = _limit_offsets(x["topology"], es, vs, x["beta"], x["manifold"], V)
+            d = np.sqrt(np.einsum("ij,ij->i", D, D)).max() if len(V) else 0.0
+            return float(d / diagonal) if diagonal > 0 else float(d)
     return limit_distance(L, V_refined, diagonal)
+
+
+def _limit_offsets(topo, es, vs, beta, manifold, V):
+    """``L @ V - V`` for the limit masks ``L`` of :func:`_limit_operator`, applied locally: a
+    smooth vertex whose faces close consistently around it is ``chi`` times the sum over its
+    corners of the next corner (each edge neighbour once) less ``n`` times itself; the others
+    (creases, corners, boundaries, odd fans) through their mask rows."""
+    n, corners = topo.n_verts, topo.corners
+    if topo.n_faces and np.any(topo.face_sizes != 3):   # (refined levels are triangles)
+        return _limit_operator(topo, es, vs, beta, local=True) @ V - V
+    rule = _rules(topo, es, vs)
+    clean = (rule == _SMOOTH) & (np.bincount(corners, minlength=n) == topo.vertex_degree)
+    if not manifold:
+        edges, ce = topo.edges, topo.corner_edge
+        side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
+        clean[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
+    val = np.maximum(topo.vertex_degree, 1).astype(np.float64)
+    chi = np.where(clean, limit_chi(_BETA_FUNCTIONS[beta](val), val), 0.0)
+    # corner slot by slot (whole contiguous rows; the next corner of slot j is slot j + 1)
+    slots = np.ascontiguousarray(corners.reshape(-1, 3).T)
+    nxt = np.ascontiguousarray(slots[[1, 2, 0]]).ravel()
+    flat = slots.ravel()
+    out = np.empty((n, V.shape[1]))
+    for k in range(V.shape[1]):
+        x = np.ascontiguousarray(V[:, k])
+        out[:, k] = chi * (np.bincount(flat, weights=x[nxt], minlength=n) - val * x)
+    sp = np.flatnonzero(~clean)
+    if sp.size:
+        out[sp] = (_limit_operator(topo, es, vs, beta, local=True, only=~clean) @ V)[sp] - V[sp]
+    return out
 
 
 def _semi_sharp(es, vs):
@@ -363,9 +399,10 @@ class _Stencil(LevelStencil):
 
 
 # -- limit --------------------------------------------------------------------------------------
-def _limit_operator(topo, es, vs, beta, local=False):
+def _limit_operator(topo, es, vs, beta, local=False, only=None):
     """Loop's limit masks of every vertex (all sharpness 0 or infinite): a CSR, or with ``local``
-    the unassembled :class:`.sparse.Masks`."""
+    the unassembled :class:`.sparse.Masks`; with ``only`` (n,) bool the rows of those vertices
+    alone (the others empty)."""
     n = topo.n_verts
     rule = _rules(topo, es, vs)
     valence = topo.vertex_degree
@@ -379,7 +416,12 @@ def _limit_operator(topo, es, vs, beta, local=False):
     other = topo.edges[:, ::-1].ravel()
     is_sharp = np.repeat(es > 0, 2)
     edge_w = np.where(smooth[own], chi[own], 0.0) + np.where(crease[own] & is_sharp, CREASE_LIMIT_WEIGHTS[1], 0.0)
-    masks = Masks(np.concatenate([np.arange(n), own]), np.concatenate([np.arange(n), other]),
+    rows_self = np.arange(n)
+    if only is not None:
+        rows_self = np.flatnonzero(only)
+        keep = only[own]
+        own, other, edge_w, self_w = own[keep], other[keep], edge_w[keep], self_w[rows_self]
+    masks = Masks(np.concatenate([rows_self, own]), np.concatenate([rows_self, other]),
                   np.concatenate([self_w, edge_w]), (n, n))
     return masks if local else masks.csr()
 

@@ -52,6 +52,7 @@ from .sparse import CSR, OperatorChain
 from .triangles import triangle_topology
 from ..mesh.arrays import Attribute, MeshArrays, ragged_arange
 from ..mesh.topology import Topology
+from ..mesh.bounds import bounding_box_diagonal
 
 __all__ = ["partial_refinement", "Patch", "SCHEMES", "patch_arrays", "keep_rest_attributes", "level_change"]
 
@@ -372,7 +373,7 @@ def level_change(V_refined, ref, diagonal=None):
     S, _, _ = _held_level(topo, p.extra["tension"], p.extra["rules"], p.extra["held"])
     mid = V[topo.edges].mean(axis=1)
     if diagonal is None:
-        diagonal = float(np.linalg.norm(V.max(0) - V.min(0))) if len(V) else 0.0
+        diagonal = bounding_box_diagonal(V)
     d = np.linalg.norm((S @ V)[topo.n_verts:] - mid, axis=1).max() if len(mid) else 0.0
     return float(d / diagonal) if diagonal > 0 else float(d)
 

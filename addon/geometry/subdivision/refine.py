@@ -27,6 +27,7 @@ __all__ = ["Refinement", "cached_refinement", "clear_cache", "corner_topology", 
            "limit_distance", "exact_limit_operator", "LevelStencil"]
 
 from ..mesh.arrays import ragged_arange  # noqa: F401  (re-exported for the schemes)
+from ..mesh.bounds import bounding_box_diagonal
 
 
 @dataclass
@@ -328,7 +329,7 @@ def limit_distance(L, V_refined, diagonal=None):
     box diagonal of ``V_refined`` unless given): the limit error of the schemes."""
     V_refined = np.asarray(V_refined, dtype=np.float64)
     if diagonal is None:
-        diagonal = float(np.linalg.norm(V_refined.max(0) - V_refined.min(0))) if len(V_refined) else 0.0
+        diagonal = bounding_box_diagonal(V_refined)
     d = np.linalg.norm(L @ V_refined - V_refined, axis=1).max() if len(V_refined) else 0.0
     return float(d / diagonal) if diagonal > 0 else float(d)
 
@@ -415,19 +416,46 @@ def corner_topology(offsets, corners, values, split_fans=False):
     corners = np.asarray(corners, dtype=np.int64)
     if values.shape[0] != corners.size:
         raise ValueError(f"expected one value per corner ({corners.size}), got {values.shape[0]}")
-    keyed = np.concatenate([corners[:, None].astype(np.float64), values], axis=1)
-    uniq, value_index = _unique_rows(keyed)
+    vertex_values, value_index = _weld(corners, values)
     split = 0
     if split_fans and corners.size:
-        value_topo = Topology(len(uniq), offsets, value_index)
+        value_topo = Topology(len(vertex_values), offsets, value_index)
         fans = value_topo.vertex_fans
         split = int((fans > 1).sum())
         if split:
             fan = value_topo.corner_fan   # one label per (value vertex, fan), 0..k-1
             parent = np.empty(int(fan.max()) + 1, dtype=np.int64)
             parent[fan] = value_index
-            uniq, value_index = uniq[parent], fan
-    return uniq[:, 1:], value_index, split
+            vertex_values, value_index = vertex_values[parent], fan
+    return vertex_values, value_index, split
+
+
+def _weld(corners, values):
+    """Value vertices of :func:`corner_topology`: ``(vertex_values (m, k), value_index (C,))``.
+
+    Without a sort: each corner is compared with one representative corner of its vertex;
+    the corners that agree with it (all of them away from seams) take the representative's
+    value vertex, and only the others (seam corners) are welded by :func:`_unique_rows`.
+    Value vertices come in vertex order, those of the seam corners after them."""
+    if not corners.size:
+        return values[:0].copy(), np.zeros(0, dtype=np.int64)
+    n = int(corners.max()) + 1
+    representative = np.empty(n, dtype=np.int64)
+    representative[corners] = np.arange(corners.size, dtype=np.int64)   # any corner of the vertex
+    used = np.zeros(n, dtype=bool)
+    used[corners] = True
+    vertex_id = np.cumsum(used) - 1
+    n_used = int(vertex_id[-1]) + 1
+    rep = representative[corners]
+    other = np.flatnonzero(np.any(values != values[rep], axis=1))
+    value_index = vertex_id[corners]
+    vertex_values = values[representative[used]]
+    if other.size:
+        keyed = np.concatenate([corners[other, None].astype(np.float64), values[other]], axis=1)
+        uniq, inverse = _unique_rows(keyed)
+        value_index[other] = n_used + inverse
+        vertex_values = np.concatenate([vertex_values, uniq[:, 1:]])
+    return vertex_values, value_index
 
 
 def _unique_rows(a):

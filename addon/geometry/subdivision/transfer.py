@@ -172,6 +172,18 @@ def refine_flags(refined, face_parent, flags):
         return {name: np.zeros(refined.domain_size(domain), dtype=bool) for name, domain in FLAGS.items()}
     parent = np.asarray(face_parent, dtype=np.int64)
     has_parent = parent >= 0
+    if (not np.any(flags.get("hide_face", False)) and np.all(flags.get("select_face", False))
+            and has_parent.all()):
+        # every face selected and none hidden (a mesh subdivided whole in Edit Mode): so is
+        # every child face, and every vertex and edge on one
+        out = {}
+        for kind, index, size in (("vert", refined.corners, refined.n_verts),
+                                  ("edge", refined.corner_edge_in_mesh_order(), len(refined.edges))):
+            selected = np.zeros(size, dtype=bool)
+            selected[index] = True
+            out[f"select_{kind}"], out[f"hide_{kind}"] = selected, np.zeros(size, dtype=bool)
+        return {"select_face": np.ones(len(parent), dtype=bool), "hide_face": np.zeros(len(parent), dtype=bool),
+                **out}
 
     def inherited(name):
         out = np.zeros(len(parent), dtype=bool)
