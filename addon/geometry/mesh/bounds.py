@@ -1,9 +1,10 @@
-"""Axis-aligned bounds of point sets, one coordinate column at a time.
+"""Bounds and lengths over point sets, one coordinate column at a time.
 
-``V.min(axis=0)`` on an (n, 3) array reduces rows of three, which numpy runs as one short inner
-loop per row: ~40x slower than reducing each (strided) column on its own (78 ms against 2 ms
-on 393k points, numpy 2.5). Error figures measure against the bounding-box diagonal of meshes
-of millions of vertices, so they use these.
+Reducing an (n, 3) array along either axis (``V.min(axis=0)``, ``np.linalg.norm(D, axis=1)``,
+``np.isfinite(V).all(axis=1)``) runs numpy's inner loop on three elements at a time, 5-40x
+slower than the same reduction column by column (393k points, numpy 2.5: 78 ms against 2 ms
+for the bounds; 1.6M points: 149 ms against ~10 ms for the row norms). Error figures measure
+meshes of millions of vertices, so they use these.
 
 Example
 -------
@@ -16,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["bounds", "bounding_box_diagonal"]
+__all__ = ["bounds", "bounding_box_diagonal", "largest_row_norm"]
 
 
 def bounds(V):
@@ -37,3 +38,16 @@ def bounding_box_diagonal(V):
         return 0.0
     lo, hi = bounds(V)
     return float(np.linalg.norm(hi - lo))
+
+
+def largest_row_norm(D):
+    """The largest Euclidean length of a row of the (n, k) array ``D`` (0.0 when n is 0), as
+    ``np.linalg.norm(D, axis=1).max()``."""
+    D = np.asarray(D, dtype=np.float64)
+    if not len(D):
+        return 0.0
+    squares = np.zeros(len(D))
+    for k in range(D.shape[1]):
+        column = D[:, k]
+        squares += column * column
+    return float(np.sqrt(squares.max()))

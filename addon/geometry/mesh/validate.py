@@ -13,6 +13,8 @@ def finite_positions(V, name="positions"):
     V = np.asarray(V, dtype=np.float64)
     if V.ndim != 2 or V.shape[1] != 3:
         raise ValueError(f"{name} must have shape (n, 3), got {V.shape}")
+    if np.isfinite(V).all():   # (one flat pass; the per-vertex count only when it fails)
+        return V
     bad = ~np.isfinite(V).all(axis=1)
     if bad.any():
         raise ValueError(f"{int(bad.sum())} vertices have NaN or infinite coordinates "

@@ -45,7 +45,7 @@ from .triangles import (_compressed, _corner_slots, _Halves, opposite_vertices, 
                         triangle_topology)
 from .refine import LevelStencil, Refinement, check_scheme_args, refine_positions, scheme_refinement
 from .sparse import CSR, OperatorChain
-from ..mesh.bounds import bounding_box_diagonal
+from ..mesh.bounds import bounding_box_diagonal, largest_row_norm
 
 __all__ = ["butterfly", "butterfly_refinement", "level_change", "butterfly_weights",
            "boundary_weights", "zorin_weights", "crease_weights", "crease_vertex_weight",
@@ -204,10 +204,10 @@ def level_change(V_refined, ref, diagonal=None):
     S, _, _ = _level(topo, ref.extra["tension"], ref.extra["rules"], stencil=False)
     n = topo.n_verts
     moved = S @ V_refined
-    mid = V_refined[topo.edges].mean(axis=1)
+    mid = 0.5 * (V_refined[topo.edges[:, 0]] + V_refined[topo.edges[:, 1]])
     if diagonal is None:
         diagonal = bounding_box_diagonal(V_refined)
-    d = np.linalg.norm(moved[n:] - mid, axis=1).max() if len(mid) else 0.0
+    d = largest_row_norm(moved[n:] - mid)
     return float(d / diagonal) if diagonal > 0 else float(d)
 
 

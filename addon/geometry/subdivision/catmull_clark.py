@@ -47,7 +47,7 @@ from .sparse import CSR, LazyChain, Masks, OperatorChain
 from ..mesh.topology import Topology
 
 from .quad_stencil import _Stencil
-from ..mesh.bounds import bounding_box_diagonal
+from ..mesh.bounds import bounding_box_diagonal, largest_row_norm
 
 
 BOUNDARY_MODES = ("ALL", "PRESERVE_CORNERS")
@@ -160,7 +160,7 @@ def limit_error(V_refined, ref, diagonal=None):
     V = np.asarray(V_refined, dtype=np.float64)
     if diagonal is None:
         diagonal = bounding_box_diagonal(V)
-    d = np.sqrt(np.einsum("ij,ij->i", *(2 * (_limit_offsets(ref, V),)))).max() if len(V) else 0.0
+    d = largest_row_norm(_limit_offsets(ref, V))
     return float(d / diagonal) if diagonal > 0 else float(d)
 
 

@@ -46,7 +46,7 @@ from .sparse import Masks, OperatorChain
 from ..mesh.topology import Topology
 
 from .triangles import _Halves, _compressed, _corner_slots, opposite_vertices, split_topology, triangle_topology
-from ..mesh.bounds import bounding_box_diagonal
+from ..mesh.bounds import bounding_box_diagonal, largest_row_norm
 
 
 BETAS = ("LOOP", "WARREN")
@@ -165,7 +165,7 @@ def limit_error(V_refined, ref, diagonal=None):
             if diagonal is None:
                 diagonal = bounding_box_diagonal(V)
             D = _limit_offsets(x["topology"], es, vs, x["beta"], x["manifold"], V)
-            d = np.sqrt(np.einsum("ij,ij->i", D, D)).max() if len(V) else 0.0
+            d = largest_row_norm(D)
             return float(d / diagonal) if diagonal > 0 else float(d)
     return limit_distance(L, V_refined, diagonal)
 

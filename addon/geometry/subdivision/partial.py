@@ -52,7 +52,7 @@ from .sparse import CSR, OperatorChain
 from .triangles import triangle_topology
 from ..mesh.arrays import Attribute, MeshArrays, ragged_arange
 from ..mesh.topology import Topology
-from ..mesh.bounds import bounding_box_diagonal
+from ..mesh.bounds import bounding_box_diagonal, largest_row_norm
 
 __all__ = ["partial_refinement", "Patch", "SCHEMES", "patch_arrays", "keep_rest_attributes", "level_change"]
 
@@ -371,10 +371,10 @@ def level_change(V_refined, ref, diagonal=None):
     V = np.asarray(V_refined, dtype=np.float64)[info.vertices_out]
     topo = p.extra["topology"]
     S, _, _ = _held_level(topo, p.extra["tension"], p.extra["rules"], p.extra["held"])
-    mid = V[topo.edges].mean(axis=1)
+    mid = 0.5 * (V[topo.edges[:, 0]] + V[topo.edges[:, 1]])
     if diagonal is None:
         diagonal = bounding_box_diagonal(V)
-    d = np.linalg.norm((S @ V)[topo.n_verts:] - mid, axis=1).max() if len(mid) else 0.0
+    d = largest_row_norm((S @ V)[topo.n_verts:] - mid)
     return float(d / diagonal) if diagonal > 0 else float(d)
 
 

@@ -27,7 +27,7 @@ __all__ = ["Refinement", "cached_refinement", "clear_cache", "corner_topology", 
            "limit_distance", "exact_limit_operator", "LevelStencil"]
 
 from ..mesh.arrays import ragged_arange  # noqa: F401  (re-exported for the schemes)
-from ..mesh.bounds import bounding_box_diagonal
+from ..mesh.bounds import bounding_box_diagonal, largest_row_norm
 
 
 @dataclass
@@ -330,7 +330,7 @@ def limit_distance(L, V_refined, diagonal=None):
     V_refined = np.asarray(V_refined, dtype=np.float64)
     if diagonal is None:
         diagonal = bounding_box_diagonal(V_refined)
-    d = np.linalg.norm(L @ V_refined - V_refined, axis=1).max() if len(V_refined) else 0.0
+    d = largest_row_norm(L @ V_refined - V_refined)
     return float(d / diagonal) if diagonal > 0 else float(d)
 
 
@@ -447,7 +447,11 @@ def _weld(corners, values):
     vertex_id = np.cumsum(used) - 1
     n_used = int(vertex_id[-1]) + 1
     rep = representative[corners]
-    other = np.flatnonzero(np.any(values != values[rep], axis=1))
+    differs = np.zeros(corners.size, dtype=bool)
+    for k in range(values.shape[1]):   # (column by column: see ..mesh.bounds)
+        column = values[:, k]
+        differs |= column != column[rep]
+    other = np.flatnonzero(differs)
     value_index = vertex_id[corners]
     vertex_values = values[representative[used]]
     if other.size:
