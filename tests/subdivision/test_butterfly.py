@@ -317,6 +317,21 @@ def test_level_change_falls_on_an_open_mesh():
     assert figs[-1] < figs[0] / 30, figs
 
 
+
+@pytest.mark.parametrize("rules", ["MODIFIED", "CLASSIC"])
+def test_level_change_edge_points_equal_the_assembled_level(rules):
+    # the error figure's edge points (gathered column by column, nothing assembled) against the
+    # next level's operator rows, on a closed mesh with valence-5 vertices and an open one
+    from addon.geometry.subdivision.butterfly import _level
+    V1, F = _hemisphere()
+    for V, o, c in (meshes.icosphere(1), (V1, *faces_from_lists(F))):
+        ref = butterfly_refinement(len(V), o, c, 1, rules=rules, cache=False)
+        X = ref.apply(V)
+        topo = ref.extra["topology"]
+        S, _, _ = _level(topo, ref.extra["tension"], rules, stencil=False)
+        got = _level(topo, ref.extra["tension"], rules, stencil=False, edge_points_of=X)
+        assert np.abs(got - (S @ X)[topo.n_verts:]).max() <= 1e-13 * diagonal(V)
+
 def _local_subdivision_matrix(k, L=4, rho_h=8):
     """The subdivision matrix of the ``rho_h``-edge neighbourhood of the boundary vertex of a
     k-sector fan refined L times, rows and columns matched by the midpoint parametrisation

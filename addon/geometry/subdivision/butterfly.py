@@ -201,13 +201,11 @@ def level_change(V_refined, ref, diagonal=None):
     """
     V_refined = np.asarray(V_refined, dtype=np.float64)
     topo = ref.extra["topology"]
-    S, _, _ = _level(topo, ref.extra["tension"], ref.extra["rules"], stencil=False)
-    n = topo.n_verts
-    moved = S @ V_refined
+    moved = _level(topo, ref.extra["tension"], ref.extra["rules"], stencil=False, edge_points_of=V_refined)
     mid = 0.5 * (V_refined[topo.edges[:, 0]] + V_refined[topo.edges[:, 1]])
     if diagonal is None:
         diagonal = bounding_box_diagonal(V_refined)
-    d = largest_row_norm(moved[n:] - mid)
+    d = largest_row_norm(moved - mid)
     return float(d / diagonal) if diagonal > 0 else float(d)
 
 
@@ -277,8 +275,10 @@ def _boundary_next(topo, be):
     return nxt
 
 
-def _level(topo, tension, rules, child=False, lazy=False, stencil=True):
-    """One Butterfly level: (operator, child topology or None, stencil or None).
+def _level(topo, tension, rules, child=False, lazy=False, stencil=True, edge_points_of=None):
+    """One Butterfly level: (operator, child topology or None, stencil or None); with
+    ``edge_points_of`` (n, k) values, only the (E, k) edge points of those values (no operator,
+    stencil or child topology is built).
 
     Rows are laid out without a sort: the identity for the input vertices and a fixed block of
     at most 14 entries per edge (two ends, then per side the opposite vertex and two wings),
@@ -369,9 +369,23 @@ def _level(topo, tension, rules, child=False, lazy=False, stencil=True):
     for k in (0, 1):
         cols[2 + k] = np.where(ok, nxt[:, k], cols[2 + k])
         vals[2 + k] = np.where(ok, bw_next, vals[2 + k])
+    active = [k for k in range(8) if np.any(vals[k])]
+    h = _Halves(topo) if one_ring.any() else None
+    Z = _one_ring_rows(topo, ring_ends, boundary_v, n_tri, h, slots, (n + E, n)) if h is not None else None
+    if edge_points_of is not None:   # the edge points alone, column by column (nothing assembled)
+        X = np.asarray(edge_points_of, dtype=np.float64)
+        moved = np.empty((E, X.shape[1]))
+        for j in range(X.shape[1]):
+            x = np.ascontiguousarray(X[:, j])
+            column = np.zeros(E)
+            for k in active:
+                column += vals[k] * x[cols[k]]
+            moved[:, j] = column
+        if Z is not None:
+            moved += (Z @ X)[n:]
+        return moved
     # lay out only the columns with a weight somewhere, in their order: the rows, once their
     # zeros are dropped, are the same
-    active = [k for k in range(8) if np.any(vals[k])]
     width = len(active)
     ind = np.empty(n + width * E, dtype=np.int64)
     dat = np.empty(n + width * E)
@@ -382,19 +396,8 @@ def _level(topo, tension, rules, child=False, lazy=False, stencil=True):
         eb[:, i] = cols[k]
         ed[:, i] = vals[k]
     row_len = np.concatenate([np.ones(n, dtype=np.int64), np.full(E, width, dtype=np.int64)])
-    h = None
     S = _compressed(row_len, ind, dat, (n + E, n))
-    if one_ring.any():
-        rows_z, cols_z, vals_z = [], [], []
-
-        def add(r, c, w):
-            rows_z.append(np.asarray(r, dtype=np.int64))
-            cols_z.append(np.asarray(c, dtype=np.int64))
-            vals_z.append(np.broadcast_to(np.asarray(w, dtype=np.float64), np.shape(r)))
-
-        h = _Halves(topo)
-        _add_one_ring(topo, ring_ends, boundary_v, n_tri, add, h, slots)
-        Z = CSR.from_coo(np.concatenate(rows_z), np.concatenate(cols_z), np.concatenate(vals_z), S.shape)
+    if Z is not None:
         S = _merge_rows(S, Z)
     st = None
     if stencil:
@@ -455,6 +458,19 @@ class _Stencil(LevelStencil):
 
 
 
+
+
+def _one_ring_rows(topo, ring_ends, boundary_v, n_tri, h, slots, shape):
+    """The one-ring rows of :func:`_add_one_ring` as a CSR of ``shape`` (the others empty)."""
+    rows_z, cols_z, vals_z = [], [], []
+
+    def add(r, c, w):
+        rows_z.append(np.asarray(r, dtype=np.int64))
+        cols_z.append(np.asarray(c, dtype=np.int64))
+        vals_z.append(np.broadcast_to(np.asarray(w, dtype=np.float64), np.shape(r)))
+
+    _add_one_ring(topo, ring_ends, boundary_v, n_tri, add, h, slots)
+    return CSR.from_coo(np.concatenate(rows_z), np.concatenate(cols_z), np.concatenate(vals_z), shape)
 
 
 def _merge_rows(A, B):
