@@ -341,8 +341,9 @@ def bench_attributes_families(table, k, repeat, ao_samples):
                                           matrix=np.eye(4))),
     )
     for family, case, op, run_op, run_kernel in cases:
-        t_ours, _ = best(lambda o: run_op(), lambda: (clear_scene(), instance(mesh, "Cube"))[1], repeat)
-        time_s = report_time(bpy.data.objects["Cube"], op)
+        # (time_s of the fastest try, as the op column)
+        t_ours, time_s = best(lambda o: (run_op(), report_time(o, op))[1],
+                              lambda: (clear_scene(), instance(mesh, "Cube"))[1], repeat)
         clear_scene()
         t_kernel, _ = best(lambda _: run_kernel(), lambda: None, repeat)
         table.add(family, case, faces, t_ours, time_s, t_kernel)
@@ -365,9 +366,8 @@ def bench_fracture(table, subdivisions, count, repeat):
         voronoi.shard_meshes(result.shards, arrays, result.tri_corner, result.tri_face, None,
                              [f"s{i}" for i in range(len(result.shards))], with_corner_edge=True)
 
-    t_ours, _ = best(lambda o: bpy.ops.advgfx.voronoi_fracture(count=count),
+    t_ours, r = best(lambda o: (bpy.ops.advgfx.voronoi_fracture(count=count), last_report(o, "fracture"))[1],
                      lambda: (clear_scene(), instance(mesh, "Icosphere"))[1], repeat)
-    r = last_report(bpy.data.objects["Icosphere"], "fracture")
     t_kernel, _ = best(kernel, lambda: (clear_scene(), instance(mesh, "Icosphere"))[1], repeat)
     table.add("voronoi_fracture", f"{count} cells", f"{arrays.n_faces:,} -> {r['F']:,}", t_ours, r["time_s"],
               t_kernel)
@@ -404,8 +404,7 @@ def bench_metaballs(table, resolution, repeat):
         return ops.polygonize(field, cell, newton_steps=2)
 
     setup = lambda: (clear_scene(), metaball_object(resolution))[1]  # noqa: E731
-    t_ours, _ = best(lambda o: bpy.ops.advgfx.polygonize(), setup, repeat)
-    r = last_report(bpy.data.objects["Blobs"], "polygonize")
+    t_ours, r = best(lambda o: (bpy.ops.advgfx.polygonize(), last_report(o, "polygonize"))[1], setup, repeat)
     t_kernel, _ = best(kernel, setup, repeat)
     t_blender, faces_b = best(convert, setup, repeat)
     table.add("polygonize", f"8 balls, resolution {resolution}", f"-> {r['F']:,} (Blender {faces_b:,})", t_ours,
