@@ -15,6 +15,7 @@ from ..addon.geometry.subdivision import doo_sabin as ds
 from ..addon.geometry.subdivision import loop as lp
 from ..addon.geometry.subdivision import partial as selection
 from ..addon.geometry.subdivision.transfer import refine_mesh, refine_vertex_groups
+from ..addon.geometry.mesh.bounds import bounding_box_diagonal
 from ._common import dropped_note, poll_selected_meshes, refuse_dropped, run_on_selected
 
 OP = "subdivide"
@@ -162,7 +163,7 @@ def _error_figures(settings, arrays, refined, ref):
         # with the limit option the result lies on the limit surface: what remains is 0, and
         # the distance the control points were moved is reported as limit_offset
         control = ref.apply(arrays.positions, limit=False) if settings.limit else refined.positions
-        diagonal = float(np.linalg.norm(control.max(axis=0) - control.min(axis=0)))
+        diagonal = bounding_box_diagonal(control)
         err = module.limit_error(control, ref, diagonal)
         figures.update(limit_error=0.0 if settings.limit else err, limit_offset=err if settings.limit else None)
     elif settings.scheme == "BUTTERFLY":
@@ -293,7 +294,7 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
     error_figures: bpy.props.BoolProperty(
         name="Error Figures", default=True,
         description="Report the limit error (Catmull-Clark, Loop) or the level change (Butterfly); "
-                    "off saves their cost, 10-30% of a run (scripts/bench_operators.py)")
+                    "off saves their cost: 10-30% of a run, about half of Butterfly's (scripts/bench_operators.py)")
 
     poll = classmethod(poll_selected_meshes)
 
