@@ -82,6 +82,32 @@ def test_reported_stderr_against_the_spread_of_independent_runs():
     assert 0.5 < ratio < 2.0, (np.mean(reported), actual)
 
 
+@pytest.mark.parametrize("k", [16, 64])
+def test_reported_stderr_under_a_large_lamp_against_the_spread_over_seeds(k):
+    # a grey floor under a unit lamp 1 above (an occluder: the floor's light is the lamp's
+    # direct light alone, from the Sobol light samples): where the integrand is smooth the
+    # block contrast of jittered strata overstated the error 2.7x (16) and 5x (64) on average;
+    # the reported error against the spread of 32 independent runs: the mean and the median
+    # vertex within 2x (1.3x / 1.8x and 1.2x / 1.4x measured), no vertex off by 4x
+    from scenes import merge
+
+    V, T, owner = merge([quad((-1, -1, 0), (2, 0, 0), (0, 2, 0), 4), quad((-0.5, -0.5, 1), (0, 1, 0), (1, 0, 0), 1)])
+    rho = np.where((owner == 0)[:, None], 0.5, 0.0) * np.ones(3)
+    emit = np.where((owner == 1)[:, None], 2.0, 0.0) * np.ones(3)
+    g = np.linspace(-1, 1, 5)
+    P = np.stack(np.meshgrid(g, g, [0.0], indexing="ij"), axis=-1).reshape(-1, 3)
+    pts = (P, np.tile([0.0, 0.0, 1.0], (len(P), 1)), np.full((len(P), 3), 0.5), np.zeros((len(P), 3)))
+    runs, reported = [], []
+    for seed in range(32):
+        res = radiosity(V, T, rho, emit, RadiositySettings(samples=k, seed=seed), reflects=owner == 0, points=pts)
+        runs.append(res.radiance[:, 0])
+        reported.append(res.stderr[:, 0])
+    spread, reported = np.std(runs, axis=0, ddof=1), np.mean(reported, axis=0)
+    ratio = reported / spread
+    assert 0.5 < reported.mean() / spread.mean() < 2.0, (reported.mean(), spread.mean())
+    assert 0.5 < np.median(ratio) < 2.0 and 0.33 < ratio.min() and ratio.max() < 4.0, ratio
+
+
 @pytest.mark.skipif("embree" not in available_engines(), reason="embreex is not installed")
 def test_native_closest_hits_equal_embreex_ray_for_ray():
     if not native.available():

@@ -26,7 +26,7 @@ import numpy as np
 from ..occlusion.raycast import _morton_order
 from ..occlusion.sampler import _grid, _sampler_of, _square_points
 
-__all__ = ["EmitterSampler", "strata_variance"]
+__all__ = ["EmitterSampler", "net_variance", "strata_variance"]
 
 SMALL = 0.25  # light sampling when the emitters cover less than this share of the area
 
@@ -59,6 +59,48 @@ def strata_variance(x):
     else:  # m odd: no pairing, the independent-sample formula
         return x.var(axis=1, ddof=1) / m
     return (d * d).reshape((n, -1) + x.shape[2:]).sum(axis=1) / (m * m)
+
+
+def net_variance(x, u, v):
+    """(n, c) variance of the mean of each row of ``x`` (n, m, c): one Owen-scrambled Sobol net
+    of ``m`` samples at the points ``(u, v)`` (n, m) of the unit square, in the order of
+    :func:`strata_variance` (sample ``s`` in stratum ``(s // k2, s % k2)``).
+
+    :func:`strata_variance` is right for jittered strata, where a sample's place inside its
+    stratum is independent of the others' and the integrand's slope across the stratum is
+    noise. A net places them together (one per row and column of the ``m x m`` grid too), so
+    the linear part of the integrand inside a 2 x 2 block of strata integrates almost exactly
+    (Owen 1997: ``O(m^-3)`` for smooth integrands against jitter's ``O(m^-2)``), and the block
+    contrast overstates the variance: 5x on a floor under a lamp at 64 samples. Here each
+    block's four values are fitted by a plane ``a + b u + c v`` at their *actual* points and
+    only the residual (one degree of freedom) counts: ``4 (w·x)² / |w|²`` per block with ``w``
+    the null vector of ``[1; u; v]`` (``w = (1, -1, -1, 1)`` at the strata centres, where this
+    is the block contrast again), summed over the blocks over ``m²``. Curvature and edges
+    (shadows, emitter borders), which the net does not integrate better than jitter, stay.
+    Grids with an odd side: :func:`strata_variance`.
+    """
+    n, m = x.shape[:2]
+    k1, k2 = _grid(m)
+    if m < 4 or k1 % 2 or k2 % 2:
+        return strata_variance(x)
+
+    def blocks(a):  # (n, blocks, 4, ...) in the order (0, 0), (0, 1), (1, 0), (1, 1)
+        q = a.reshape((n, k1 // 2, 2, k2 // 2, 2) + a.shape[2:])
+        return np.moveaxis(q, 3, 2).reshape((n, m // 4, 4) + a.shape[2:])
+
+    X, U, W = blocks(x), blocks(u), blocks(v)
+
+    def det(a, b, c):
+        return ((U[:, :, b] - U[:, :, a]) * (W[:, :, c] - W[:, :, a])
+                - (U[:, :, c] - U[:, :, a]) * (W[:, :, b] - W[:, :, a]))
+
+    w = np.stack([det(1, 2, 3), -det(0, 2, 3), det(0, 1, 3), -det(0, 1, 2)], axis=2)  # (n, blocks, 4)
+    ww = (w * w).sum(axis=2)
+    flat = ww <= 1e-30  # four points on a line: the contrast at the strata centres
+    w = np.where(flat[..., None], [1.0, -1.0, -1.0, 1.0], w)
+    ww = np.where(flat, 4.0, ww)
+    r = np.einsum("nbk,nbk...->nb...", w, X)
+    return (4.0 * r * r / ww.reshape(ww.shape + (1,) * (x.ndim - 2))).sum(axis=1) / (m * m)
 
 
 class EmitterSampler:
@@ -106,7 +148,9 @@ class EmitterSampler:
 
     def _block(self, engine, P, N, k, rng):
         n = len(P)
-        u1, u2 = (_square_points(rng, n, k, _sampler_of("sobol", k)).astype(np.float64) + 1.0) / 2.0
+        kind = _sampler_of("sobol", k)
+        u1, u2 = (_square_points(rng, n, k, kind).astype(np.float64) + 1.0) / 2.0
+        where = (u1.copy(), u2) if kind == "sobol" else None  # the net's points, for its variance
         u1 *= self.cdf[-1]
         e = np.minimum(np.searchsorted(self.cdf, u1, side="right"), len(self.cdf) - 1)
         lo = np.where(e > 0, self.cdf[np.maximum(e - 1, 0)], 0.0)
@@ -130,4 +174,4 @@ class EmitterSampler:
         ok[ok] = ~engine.occluded(origins, dirs, r * (1 - 1e-4))
         f = np.where(ok, f, 0.0)
         x = np.stack([f * t[13 + c][e] for c in range(3)], axis=2)  # (n, k, 3)
-        return x.mean(axis=1), strata_variance(x)
+        return x.mean(axis=1), strata_variance(x) if where is None else net_variance(x, *where)
