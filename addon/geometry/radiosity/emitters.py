@@ -84,23 +84,26 @@ def net_variance(x, u, v):
     if m < 4 or k1 % 2 or k2 % 2:
         return strata_variance(x)
 
-    def blocks(a):  # (n, blocks, 4, ...) in the order (0, 0), (0, 1), (1, 0), (1, 1)
+    def corners(a):  # the four samples of every block, (0, 0), (0, 1), (1, 0), (1, 1): views
         q = a.reshape((n, k1 // 2, 2, k2 // 2, 2) + a.shape[2:])
-        return np.moveaxis(q, 3, 2).reshape((n, m // 4, 4) + a.shape[2:])
+        return q[:, :, 0, :, 0], q[:, :, 0, :, 1], q[:, :, 1, :, 0], q[:, :, 1, :, 1]
 
-    X, U, W = blocks(x), blocks(u), blocks(v)
+    U, W = corners(u), corners(v)
 
     def det(a, b, c):
-        return ((U[:, :, b] - U[:, :, a]) * (W[:, :, c] - W[:, :, a])
-                - (U[:, :, c] - U[:, :, a]) * (W[:, :, b] - W[:, :, a]))
+        return (U[b] - U[a]) * (W[c] - W[a]) - (U[c] - U[a]) * (W[b] - W[a])
 
-    w = np.stack([det(1, 2, 3), -det(0, 2, 3), det(0, 1, 3), -det(0, 1, 2)], axis=2)  # (n, blocks, 4)
-    ww = (w * w).sum(axis=2)
+    w = det(1, 2, 3), -det(0, 2, 3), det(0, 1, 3), -det(0, 1, 2)
+    ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3]
     flat = ww <= 1e-30  # four points on a line: the contrast at the strata centres
-    w = np.where(flat[..., None], [1.0, -1.0, -1.0, 1.0], w)
-    ww = np.where(flat, 4.0, ww)
-    r = np.einsum("nbk,nbk...->nb...", w, X)
-    return (4.0 * r * r / ww.reshape(ww.shape + (1,) * (x.ndim - 2))).sum(axis=1) / (m * m)
+    if flat.any():
+        w = tuple(np.where(flat, s, x) for s, x in zip((1.0, -1.0, -1.0, 1.0), w))
+        ww = np.where(flat, 4.0, ww)
+    X = corners(x)
+    extra = (slice(None), slice(None), slice(None)) + (None,) * (x.ndim - 2)
+    r = sum(wi[extra] * xi for wi, xi in zip(w, X))
+    g = (4.0 / ww)[extra]
+    return (g * r * r).reshape((n, -1) + x.shape[2:]).sum(axis=1) / (m * m)
 
 
 class EmitterSampler:

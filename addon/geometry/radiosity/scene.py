@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..occlusion.surface import corner_normals, vertex_normals
+from ..occlusion.surface import corner_normals, normals_and_spacing
 from ..occlusion.texels import corner_triangles, rasterize_uv
 from .bake import radiosity_steps
 
@@ -136,7 +136,7 @@ def scene_steps(surfaces, settings, lights=(), target="VERTEX", image_size=512):
 def _points(s, CT, face, target, image_size):
     """(P, N, rho, emission, texels) at the receiver's vertices or covered texels."""
     if target == "VERTEX":
-        N = vertex_normals(s.V, s.offsets, s.corners)
+        N = normals_and_spacing(s.V, s.offsets, s.corners)[0]  # the native pass when there is one
         corner_face = np.repeat(np.arange(len(s.offsets) - 1), np.diff(s.offsets))
         rho_c = _corner_values(s, s.uv, corner_face, "rho")
         emit_c = _corner_values(s, None, corner_face, "emission")
