@@ -41,7 +41,7 @@ from .emitters import EmitterSampler, strata_variance
 from .formfactors import cast_rays, form_factor_steps, merge_links, patch_points, relink_backs
 from .lights import irradiance
 from .patches import split_patches
-from .solve import gather
+from .solve import channel_sums, gather
 
 __all__ = ["RadiositySettings", "Radiosity", "radiosity", "radiosity_steps", "BakeCancelled"]
 
@@ -292,7 +292,7 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
         rays += p * k_light
     elif len(links.back_src) and p_emit.any():
         w = links.back_weight[:, None] * p_emit[links.back_dst]
-        direct += np.stack([np.bincount(links.back_src, w[:, c], minlength=p) for c in range(3)], axis=1)
+        direct += channel_sums(links.back_src, w, p)
     seen_emit = p_emit if sampler is None else np.zeros_like(p_emit)
     if len(lights):
         visible = _visibility(engine, centre, scale)
@@ -311,8 +311,7 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
         n_q = patches.normal[q]
         here = direct_at(links.near_point, n_q, np.random.default_rng([settings.seed, 6]))
         x = p_rho[q] * (here - flat_direct[q]) / m
-        direct = flat_direct + np.stack([np.bincount(links.near_src, x[:, c], minlength=p) for c in range(3)],
-                                        axis=1)
+        direct = flat_direct + channel_sums(links.near_src, x, p)
         rays += len(q) * (1 if sampler is not None else 0) + len(q) * len(lights) * settings.light_samples
     phases["lights"] = time.perf_counter() - t0
     yield 0.72

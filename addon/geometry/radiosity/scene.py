@@ -15,6 +15,7 @@ import numpy as np
 from ..occlusion.surface import corner_normals, normals_and_spacing
 from ..occlusion.texels import corner_triangles, rasterize_uv
 from .bake import radiosity_steps
+from .solve import channel_sums
 
 __all__ = ["Surface", "SurfaceMaterial", "scene_steps", "sample_texture"]
 ROLES = ("RECEIVER", "REFLECTOR", "OCCLUDER")
@@ -141,14 +142,12 @@ def _points(s, CT, face, target, image_size):
         rho_c = _corner_values(s, s.uv, corner_face, "rho")
         emit_c = _corner_values(s, None, corner_face, "emission")
         count = np.bincount(s.corners, minlength=len(s.V)).astype(np.float64)[:, None]
-        mean = lambda X: np.stack([np.bincount(s.corners, X[:, c], minlength=len(s.V))  # noqa: E731
-                                   for c in range(3)], axis=1) / np.maximum(count, 1)
+        mean = lambda X: channel_sums(s.corners, X, len(s.V)) / np.maximum(count, 1)  # noqa: E731
         # gather from a point a hair inside the vertex's faces: at a vertex on a crease (a floor
         # meeting a wall) the point itself lies in the other surface's plane, and half of its
         # rays would slip behind it (Cycles avoids that by skipping its own primitive)
         sizes = np.diff(s.offsets)
-        centroid = np.stack([np.bincount(corner_face, s.V[s.corners, c], minlength=len(sizes))
-                             for c in range(3)], axis=1) / np.maximum(sizes, 1)[:, None]
+        centroid = channel_sums(corner_face, s.V[s.corners], len(sizes)) / np.maximum(sizes, 1)[:, None]
         inside = mean(centroid[corner_face])
         P = s.V + INSIDE * np.where(count > 0, inside - s.V, 0.0)
         return P, N, mean(rho_c), mean(emit_c), None
