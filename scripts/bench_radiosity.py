@@ -285,7 +285,7 @@ def main():
     parser.add_argument("--picture", default=str(ROOT / "docs" / "radiosity_cornell.png"))
     parser.add_argument("--baseline", default=None,
                         help="another checkout (e.g. /work/main) whose radiosity is timed too, rows 'before'")
-    parser.add_argument("--rounds", type=int, default=3, help="best of this many calls (rows under 5 s)")
+    parser.add_argument("--rounds", type=int, default=5, help="best of this many calls (rows under 5 s), both sides")
     parser.add_argument("--split-study", action="store_true",
                         help="only: would a finer or adaptive patch split pay (a sharp shadow on big faces)")
     parser.add_argument("--scale", type=int, default=0,

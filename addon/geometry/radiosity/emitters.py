@@ -137,7 +137,7 @@ class EmitterSampler:
         lit = patches.area[emission.any(axis=1)].sum()
         return 0 < lit < SMALL * patches.area.sum()
 
-    def incident(self, engine, P, N, k, rng, block=1 << 19):
+    def incident(self, engine, P, N, k, rng, block=1 << 17):
         """(mean, variance of the mean) (n, 3) of the emitters' incident radiance at ``P`` (n, 3)
         with normals ``N``, from ``k`` shadow rays each (made and traced ``block`` at a time)."""
         n = len(P)
@@ -162,19 +162,17 @@ class EmitterSampler:
         s = np.sqrt(np.clip(u1, 0.0, 1.0))
         b2 = s * u2
         b1 = s - b2
-        t = self._table
+        G = self._table[:, e]  # (16, n, k): every quantity of every sample's emitter, one gather
         o = P + N * 1e-5
-        D = [t[c][e] + b1 * t[3 + c][e] + b2 * t[6 + c][e] - o[:, c, None] for c in range(3)]  # (n, k) each
-        r2 = D[0] * D[0] + D[1] * D[1] + D[2] * D[2]
-        cos = N[:, 0, None] * D[0] + N[:, 1, None] * D[1] + N[:, 2, None] * D[2]  # times r
-        cos_e = np.abs(t[9][e] * D[0] + t[10][e] * D[1] + t[11][e] * D[2])  # times r
-        r2 = np.maximum(r2, 1e-300)
-        f = np.where(cos > 0, cos * cos_e / (r2 * r2), 0.0) * t[12][e]
+        D = G[0:3] + b1 * G[3:6] + b2 * G[6:9] - o.T[:, :, None]  # (3, n, k): to the sample
+        r2 = np.maximum(np.einsum("cnk,cnk->nk", D, D), 1e-300)
+        cos = np.einsum("cn,cnk->nk", N.T, D)  # times r
+        cos_e = np.abs(np.einsum("cnk,cnk->nk", G[9:12], D))  # times r
+        f = np.where(cos > 0, cos * cos_e / (r2 * r2), 0.0) * G[12]
         ok = f > 0
         r = np.sqrt(r2[ok])
-        dirs = np.stack([d[ok] / r for d in D], axis=1)
+        dirs = (D[:, ok] / r).T
         origins = np.broadcast_to(o[:, None, :], (n, k, 3))[ok]
         ok[ok] = ~engine.occluded(origins, dirs, r * (1 - 1e-4))
-        f = np.where(ok, f, 0.0)
-        x = np.stack([f * t[13 + c][e] for c in range(3)], axis=2)  # (n, k, 3)
+        x = np.moveaxis(np.where(ok, f, 0.0) * G[13:16], 0, 2)  # (n, k, 3)
         return x.mean(axis=1), strata_variance(x) if where is None else net_variance(x, *where)
