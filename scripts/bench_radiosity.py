@@ -1,6 +1,6 @@
 """Radiosity vs Cycles' Combined bake on a Cornell box (vertex colours), in one run.
 
-    python scripts/bench_radiosity.py [--quick] [--grid 12] [--reference-samples 4096] [--rounds 3]
+    python scripts/bench_radiosity.py [--quick] [--grid 12] [--reference-samples 4096] [--rounds 5]
 
 The box (1 m, open front): white floor, ceiling and back wall, red left and green right
 walls (Principled BSDF, Specular IOR Level 0: diffuse), the middle third of the ceiling emissive

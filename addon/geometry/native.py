@@ -18,7 +18,7 @@ import ctypes
 import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
-           "intersect8", "mb_eval", "mb_polygonize", "mb_project"]
+           "intersect8", "rad_light8", "mb_eval", "mb_polygonize", "mb_project"]
 
 VERSION = 7  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -36,6 +36,7 @@ _SIGNATURES = {
     "advgfx_occluded8": [_PTR, _PTR, _I64, _I64] + [_PTR] * 7 + [ctypes.c_float, _PTR],
     # radiosity (ABI 6)
     "advgfx_intersect8": [_PTR, _PTR, _I64, _I64] + [_PTR] * 7 + [ctypes.c_float, _PTR, _PTR],
+    "advgfx_rad_light8": [_PTR, _PTR, _I64, _I64] + [_PTR] * 4 + [_I64] + [_PTR] * 3,
     # implicit surfaces (#16, ABI 7): a metaball field is (ipar, fpar, elements, start, items)
     "advgfx_mb_eval": [_PTR] * 5 + [_I64] + [_PTR] * 3,
     "advgfx_mb_polygonize": [_PTR] * 11,
@@ -231,6 +232,29 @@ def intersect8(function, scene, origins, directions, tfar):
     _load().advgfx_intersect8(function, scene, *rays, prim.ctypes.data, t.ctypes.data)
     del keep
     return prim, t
+
+
+def rad_light8(function, scene, e, u1, u2, table, O, N):
+    """(n, k, 3) float64: the emitters' light samples of :meth:`.radiosity.emitters.EmitterSampler._block`
+    made and traced in C (``function``, ``scene``: ``rtcOccluded8`` and the ``RTCScene``): ``e``
+    (n, k) int64 emitter columns of ``table`` (16, ne), ``u1`` (n, k) the rescaled radial uniform,
+    ``u2`` (n, k) the other, ``O`` / ``N`` (n, 3) origins and normals; 0 where blocked."""
+    e = np.ascontiguousarray(e, dtype=np.int64)
+    u1 = np.ascontiguousarray(u1, dtype=np.float64)
+    u2 = np.ascontiguousarray(u2, dtype=np.float64)
+    table = np.ascontiguousarray(table, dtype=np.float64)
+    O = np.ascontiguousarray(O, dtype=np.float64)
+    N = np.ascontiguousarray(N, dtype=np.float64)
+    n, k = e.shape
+    if table.shape[0] != 16 or O.shape != (n, 3) or N.shape != (n, 3) or u1.shape != (n, k) or u2.shape != (n, k):
+        raise ValueError("light-sample arrays do not fit together")
+    if e.size and (e.min() < 0 or e.max() >= table.shape[1]):
+        raise ValueError("emitter index out of range")
+    x = np.empty((n, k, 3))
+    _load().advgfx_rad_light8(function, scene, n, k, _ptr(e, np.int64), _ptr(u1, np.float64), _ptr(u2, np.float64),
+                              _ptr(table, np.float64), table.shape[1], _ptr(O, np.float64), _ptr(N, np.float64),
+                              x.ctypes.data)
+    return x
 
 
 # -- implicit surfaces (#16, ABI 7) ------------------------------------------------------------

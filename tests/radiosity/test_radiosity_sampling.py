@@ -132,6 +132,35 @@ def test_native_closest_hits_equal_embreex_ray_for_ray():
     assert np.array_equal(fast[1], slow[1])
 
 
+@pytest.mark.skipif("embree" not in available_engines(), reason="embreex is not installed")
+def test_native_light_samples_equal_the_numpy_ones():
+    # the emitters' light samples made and traced in C (advgfx_rad_light8) against the numpy
+    # form, sample for sample, in an open box with a lamp (some shadow rays blocked by a block)
+    if not native.available():
+        pytest.skip("advgfx_native (its ABI) is not installed here")
+    from scenes import merge
+
+    V, T, owner = merge([inward_box(3)[:2], quad((0.3, 0.3, 0.5), (0.3, 0, 0), (0, 0.3, 0), 1)])
+    P = split_patches(V, T)
+    c = P.corners.mean(axis=1)
+    emit = np.where(((c[:, 2] > 0.99) & (np.abs(c[:, 0] - 0.5) < 0.17))[:, None], [4.0, 3.0, 2.0], 0.0)
+    eng = make_engine(P.corners.reshape(-1, 3), np.arange(3 * len(P)).reshape(-1, 3), "embree", back_faces=True)
+    if getattr(eng, "_packets", None) is None:
+        pytest.skip("the scene was built through embreex's constructor (no RTCScene for packets)")
+    sampler = EmitterSampler(P, emit)
+    rng = np.random.default_rng(0)
+    X = np.column_stack([rng.uniform(0.05, 0.95, (203, 2)), np.full(203, 1e-3)])
+    Nn = np.tile([0.0, 0.0, 1.0], (203, 1))
+    fast = sampler.incident(eng, X, Nn, 16, np.random.default_rng(1))
+    old = native.use_native(False)
+    try:
+        slow = sampler.incident(eng, X, Nn, 16, np.random.default_rng(1))
+    finally:
+        native.use_native(old)
+    assert 0 < (fast[0][:, 0] > 0).mean() and fast[1].max() > 0
+    assert np.allclose(fast[0], slow[0], rtol=1e-9, atol=0) and np.allclose(fast[1], slow[1], rtol=1e-6, atol=1e-300)
+
+
 def test_back_sides_are_solved_against_the_analytic_form_factor():
     # an emitting unit square (normal +z) and, 1 above, a grey one facing away from it (normal
     # +z too): its back side's mean radiance is ρ E F with F = 0.199825 (parallel squares)

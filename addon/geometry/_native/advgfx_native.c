@@ -435,6 +435,66 @@ void advgfx_intersect8(void *fn, void *scene, int64_t k, int64_t stride,
     }
 }
 
+/* Radiosity (issue #18): light samples of the emissive patches, made and traced in one call
+ * (emitters.py's EmitterSampler._block from the emitter picked on). Sample i of point p = i / k:
+ * e[i] its emitter (a column of the table), u1[i] the rescaled uniform (radial), u2[i] the
+ * other; table (16, ne) row-major: corner A (3 rows), edges AB and AC (3 + 3), unit normal (3),
+ * area / (pi P_e), emission (3). O (n, 3) origins (already lifted off the surface), N (n, 3)
+ * unit normals. x (n * k, 3) receives f * emission where the shadow ray to the sample point is
+ * free, f = cos cos' area / (pi P_e r^2) (0 facing away). Shadow rays: float32, direction
+ * D / r, 0 < t <= r (1 - 1e-4), 8 a packet (rtcOccluded8: fn, scene as advgfx_occluded8). */
+void advgfx_rad_light8(void *fn, void *scene, int64_t n, int64_t k, const int64_t *e,
+                       const double *u1, const double *u2, const double *table, int64_t ne,
+                       const double *O, const double *N, double *x)
+{
+    advgfx_occluded8_fn occluded = (advgfx_occluded8_fn)fn;
+    advgfx_ray8 r;
+    int valid[ADVGFX_PACKET];
+    int64_t slot[ADVGFX_PACKET];
+    double fval[ADVGFX_PACKET];
+    int m = 0;
+    const double *T[16];
+    for (int c = 0; c < 16; ++c) T[c] = table + c * ne;
+    for (int64_t i = 0; i < n * k; ++i) {
+        const int64_t p = i / k, j = e[i];
+        const double *o = O + 3 * p, *nn = N + 3 * p;
+        const double q = u1[i] < 0.0 ? 0.0 : (u1[i] > 1.0 ? 1.0 : u1[i]);
+        const double s = sqrt(q), b2 = s * u2[i], b1 = s - b2;
+        double D[3];
+        for (int c = 0; c < 3; ++c) D[c] = T[c][j] + b1 * T[3 + c][j] + b2 * T[6 + c][j] - o[c];
+        double r2 = D[0] * D[0] + D[1] * D[1] + D[2] * D[2];
+        if (r2 < 1e-300) r2 = 1e-300;
+        const double cs = nn[0] * D[0] + nn[1] * D[1] + nn[2] * D[2];
+        const double ce = fabs(T[9][j] * D[0] + T[10][j] * D[1] + T[11][j] * D[2]);
+        const double f = cs > 0.0 ? cs * ce / (r2 * r2) * T[12][j] : 0.0;
+        x[3 * i] = x[3 * i + 1] = x[3 * i + 2] = 0.0;
+        if (f > 0.0) {
+            const double len = sqrt(r2);
+            r.org_x[m] = (float)o[0]; r.org_y[m] = (float)o[1]; r.org_z[m] = (float)o[2]; r.tnear[m] = 0.0f;
+            r.dir_x[m] = (float)(D[0] / len); r.dir_y[m] = (float)(D[1] / len); r.dir_z[m] = (float)(D[2] / len);
+            r.time[m] = 0.0f; r.tfar[m] = (float)(len * (1 - 1e-4));
+            r.mask[m] = 0xFFFFFFFFu; r.id[m] = 0; r.flags[m] = 0;
+            slot[m] = i; fval[m] = f;
+            ++m;
+        }
+        if (m == ADVGFX_PACKET || (i == n * k - 1 && m > 0)) {
+            for (int a = 0; a < ADVGFX_PACKET; ++a) valid[a] = a < m ? -1 : 0;
+            for (int a = m; a < ADVGFX_PACKET; ++a) {   /* unused lanes: copies of lane 0, masked off */
+                r.org_x[a] = r.org_x[0]; r.org_y[a] = r.org_y[0]; r.org_z[a] = r.org_z[0]; r.tnear[a] = 0.0f;
+                r.dir_x[a] = r.dir_x[0]; r.dir_y[a] = r.dir_y[0]; r.dir_z[a] = r.dir_z[0]; r.time[a] = 0.0f;
+                r.tfar[a] = r.tfar[0]; r.mask[a] = 0xFFFFFFFFu; r.id[a] = 0; r.flags[a] = 0;
+            }
+            occluded(valid, scene, &r, 0);
+            for (int a = 0; a < m; ++a) {
+                if (r.tfar[a] < 0.0f) continue;   /* -inf where it hit */
+                const int64_t at = slot[a], jj = e[at];
+                for (int c = 0; c < 3; ++c) x[3 * at + c] = fval[a] * T[13 + c][jj];
+            }
+            m = 0;
+        }
+    }
+}
+
 /* ======================================================================================== *
  * Implicit surfaces (#16): metaball field, marching cubes polygonizer, gradient-line distance.
  * Added in ABI 7; everything of this section is prefixed advgfx_mb_. numpy forms:

@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from .. import native
 from ..occlusion.raycast import _morton_order
 from ..occlusion.sampler import _grid, _sampler_of, _square_points
 
@@ -159,11 +160,23 @@ class EmitterSampler:
         lo = np.where(e > 0, self.cdf[np.maximum(e - 1, 0)], 0.0)
         u1 -= lo
         u1 /= np.maximum(self.cdf[e] - lo, 1e-300)  # reused: uniform in [0, 1) again
+        o = P + N * 1e-5
+        packets = getattr(engine, "_packets", None)
+        if packets is not None and getattr(engine, "back_faces", False) and native.available():
+            # the same samples made and traced in C, 8 shadow rays a packet (at 16 samples the
+            # numpy below is ~20 operations on (n, k) arrays for every block)
+            x = native.rad_light8(*packets, e, u1, u2, self._table, o, N)
+        else:
+            x = self._numpy_samples(engine, o, N, e, u1, u2)
+        return x.mean(axis=1), strata_variance(x) if where is None else net_variance(x, *where)
+
+    def _numpy_samples(self, engine, o, N, e, u1, u2):
+        """(n, k, 3): the samples' ``f`` times emission, 0 where blocked (numpy form)."""
+        n, k = e.shape
         s = np.sqrt(np.clip(u1, 0.0, 1.0))
         b2 = s * u2
         b1 = s - b2
         G = self._table[:, e]  # (16, n, k): every quantity of every sample's emitter, one gather
-        o = P + N * 1e-5
         D = G[0:3] + b1 * G[3:6] + b2 * G[6:9] - o.T[:, :, None]  # (3, n, k): to the sample
         r2 = np.maximum(np.einsum("cnk,cnk->nk", D, D), 1e-300)
         cos = np.einsum("cn,cnk->nk", N.T, D)  # times r
@@ -174,5 +187,4 @@ class EmitterSampler:
         dirs = (D[:, ok] / r).T
         origins = np.broadcast_to(o[:, None, :], (n, k, 3))[ok]
         ok[ok] = ~engine.occluded(origins, dirs, r * (1 - 1e-4))
-        x = np.moveaxis(np.where(ok, f, 0.0) * G[13:16], 0, 2)  # (n, k, 3)
-        return x.mean(axis=1), strata_variance(x) if where is None else net_variance(x, *where)
+        return np.moveaxis(np.where(ok, f, 0.0) * G[13:16], 0, 2)  # (n, k, 3)
