@@ -176,7 +176,7 @@ class EmitterSampler:
         s = np.sqrt(np.clip(u1, 0.0, 1.0))
         b2 = s * u2
         b1 = s - b2
-        G = self._table[:, e]  # (16, n, k): every quantity of every sample's emitter, one gather
+        G = np.take(self._table, e, axis=1)  # (16, n, k): every quantity of every sample's emitter, one gather
         D = G[0:3] + b1 * G[3:6] + b2 * G[6:9] - o.T[:, :, None]  # (3, n, k): to the sample
         r2 = np.maximum(np.einsum("cnk,cnk->nk", D, D), 1e-300)
         cos = np.einsum("cn,cnk->nk", N.T, D)  # times r
