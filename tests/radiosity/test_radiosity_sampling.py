@@ -149,8 +149,8 @@ def test_native_light_samples_equal_the_numpy_ones():
         pytest.skip("the scene was built through embreex's constructor (no RTCScene for packets)")
     sampler = EmitterSampler(P, emit)
     rng = np.random.default_rng(0)
-    X = np.column_stack([rng.uniform(0.05, 0.95, (203, 2)), np.full(203, 1e-3)])
-    Nn = np.tile([0.0, 0.0, 1.0], (203, 1))
+    X = np.column_stack([rng.uniform(0.05, 0.95, (2100, 2)), np.full(2100, 1e-3)])  # 33,600: two threads
+    Nn = np.tile([0.0, 0.0, 1.0], (2100, 1))
     fast = sampler.incident(eng, X, Nn, 16, np.random.default_rng(1))
     old = native.use_native(False)
     try:

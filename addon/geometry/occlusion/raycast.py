@@ -400,11 +400,17 @@ class _EmbreeEngine(_Engine):
         parts = min(self.threads, k // MIN_SPLIT)
         if parts < 2:
             return self.trace(o, d, t)
+        pool = self.thread_pool()
+        cuts = np.linspace(0, k, parts + 1).astype(np.int64)
+        jobs = [pool.submit(self.trace, o[a:b], d[a:b], t[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
+        return np.concatenate([job.result() for job in jobs])
+
+    def thread_pool(self):
+        """The engine's tracing threads (``threads`` of them, made on first use, released by
+        :meth:`close`): for callers that split a large batch of queries the same way."""
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="advgfx-embree")
-        cuts = np.linspace(0, k, parts + 1).astype(np.int64)
-        jobs = [self._pool.submit(self.trace, o[a:b], d[a:b], t[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
-        return np.concatenate([job.result() for job in jobs])
+        return self._pool
 
     def trace(self, o, d, t):
         k = len(o)

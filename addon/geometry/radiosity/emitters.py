@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from .. import native
-from ..occlusion.raycast import _morton_order
+from ..occlusion.raycast import MIN_SPLIT, _morton_order
 from ..occlusion.sampler import _grid, _sampler_of, _square_points
 
 __all__ = ["EmitterSampler", "net_variance", "strata_variance"]
@@ -107,6 +107,20 @@ def net_variance(x, u, v):
     return (g * r * r).reshape((n, -1) + x.shape[2:]).sum(axis=1) / (m * m)
 
 
+def _native_samples(engine, packets, e, u1, u2, table, o, N):
+    """:func:`.native.rad_light8` over the points, split across the engine's tracing threads for
+    large blocks as its own ``occluded`` is (ctypes lets go of the GIL during the call)."""
+    n, k = e.shape
+    parts = min(getattr(engine, "threads", 1), (n * k) // MIN_SPLIT, n)
+    if parts < 2:
+        return native.rad_light8(*packets, e, u1, u2, table, o, N)
+    pool = engine.thread_pool()
+    cuts = np.linspace(0, n, parts + 1).astype(np.int64)
+    jobs = [pool.submit(native.rad_light8, *packets, e[a:b], u1[a:b], u2[a:b], table, o[a:b], N[a:b])
+            for a, b in zip(cuts[:-1], cuts[1:])]
+    return np.concatenate([job.result() for job in jobs])
+
+
 class EmitterSampler:
     """Power-proportional sampling of the emissive patches (unit-box coordinates)."""
 
@@ -165,7 +179,7 @@ class EmitterSampler:
         if packets is not None and getattr(engine, "back_faces", False) and native.available():
             # the same samples made and traced in C, 8 shadow rays a packet (at 16 samples the
             # numpy below is ~20 operations on (n, k) arrays for every block)
-            x = native.rad_light8(*packets, e, u1, u2, self._table, o, N)
+            x = _native_samples(engine, packets, e, u1, u2, self._table, o, N)
         else:
             x = self._numpy_samples(engine, o, N, e, u1, u2)
         return x.mean(axis=1), strata_variance(x) if where is None else net_variance(x, *where)
