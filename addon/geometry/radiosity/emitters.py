@@ -23,10 +23,11 @@ import math
 
 import numpy as np
 
-from ..occlusion.raycast import _morton_order
+from .. import native
+from ..occlusion.raycast import MIN_SPLIT, _morton_order
 from ..occlusion.sampler import _grid, _sampler_of, _square_points
 
-__all__ = ["EmitterSampler", "strata_variance"]
+__all__ = ["EmitterSampler", "net_variance", "strata_variance"]
 
 SMALL = 0.25  # light sampling when the emitters cover less than this share of the area
 
@@ -61,6 +62,65 @@ def strata_variance(x):
     return (d * d).reshape((n, -1) + x.shape[2:]).sum(axis=1) / (m * m)
 
 
+def net_variance(x, u, v):
+    """(n, c) variance of the mean of each row of ``x`` (n, m, c): one Owen-scrambled Sobol net
+    of ``m`` samples at the points ``(u, v)`` (n, m) of the unit square, in the order of
+    :func:`strata_variance` (sample ``s`` in stratum ``(s // k2, s % k2)``).
+
+    :func:`strata_variance` is right for jittered strata, where a sample's place inside its
+    stratum is independent of the others' and the integrand's slope across the stratum is
+    noise. A net places them together (one per row and column of the ``m x m`` grid too), so
+    the linear part of the integrand inside a 2 x 2 block of strata integrates almost exactly
+    (Owen 1997: ``O(m^-3)`` for smooth integrands against jitter's ``O(m^-2)``), and the block
+    contrast overstates the variance: 5x on a floor under a lamp at 64 samples. Here each
+    block's four values are fitted by a plane ``a + b u + c v`` at their *actual* points and
+    only the residual (one degree of freedom) counts: ``4 (w·x)² / |w|²`` per block with ``w``
+    the null vector of ``[1; u; v]`` (``w = (1, -1, -1, 1)`` at the strata centres, where this
+    is the block contrast again), summed over the blocks over ``m²``. Curvature and edges
+    (shadows, emitter borders), which the net does not integrate better than jitter, stay.
+    Grids with an odd side: :func:`strata_variance`.
+    """
+    n, m = x.shape[:2]
+    k1, k2 = _grid(m)
+    if m < 4 or k1 % 2 or k2 % 2:
+        return strata_variance(x)
+
+    def corners(a):  # the four samples of every block, (0, 0), (0, 1), (1, 0), (1, 1): views
+        q = a.reshape((n, k1 // 2, 2, k2 // 2, 2) + a.shape[2:])
+        return q[:, :, 0, :, 0], q[:, :, 0, :, 1], q[:, :, 1, :, 0], q[:, :, 1, :, 1]
+
+    U, W = corners(u), corners(v)
+
+    def det(a, b, c):
+        return (U[b] - U[a]) * (W[c] - W[a]) - (U[c] - U[a]) * (W[b] - W[a])
+
+    w = det(1, 2, 3), -det(0, 2, 3), det(0, 1, 3), -det(0, 1, 2)
+    ww = w[0] * w[0] + w[1] * w[1] + w[2] * w[2] + w[3] * w[3]
+    flat = ww <= 1e-30  # four points on a line: the contrast at the strata centres
+    if flat.any():
+        w = tuple(np.where(flat, s, x) for s, x in zip((1.0, -1.0, -1.0, 1.0), w))
+        ww = np.where(flat, 4.0, ww)
+    X = corners(x)
+    extra = (slice(None), slice(None), slice(None)) + (None,) * (x.ndim - 2)
+    r = sum(wi[extra] * xi for wi, xi in zip(w, X))
+    g = (4.0 / ww)[extra]
+    return (g * r * r).reshape((n, -1) + x.shape[2:]).sum(axis=1) / (m * m)
+
+
+def _native_samples(engine, packets, e, u1, u2, table, o, N):
+    """:func:`.native.rad_light8` over the points, split across the engine's tracing threads for
+    large blocks as its own ``occluded`` is (ctypes lets go of the GIL during the call)."""
+    n, k = e.shape
+    parts = min(getattr(engine, "threads", 1), (n * k) // MIN_SPLIT, n)
+    if parts < 2:
+        return native.rad_light8(*packets, e, u1, u2, table, o, N)
+    pool = engine.thread_pool()
+    cuts = np.linspace(0, n, parts + 1).astype(np.int64)
+    jobs = [pool.submit(native.rad_light8, *packets, e[a:b], u1[a:b], u2[a:b], table, o[a:b], N[a:b])
+            for a, b in zip(cuts[:-1], cuts[1:])]
+    return np.concatenate([job.result() for job in jobs])
+
+
 class EmitterSampler:
     """Power-proportional sampling of the emissive patches (unit-box coordinates)."""
 
@@ -92,7 +152,7 @@ class EmitterSampler:
         lit = patches.area[emission.any(axis=1)].sum()
         return 0 < lit < SMALL * patches.area.sum()
 
-    def incident(self, engine, P, N, k, rng, block=1 << 19):
+    def incident(self, engine, P, N, k, rng, block=1 << 17):
         """(mean, variance of the mean) (n, 3) of the emitters' incident radiance at ``P`` (n, 3)
         with normals ``N``, from ``k`` shadow rays each (made and traced ``block`` at a time)."""
         n = len(P)
@@ -106,28 +166,39 @@ class EmitterSampler:
 
     def _block(self, engine, P, N, k, rng):
         n = len(P)
-        u1, u2 = (_square_points(rng, n, k, _sampler_of("sobol", k)).astype(np.float64) + 1.0) / 2.0
+        kind = _sampler_of("sobol", k)
+        u1, u2 = (_square_points(rng, n, k, kind).astype(np.float64) + 1.0) / 2.0
+        where = (u1.copy(), u2) if kind == "sobol" else None  # the net's points, for its variance
         u1 *= self.cdf[-1]
         e = np.minimum(np.searchsorted(self.cdf, u1, side="right"), len(self.cdf) - 1)
         lo = np.where(e > 0, self.cdf[np.maximum(e - 1, 0)], 0.0)
         u1 -= lo
         u1 /= np.maximum(self.cdf[e] - lo, 1e-300)  # reused: uniform in [0, 1) again
+        o = P + N * 1e-5
+        packets = getattr(engine, "_packets", None)
+        if packets is not None and getattr(engine, "back_faces", False) and native.available():
+            # the same samples made and traced in C, 8 shadow rays a packet (at 16 samples the
+            # numpy below is ~20 operations on (n, k) arrays for every block)
+            x = _native_samples(engine, packets, e, u1, u2, self._table, o, N)
+        else:
+            x = self._numpy_samples(engine, o, N, e, u1, u2)
+        return x.mean(axis=1), strata_variance(x) if where is None else net_variance(x, *where)
+
+    def _numpy_samples(self, engine, o, N, e, u1, u2):
+        """(n, k, 3): the samples' ``f`` times emission, 0 where blocked (numpy form)."""
+        n, k = e.shape
         s = np.sqrt(np.clip(u1, 0.0, 1.0))
         b2 = s * u2
         b1 = s - b2
-        t = self._table
-        o = P + N * 1e-5
-        D = [t[c][e] + b1 * t[3 + c][e] + b2 * t[6 + c][e] - o[:, c, None] for c in range(3)]  # (n, k) each
-        r2 = D[0] * D[0] + D[1] * D[1] + D[2] * D[2]
-        cos = N[:, 0, None] * D[0] + N[:, 1, None] * D[1] + N[:, 2, None] * D[2]  # times r
-        cos_e = np.abs(t[9][e] * D[0] + t[10][e] * D[1] + t[11][e] * D[2])  # times r
-        r2 = np.maximum(r2, 1e-300)
-        f = np.where(cos > 0, cos * cos_e / (r2 * r2), 0.0) * t[12][e]
+        G = np.take(self._table, e, axis=1)  # (16, n, k): every quantity of every sample's emitter, one gather
+        D = G[0:3] + b1 * G[3:6] + b2 * G[6:9] - o.T[:, :, None]  # (3, n, k): to the sample
+        r2 = np.maximum(np.einsum("cnk,cnk->nk", D, D), 1e-300)
+        cos = np.einsum("cn,cnk->nk", N.T, D)  # times r
+        cos_e = np.abs(np.einsum("cnk,cnk->nk", G[9:12], D))  # times r
+        f = np.where(cos > 0, cos * cos_e / (r2 * r2), 0.0) * G[12]
         ok = f > 0
         r = np.sqrt(r2[ok])
-        dirs = np.stack([d[ok] / r for d in D], axis=1)
+        dirs = (D[:, ok] / r).T
         origins = np.broadcast_to(o[:, None, :], (n, k, 3))[ok]
         ok[ok] = ~engine.occluded(origins, dirs, r * (1 - 1e-4))
-        f = np.where(ok, f, 0.0)
-        x = np.stack([f * t[13 + c][e] for c in range(3)], axis=2)  # (n, k, 3)
-        return x.mean(axis=1), strata_variance(x)
+        return np.moveaxis(np.where(ok, f, 0.0) * G[13:16], 0, 2)  # (n, k, 3)
