@@ -67,7 +67,9 @@ def _same_mesh(a, b, h):
     ta = np.sort(idx[a.corners.reshape(-1, 3)], axis=1)
     tb = np.sort(b.corners.reshape(-1, 3), axis=1)
     assert np.array_equal(np.unique(ta, axis=0), np.unique(tb, axis=0))
-    np.testing.assert_allclose(a.normals, b.normals[idx], atol=1e-9)
+    # C takes a vertex's normal from its last Newton evaluation, at most 1e-8 of the edge away:
+    # agreement below float32's rounding (Blender stores the normals as float32)
+    np.testing.assert_allclose(a.normals, b.normals[idx], atol=5e-8)
 
 
 @pytest.mark.parametrize("force", FORCES)

@@ -653,27 +653,38 @@ static int64_t mb_edge_root(const mb_field *fd, const mb_local *L, const double 
                             double *V, double *G, double *Fv)
 {
     const double eps = 2.220446049250313e-16, sign = a_inside ? 1.0 : -1.0;
-    double lo = 0.0, hi = 1.0, dx_old = 1.0, x[3], S;
+    double lo = 0.0, hi = 1.0, dx_old = 1.0, x[3], S, F = 0.0, u = 0.0;
     int64_t spent = 0;
+    int settled = 0;  /* 1: x is the vertex (hit); 2: a Newton step of at most 1e-8 from x */
     for (int64_t it = 0; it < steps; ++it) {
         for (int a = 0; a < 3; ++a) x[a] = pa[a] + t * e[a];
-        const double F = mb_eval_local(fd, L, x, G, &S);
+        F = mb_eval_local(fd, L, x, G, &S);
         ++spent;
-        const double u = sign * (F - T), du = sign * (G[0] * e[0] + G[1] * e[1] + G[2] * e[2]);
+        u = sign * (F - T);
+        const double du = sign * (G[0] * e[0] + G[1] * e[1] + G[2] * e[2]);
         if (u > 0) lo = t;
         if (u < 0) hi = t;
         double tn = t - u / du;
-        if (!(tn > lo && tn < hi) || fabs(2.0 * u) > fabs(dx_old * du)) tn = 0.5 * (lo + hi);
+        const int newton = tn > lo && tn < hi && !(fabs(2.0 * u) > fabs(dx_old * du));
+        if (!newton) tn = 0.5 * (lo + hi);
         const int hit = fabs(u) <= 4.0 * eps * (fabs(T) + S);
         const double step = fabs(tn - t);
-        if (!hit) t = tn;
+        if (hit) { settled = 1; break; }
+        t = tn;
         dx_old = step;
         /* a Newton step below 1e-8 of the edge leaves an error of its square: taken, not checked */
-        if (hit || hi - lo <= 4.0 * eps || step <= 4.0 * eps || (step <= 1e-8 && tn > lo && tn < hi))
-            break;
+        if (newton && step <= 1e-8) { settled = 2; break; }
+        if (hi - lo <= 4.0 * eps || step <= 4.0 * eps) break;
     }
     t = t < lo ? lo : (t > hi ? hi : t);
     for (int a = 0; a < 3; ++a) V[a] = pa[a] + t * e[a];
+    if (settled) {
+        /* F and the normal at the vertex from the last evaluation, at most 1e-8 of the edge
+         * away: F there is T to within that step squared (Newton's remainder), the gradient
+         * to within 1e-8 of its change along the edge; no evaluation more */
+        *Fv = settled == 1 ? F : T;
+        return spent;
+    }
     *Fv = mb_eval_local(fd, L, V, G, NULL);  /* F and the normal at the vertex itself */
     return spent + 1;
 }
@@ -977,7 +988,7 @@ static double mb_line_root(const mb_field *fd, const mb_local *L, const double *
 
 /* distance._project for one point p: its distance from F = T, *est (the figure the mean takes)
  * and *up (an upper bound: the maximum takes it), at most reach; returns 1 when no root was
- * found within reach (both are reach then). In order:
+ * found within reach (both are reach then); rG: {F - T, gradient} at p when already known. In order:
  * - delta > 0: the first-order estimate t1 = |F - T| / |grad F|, accepted when F has crossed T
  *   at (1 + delta) t1 <= reach / 10 along the gradient line (one evaluation: *up =
  *   (1 + delta) t1); a point farther off may have the surface nearer in another direction;
@@ -990,12 +1001,16 @@ static double mb_line_root(const mb_field *fd, const mb_local *L, const double *
  *   point's line root the next y) while they bring y nearer; the distance to y, a point of the
  *   surface, bounds the distance. */
 static int mb_sample(const mb_field *fd, const mb_local *L, const double *p, double T, double reach,
-                     double delta, double rtol, int64_t iters, double *est, double *up,
-                     int64_t *spent)
+                     double delta, double rtol, int64_t iters, const double *rG, double *est,
+                     double *up, int64_t *spent)
 {
-    double G[3], d[3], q[3], y[3];
-    const double r = mb_eval_local(fd, L, p, G, NULL) - T;
-    ++*spent;
+    double G[3], d[3], q[3], y[3], r;
+    if (rG) {  /* F - T and the gradient at p, already evaluated */
+        r = rG[0]; G[0] = rG[1]; G[1] = rG[2]; G[2] = rG[3];
+    } else {
+        r = mb_eval_local(fd, L, p, G, NULL) - T;
+        ++*spent;
+    }
     *est = *up = reach;
     if (r == 0.0) { *est = *up = 0.0; return 0; }
     double g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
@@ -1095,9 +1110,39 @@ void advgfx_mb_project(const int64_t *ipar, const double *fpar, const double *el
     stats[0] = 0; stats[1] = 0;
     for (int64_t i = 0; i < n; ++i) {
         double est;
-        stats[0] += mb_sample(&fd, &all, P + 3 * i, T, reach, 0.0, rtol, iters, &est, dist + i,
-                              stats + 1);
+        stats[0] += mb_sample(&fd, &all, P + 3 * i, T, reach, 0.0, rtol, iters, NULL, &est,
+                              dist + i, stats + 1);
     }
+}
+
+/* sample j of advgfx_mb_mesh_distance's enumeration (triangle i's centroid, k = 0, and its
+ * a < b edges' midpoints, k = 1..3; or edge i - nt's midpoint) into p and the distance to the
+ * face's nearest vertex into *bound; 0 when it is no sample (an edge with a > b) */
+static int mb_face_sample(const double *V, int64_t nt, const int64_t *tri, const int64_t *edges,
+                          int64_t i, int k, double *p, double *bound)
+{
+    const int is_edge = i >= nt;
+    const int64_t *ids = is_edge ? edges + 2 * (i - nt) : tri + 3 * i;
+    *bound = INFINITY;
+    if (k == 0) {
+        for (int a = 0; a < 3; ++a)
+            p[a] = (V[3 * ids[0] + a] + V[3 * ids[1] + a] + V[3 * ids[2] + a]) / 3.0;
+        for (int c = 0; c < 3; ++c) {
+            double r2 = 0.0;
+            for (int a = 0; a < 3; ++a) r2 += (p[a] - V[3 * ids[c] + a]) * (p[a] - V[3 * ids[c] + a]);
+            if (sqrt(r2) < *bound) *bound = sqrt(r2);
+        }
+        return 1;
+    }
+    const int64_t u = is_edge ? ids[0] : ids[k - 1], w = is_edge ? ids[1] : ids[k % 3];
+    if (!is_edge && u > w) return 0;
+    double r2 = 0.0;
+    for (int a = 0; a < 3; ++a) {
+        p[a] = 0.5 * (V[3 * u + a] + V[3 * w + a]);
+        r2 += (V[3 * u + a] - V[3 * w + a]) * (V[3 * u + a] - V[3 * w + a]);
+    }
+    *bound = 0.5 * sqrt(r2);
+    return 1;
 }
 
 /* distance.mesh_distance's default samples in one pass: each triangle's centroid, and each
@@ -1105,7 +1150,17 @@ void advgfx_mb_project(const int64_t *ipar, const double *fpar, const double *el
  * consistently oriented mesh's edges), measured by mb_sample. on_surface: the vertices lie on F = T (to
  * rounding), so the distance to the nearest vertex of the face also bounds a sample's (a
  * centroid's: to its nearest corner, a midpoint's: half its edge). out = {max of the upper
- * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order}. */
+ * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order}.
+ *
+ * With on_surface and delta > 0, in two passes: the first evaluates F and its gradient once at
+ * every sample (its first-order distance t1); the second gives mb_sample's full bracketed search
+ * first to the samples of the largest t1 (the running maximum M of the upper bounds rises
+ * early), then to every sample whose vertex bound is above M (it could raise the maximum) or
+ * whose t1 is beyond the first-order range (reach / 10: the mean takes its search); any other
+ * sample's upper bound is at most its vertex bound <= M, so it cannot change the maximum, and
+ * the mean takes min(t1, vertex bound), the estimate mb_sample's first-order check accepts.
+ * mb_sample starts from pass 1's evaluation: a sample costs 1 evaluation, 2 when checked.
+ * The maximum is the same as with the full search everywhere. out[0] = -1: out of memory. */
 void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const double *el,
                              const int64_t *start, const int64_t *items, const double *V,
                              int64_t nt, const int64_t *tri, int64_t ne, const int64_t *edges,
@@ -1116,45 +1171,60 @@ void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const doub
     const double T = par[0], reach = par[1], delta = par[2], rtol = par[3];
     mb_local all = {-1, NULL};  /* each point's own bucket: a list per face measured no faster */
     double mx = 0.0, sum = 0.0;
+    const int64_t nitems = nt + (edges ? ne : 0), per = edges ? 1 : 4;
     for (int a = 0; a < 4; ++a) stats[a] = 0;
-    for (int64_t i = 0; i < nt + (edges ? ne : 0); ++i) {
-        /* the samples of triangle i: its centroid and (edges == NULL) its a < b edges; of edge
-         * i - nt: its midpoint */
-        const int is_edge = i >= nt;
-        const int64_t *ids = is_edge ? edges + 2 * (i - nt) : tri + 3 * i;
-        for (int k = is_edge ? 1 : 0; k < (is_edge ? 2 : (edges ? 1 : 4)); ++k) {
-            double p[3], bound = INFINITY;
-            if (k == 0) {
-                for (int a = 0; a < 3; ++a)
-                    p[a] = (V[3 * ids[0] + a] + V[3 * ids[1] + a] + V[3 * ids[2] + a]) / 3.0;
-                for (int c = 0; c < 3; ++c) {
-                    double r2 = 0.0;
-                    for (int a = 0; a < 3; ++a) r2 += (p[a] - V[3 * ids[c] + a]) * (p[a] - V[3 * ids[c] + a]);
-                    if (sqrt(r2) < bound) bound = sqrt(r2);
-                }
-            } else {
-                const int64_t u = is_edge ? ids[0] : ids[k - 1], w = is_edge ? ids[1] : ids[k % 3];
-                if (!is_edge && u > w) continue;
-                double r2 = 0.0;
-                for (int a = 0; a < 3; ++a) {
-                    p[a] = 0.5 * (V[3 * u + a] + V[3 * w + a]);
-                    r2 += (V[3 * u + a] - V[3 * w + a]) * (V[3 * u + a] - V[3 * w + a]);
-                }
-                bound = 0.5 * sqrt(r2);
+    const int two_pass = on_surface && delta > 0.0;
+    double *t1s = two_pass ? malloc((size_t)(nitems * per) * sizeof(double)) : NULL;
+    double *rGs = two_pass ? malloc((size_t)(4 * nitems * per) * sizeof(double)) : NULL;
+    if (two_pass && (!t1s || !rGs)) { free(t1s); free(rGs); out[0] = -1.0; out[1] = 0.0; return; }
+    double t1max = 0.0;
+    if (two_pass) {  /* pass 1: t1 at every sample (-1: no sample, infinity: no gradient) */
+        for (int64_t i = 0; i < nitems; ++i)
+            for (int k = 0; k < per; ++k) {
+                const int kk = (edges && i >= nt) ? 1 : (edges ? 0 : k);
+                double p[3], bound, G[3];
+                double *t1 = t1s + i * per + k;
+                if (!mb_face_sample(V, nt, tri, edges, i, kk, p, &bound)) { *t1 = -1.0; continue; }
+                const double r = mb_eval(&fd, p, G, NULL) - T;
+                ++stats[2];
+                double *rG = rGs + 4 * (i * per + k);
+                rG[0] = r; rG[1] = G[0]; rG[2] = G[1]; rG[3] = G[2];
+                const double g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
+                *t1 = r == 0.0 ? 0.0 : (g > 0.0 ? fabs(r) / g : INFINITY);
+                if (*t1 > t1max && *t1 <= bound) t1max = *t1;
             }
-            double est, up;
-            const int64_t before = stats[2];
-            const int miss = mb_sample(&fd, &all, p, T, reach, delta, rtol, iters, &est, &up, stats + 2);
-            stats[3] += !miss && stats[2] - before == 2 && delta > 0.0;
-            stats[1] += miss;
-            if (on_surface) {
-                if (up > bound) up = bound;
-                if (est > bound) est = bound;
-            }
-            if (up > mx) mx = up;
-            sum += est;
-            ++stats[0];
-        }
     }
+    /* pass 2 (or the only pass): round 0 the samples of t1 >= t1max / 2, round 1 the rest */
+    for (int round = two_pass ? 0 : 1; round < 2; ++round)
+        for (int64_t i = 0; i < nitems; ++i)
+            for (int k = 0; k < per; ++k) {
+                const int kk = (edges && i >= nt) ? 1 : (edges ? 0 : k);
+                double p[3], bound, est, up;
+                const double t1 = two_pass ? t1s[i * per + k] : 0.0;
+                if (two_pass && t1 < 0.0) continue;
+                const int early = two_pass && t1 >= 0.5 * t1max;
+                if (round == 0 && !early) continue;
+                if (round == 1 && early) continue;
+                if (!mb_face_sample(V, nt, tri, edges, i, kk, p, &bound)) continue;
+                ++stats[0];
+                if (two_pass && round == 1 && bound <= mx && (1.0 + delta) * t1 <= 0.1 * reach) {
+                    sum += t1 < bound ? t1 : bound;  /* cannot raise the maximum */
+                    ++stats[3];
+                    continue;
+                }
+                const int64_t before = stats[2] - two_pass;  /* pass 1's evaluation counted */
+                const int miss = mb_sample(&fd, &all, p, T, reach, delta, rtol, iters,
+                                           two_pass ? rGs + 4 * (i * per + k) : NULL, &est, &up,
+                                           stats + 2);
+                stats[3] += !miss && stats[2] - before == 2 && delta > 0.0;
+                stats[1] += miss;
+                if (on_surface) {
+                    if (up > bound) up = bound;
+                    if (est > bound) est = bound;
+                }
+                if (up > mx) mx = up;
+                sum += est;
+            }
+    free(t1s); free(rGs);
     out[0] = mx; out[1] = sum;
 }
