@@ -6,6 +6,7 @@ import bpy
 import numpy as np
 
 from ..addon import bridge, bridge_meta, reports
+from ..addon.geometry.implicit.closed_mesh import closed_topology
 from ..addon.geometry.implicit.forces import FORCES
 from ..addon.geometry.implicit.metaballs import metaball_field
 from ..addon.geometry.mesh.arrays import Attribute, MeshArrays
@@ -65,14 +66,20 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
         cell = resolution or (None if target_error else default_cell)
         result = polygonize(field, cell, target_error=target_error or None, adaptive=adaptive,
                             newton_steps=newton_steps)
+        # the polygonizer's meshes are closed and oriented: verified in two sorts (the general
+        # topology, three times over, took 3-4x the polygonization); else the general one
+        topo = closed_topology(len(result.positions), result.corners.reshape(-1, 3))
         arrays = MeshArrays(result.positions, result.offsets, result.corners,
-                            name=f"{obj.name}_polygonized")
+                            name=f"{obj.name}_polygonized",
+                            edges=None if topo is None else topo.edges,
+                            corner_edge=None if topo is None else topo.corner_edge)
         arrays.attributes["implicit_normal"] = Attribute("POINT", "FLOAT_VECTOR", result.normals)
-        topo = Topology(arrays.n_verts, arrays.offsets, arrays.corners)
+        if topo is None:
+            topo = Topology(arrays.n_verts, arrays.offsets, arrays.corners)
         out = bridge.new_object(arrays, name=arrays.name,
                                 collection=collection or (obj.users_collection[0]
                                                           if obj.users_collection else None),
-                                like=obj)
+                                like=obj, corner_edge=arrays.corner_edge)
     report = reports.base_report(OP, obj.name, (arrays.n_verts, topo.n_edges, arrays.n_faces),
                                  elapsed())
     report.update(
@@ -90,7 +97,8 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
         target_error=float(target_error) if target_error else None,
         measure_time_s=round(result.measure_time_s, 6), cells=result.cells,
         components=int(topo.n_components), manifold=bool(topo.is_manifold),
-        oriented=bool(topo.is_oriented), closed=not bool(topo.boundary_edge_mask.any()),
+        oriented=bool(topo.is_oriented),
+        closed=bool(getattr(topo, "is_closed", False) or not topo.boundary_edge_mask.any()),
         polygonize_time_s=round(result.time_s, 6))
     reports.store(obj, report)
     reports.store(out, report)

@@ -1152,15 +1152,12 @@ static int mb_face_sample(const double *V, int64_t nt, const int64_t *tri, const
  * centroid's: to its nearest corner, a midpoint's: half its edge). out = {max of the upper
  * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order}.
  *
- * With on_surface and delta > 0, in two passes: the first evaluates F and its gradient once at
- * every sample (its first-order distance t1); the second gives mb_sample's full bracketed search
- * first to the samples of the largest t1 (the running maximum M of the upper bounds rises
- * early), then to every sample whose vertex bound is above M (it could raise the maximum) or
- * whose t1 is beyond the first-order range (reach / 10: the mean takes its search); any other
- * sample's upper bound is at most its vertex bound <= M, so it cannot change the maximum, and
- * the mean takes min(t1, vertex bound), the estimate mb_sample's first-order check accepts.
- * mb_sample starts from pass 1's evaluation: a sample costs 1 evaluation, 2 when checked.
- * The maximum is the same as with the full search everywhere. out[0] = -1: out of memory. */
+ * With on_surface and delta > 0, a sample whose vertex bound is at most the running maximum M
+ * of the upper bounds (it cannot raise the maximum: its own upper bound is at most that bound)
+ * and whose first-order distance t1 is within the first-order range (reach / 10) takes t1
+ * (capped by the vertex bound) for the mean without mb_sample's check; every other sample gets
+ * the full bracketed search, which starts from the evaluation already made. The maximum is the
+ * same as with the full search everywhere; a skipped sample costs 1 evaluation. */
 void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const double *el,
                              const int64_t *start, const int64_t *items, const double *V,
                              int64_t nt, const int64_t *tri, int64_t ne, const int64_t *edges,
@@ -1171,60 +1168,35 @@ void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const doub
     const double T = par[0], reach = par[1], delta = par[2], rtol = par[3];
     mb_local all = {-1, NULL};  /* each point's own bucket: a list per face measured no faster */
     double mx = 0.0, sum = 0.0;
-    const int64_t nitems = nt + (edges ? ne : 0), per = edges ? 1 : 4;
+    const int skip = on_surface && delta > 0.0;
     for (int a = 0; a < 4; ++a) stats[a] = 0;
-    const int two_pass = on_surface && delta > 0.0;
-    double *t1s = two_pass ? malloc((size_t)(nitems * per) * sizeof(double)) : NULL;
-    double *rGs = two_pass ? malloc((size_t)(4 * nitems * per) * sizeof(double)) : NULL;
-    if (two_pass && (!t1s || !rGs)) { free(t1s); free(rGs); out[0] = -1.0; out[1] = 0.0; return; }
-    double t1max = 0.0;
-    if (two_pass) {  /* pass 1: t1 at every sample (-1: no sample, infinity: no gradient) */
-        for (int64_t i = 0; i < nitems; ++i)
-            for (int k = 0; k < per; ++k) {
-                const int kk = (edges && i >= nt) ? 1 : (edges ? 0 : k);
-                double p[3], bound, G[3];
-                double *t1 = t1s + i * per + k;
-                if (!mb_face_sample(V, nt, tri, edges, i, kk, p, &bound)) { *t1 = -1.0; continue; }
-                const double r = mb_eval(&fd, p, G, NULL) - T;
+    for (int64_t i = 0; i < nt + (edges ? ne : 0); ++i)
+        for (int k = i >= nt ? 1 : 0; k < (i >= nt ? 2 : (edges ? 1 : 4)); ++k) {
+            double p[3], bound, est, up, rG[4];
+            if (!mb_face_sample(V, nt, tri, edges, i, k, p, &bound)) continue;
+            ++stats[0];
+            if (skip && bound <= mx) {
+                rG[0] = mb_eval(&fd, p, rG + 1, NULL) - T;
                 ++stats[2];
-                double *rG = rGs + 4 * (i * per + k);
-                rG[0] = r; rG[1] = G[0]; rG[2] = G[1]; rG[3] = G[2];
-                const double g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
-                *t1 = r == 0.0 ? 0.0 : (g > 0.0 ? fabs(r) / g : INFINITY);
-                if (*t1 > t1max && *t1 <= bound) t1max = *t1;
-            }
-    }
-    /* pass 2 (or the only pass): round 0 the samples of t1 >= t1max / 2, round 1 the rest */
-    for (int round = two_pass ? 0 : 1; round < 2; ++round)
-        for (int64_t i = 0; i < nitems; ++i)
-            for (int k = 0; k < per; ++k) {
-                const int kk = (edges && i >= nt) ? 1 : (edges ? 0 : k);
-                double p[3], bound, est, up;
-                const double t1 = two_pass ? t1s[i * per + k] : 0.0;
-                if (two_pass && t1 < 0.0) continue;
-                const int early = two_pass && t1 >= 0.5 * t1max;
-                if (round == 0 && !early) continue;
-                if (round == 1 && early) continue;
-                if (!mb_face_sample(V, nt, tri, edges, i, kk, p, &bound)) continue;
-                ++stats[0];
-                if (two_pass && round == 1 && bound <= mx && (1.0 + delta) * t1 <= 0.1 * reach) {
-                    sum += t1 < bound ? t1 : bound;  /* cannot raise the maximum */
+                const double g = sqrt(rG[1] * rG[1] + rG[2] * rG[2] + rG[3] * rG[3]);
+                const double t1 = rG[0] == 0.0 ? 0.0 : (g > 0.0 ? fabs(rG[0]) / g : INFINITY);
+                if ((1.0 + delta) * t1 <= 0.1 * reach) {  /* cannot raise the maximum */
+                    sum += t1 < bound ? t1 : bound;
                     ++stats[3];
                     continue;
                 }
-                const int64_t before = stats[2] - two_pass;  /* pass 1's evaluation counted */
-                const int miss = mb_sample(&fd, &all, p, T, reach, delta, rtol, iters,
-                                           two_pass ? rGs + 4 * (i * per + k) : NULL, &est, &up,
-                                           stats + 2);
-                stats[3] += !miss && stats[2] - before == 2 && delta > 0.0;
-                stats[1] += miss;
-                if (on_surface) {
-                    if (up > bound) up = bound;
-                    if (est > bound) est = bound;
-                }
-                if (up > mx) mx = up;
-                sum += est;
             }
-    free(t1s); free(rGs);
+            const int64_t before = stats[2] - (skip && bound <= mx);  /* rG's evaluation */
+            const int miss = mb_sample(&fd, &all, p, T, reach, delta, rtol, iters,
+                                       skip && bound <= mx ? rG : NULL, &est, &up, stats + 2);
+            stats[3] += !miss && stats[2] - before == 2 && delta > 0.0;
+            stats[1] += miss;
+            if (on_surface) {
+                if (up > bound) up = bound;
+                if (est > bound) est = bound;
+            }
+            if (up > mx) mx = up;
+            sum += est;
+        }
     out[0] = mx; out[1] = sum;
 }
