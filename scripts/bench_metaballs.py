@@ -12,7 +12,10 @@ one's distance from F = T bracketed: the first-order estimate checked by one eva
 the gradient line's root, a path along the gradient curve and foot-point steps; no root within a
 cell counts as the cell), in scene units, with its Euler characteristic. Times are the best of 5 runs (3 above 0.5 s, 1 above 2 s); ours on a fresh field,
 without the measurement; "with error (s)" is ours end to end with the distance
-measurement the operator and the CLI report (best of the same rounds; Blender reports none). At
+measurement the operator and the CLI report (best of the same rounds; Blender reports none);
+"operator (s)" is ``advgfx.polygonize``'s whole call on the metaball object (reading it, the
+kernel, the measurement, the mesh object built and linked, its topology report), the fair
+counterpart of Blender's depsgraph evaluation, which builds its mesh too. At
 equal error, our time (without and with the error figure) is interpolated log-log between our
 runs at the peer's mean and at its max distance.
 
@@ -24,6 +27,7 @@ Prints markdown tables; writes ``docs/metaballs_bench.md`` and ``docs/metaballs_
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 from pathlib import Path
 
@@ -46,6 +50,7 @@ OURS = {"ours cubes": ("cubes", True, (0.4, 0.28, 0.2, 0.14, 0.1, 0.07, 0.05, 0.
         "ours cubes, numpy fallback": ("cubes", False, (0.28, 0.2)),
         "ours tetrahedra": ("tetrahedra", True, (0.2,))}
 SERIES = ("ours cubes",)  # compared at Blender's error
+_OPS = None  # operators.metaballs, loaded in main
 
 
 def _best(run, repeats=5):
@@ -80,7 +85,7 @@ def _runs(name, quick):
     for res in BLENDER[:2] if quick else BLENDER:
         obj.data.resolution = res
         t, mesh = _best(lambda: evaluate(obj))
-        rows.append(("Blender", res, len(mesh[0]), t, *_measure(field, mesh, res), None))
+        rows.append(("Blender", res, len(mesh[0]), t, *_measure(field, mesh, res), None, None))
     for series, (method, fast, cells) in OURS.items():
         old = native.use_native(fast)
         try:
@@ -93,15 +98,28 @@ def _runs(name, quick):
                     return p.time_s + p.measure_time_s, p
                 t, p = _best(run)
                 e2e, full = _best(run_measured)
+                op = _best(lambda: _operator(obj, h))[0] if series in SERIES else None
                 rows.append((series, h, len(p.positions), t,
-                             *_measure(field, (p.positions, p.offsets, p.corners), h), e2e))
+                             *_measure(field, (p.positions, p.offsets, p.corners), h), e2e, op))
         finally:
             native.use_native(old)
     return rows
 
 
+def _operator(obj, h):
+    """``advgfx.polygonize``'s own call on the metaball object (read the elements, polygonize,
+    measure, build and link the mesh object, its topology report): its ``time_s``; the new
+    object removed again."""
+    report = _OPS.polygonize_report(obj, resolution=h)
+    out = bpy.data.objects[report["output_object"]]
+    mesh = out.data
+    bpy.data.objects.remove(out)
+    bpy.data.meshes.remove(mesh)
+    return report["time_s"], report
+
+
 def _time_at(rows, series, col, error, tcol=3):
-    """Our time (column ``tcol``: 3 polygonization, 7 with the error figure) at ``error`` in
+    """Our time (column ``tcol``: 3 polygonization, 7 with the error figure, 8 the operator) at ``error`` in
     column ``col`` (4 mean, 5 max): log-log between our runs."""
     pts = sorted((r[col], r[tcol]) for r in rows if r[0] == series)
     e, t = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
@@ -115,28 +133,36 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="fewer resolutions")
     args = ap.parse_args(argv)
+    global _OPS
+    import _loader
+    pkg = _loader.load_package()
+    _OPS = importlib.import_module(pkg.__name__ + ".operators.metaballs")
     lines, all_rows = [], {}
     for name in SCENES:
         rows = _runs(name, args.quick)
         all_rows[name] = rows
         lines += [f"### {name}", "", "| method | cell | V | time (s) | mean distance | "
-                  "max distance | chi | with error (s) |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+                  "max distance | chi | with error (s) | operator (s) |",
+                  "|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
         lines += [f"| {s} | {h:g} | {n:,} | {t:.3f} | {mean:.2e} | {mx:.2e} | {chi} | "
-                  + ("–" if e2e is None else f"{e2e:.3f}") + " |"
-                  for s, h, n, t, mean, mx, chi, e2e in rows]
+                  + " | ".join("–" if x is None else f"{x:.3f}" for x in (e2e, op)) + " |"
+                  for s, h, n, t, mean, mx, chi, e2e, op in rows]
         for series in SERIES:
             lines += ["", f"At Blender's error, {series} interpolated (log-log between its runs): "
-                      "Blender's time / ours (> 1: ours faster); ours without, then with the "
-                      "error figure the operator reports.", "",
+                      "Blender's time (its depsgraph evaluation, which builds its mesh) / ours "
+                      "(> 1: ours faster); ours: the kernel without, then with the error figure "
+                      "(no mesh object), then the whole operator (reads the metaball, "
+                      "polygonizes, measures, builds and links the mesh object).", "",
                       "| Blender cell | Blender time (s) | ours at its mean (s) | ratio | "
-                      "with error (s) | ratio | ours at its max (s) | ratio | with error (s) | "
-                      "ratio |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+                      "with error (s) | ratio | operator (s) | ratio | ours at its max (s) | "
+                      "ratio | with error (s) | ratio | operator (s) | ratio |",
+                      "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
             for r in rows:
                 if r[0] != "Blender":
                     continue
                 cells = []
                 for col in (4, 5):
-                    for tcol in (3, 7):
+                    for tcol in (3, 7, 8):
                         t = _time_at(rows, series, col, r[col], tcol)
                         cells += ["–", "–"] if t is None else [f"{t:.3f}", f"{r[3] / t:.2f}x"]
                 lines.append(f"| {r[1]:g} | {r[3]:.3f} | " + " | ".join(cells) + " |")
@@ -156,11 +182,12 @@ def main(argv=None):
         for i, (col, what) in enumerate(((4, "mean"), (5, "max"))):
             ax = axes[i, j]
             for series in dict.fromkeys(r[0] for r in all_rows[name]):
-                for tcol, label in ((3, series), (7, f"{series}, with the error figure")):
+                for tcol, label in ((3, series), (7, f"{series}, with the error figure"),
+                                    (8, f"{series}, the operator")):
                     pts = sorted((r[tcol], r[col]) for r in all_rows[name]
                                  if r[0] == series and r[tcol] is not None)
                     if pts and (tcol == 3 or series in SERIES):
-                        ax.loglog(*zip(*pts), "o-" if tcol == 3 else "s--", label=label)
+                        ax.loglog(*zip(*pts), {3: "o-", 7: "s--", 8: "^:"}[tcol], label=label)
             ax.set_title(f"{name}: {what} distance")
             ax.set_xlabel("run time (s)")
             ax.set_ylabel(f"{what} distance from the surface (scene units)")

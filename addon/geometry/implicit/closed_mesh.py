@@ -16,6 +16,12 @@ import numpy as np
 
 from ..mesh.topology import connected_components
 
+try:  # optional fast path (Blender ships without scipy): its C union of the edge graph
+    from scipy.sparse import coo_matrix as _coo
+    from scipy.sparse.csgraph import connected_components as _sp_components
+except ImportError:  # pragma: no cover
+    _coo = None
+
 __all__ = ["ClosedTopology", "closed_topology"]
 
 
@@ -59,19 +65,26 @@ def closed_topology(n, triangles):
     corner_edge[r_idx] = pos
     # vertex manifoldness: one cycle of the rotation per vertex with faces
     twin = np.empty(len(a), dtype=np.int64)
-    twin[f_idx[order[pos]]] = r_idx
-    twin[r_idx] = f_idx[order[pos]]
-    nxt = np.arange(len(a)) + 1
+    mate = f_idx[order[pos]]
+    twin[mate] = r_idx
+    twin[r_idx] = mate
+    ids = np.arange(len(a))
+    nxt = ids + 1
     nxt[2::3] -= 3
     sigma = nxt[twin]  # the corner at the same vertex in the next face around it
-    label, jump = np.arange(len(a)), sigma.copy()
+    label, jump = ids, sigma
     while True:  # the smallest corner of each cycle, by pointer doubling
         new = np.minimum(label, label[jump])
         if np.array_equal(new, label) and np.array_equal(label[sigma], label):
             break
         label, jump = new, jump[jump]
-    if int((label == np.arange(len(a))).sum()) != n:  # a vertex of two fans: pinched
+    if int(np.count_nonzero(label == ids)) != n:  # a vertex of two fans: pinched
         return None
-    edges = np.column_stack([sk // n, sk % n])
-    _, k = connected_components(n, edges[:, 0], edges[:, 1])
+    first = f_idx[order]
+    edges = np.column_stack([a[first], b[first]])
+    if _coo is not None:
+        k, _ = _sp_components(_coo((np.ones(len(edges), np.int8), (edges[:, 0], edges[:, 1])),
+                                   shape=(n, n)), directed=False)
+    else:
+        _, k = connected_components(n, edges[:, 0], edges[:, 1])
     return ClosedTopology(edges, corner_edge, k)
