@@ -18,7 +18,8 @@ import ctypes
 import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
-           "intersect8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance"]
+           "intersect8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance",
+           "mb_closed_topology"]
 
 VERSION = 7  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -43,6 +44,7 @@ _SIGNATURES = {
     "advgfx_mb_project": [_PTR] * 5 + [_I64, _PTR, ctypes.c_double, ctypes.c_double,
                                         ctypes.c_double, _I64, _PTR, _PTR],
     "advgfx_mb_mesh_distance": [_PTR] * 6 + [_I64, _PTR, _I64, _PTR, _PTR, _I64, _I64, _PTR, _PTR],
+    "advgfx_mb_closed_topology": [_I64, _I64] + [_PTR] * 4,
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p}
 
@@ -307,3 +309,18 @@ def mb_mesh_distance(packed, V, tri, edges, T, reach, delta, rtol, iters, on_sur
     if out[0] < 0:
         raise MemoryError("advgfx_mb_mesh_distance: out of memory")
     return float(out[0]), float(out[1]), *(int(x) for x in stats)
+
+
+def mb_closed_topology(n, tri):
+    """``implicit.closed_mesh.closed_topology`` in C: (edges (E, 2), corner_edge (3F,),
+    components), or None when ``tri`` (F, 3) over ``n`` vertices is not closed, oriented and
+    manifold with every vertex on a face."""
+    tri = np.ascontiguousarray(tri, dtype=np.int64).reshape(-1, 3)
+    edges = np.empty((3 * len(tri) // 2, 2), dtype=np.int64)
+    corner_edge = np.empty(3 * len(tri), dtype=np.int64)
+    stats = np.zeros(2, dtype=np.int64)
+    _load().advgfx_mb_closed_topology(int(n), len(tri), tri.ctypes.data, edges.ctypes.data,
+                                      corner_edge.ctypes.data, stats.ctypes.data)
+    if stats[0] < 0:
+        raise MemoryError("advgfx_mb_closed_topology: out of memory")
+    return (edges, corner_edge, int(stats[1])) if stats[0] == 1 else None

@@ -5,6 +5,7 @@ or inconsistently oriented."""
 import numpy as np
 import pytest
 
+from addon.geometry import native
 from addon.geometry.implicit.closed_mesh import closed_topology
 from addon.geometry.implicit.metaballs import metaball_field
 from addon.geometry.implicit.polygonize import polygonize
@@ -16,16 +17,23 @@ _OCTA = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
 
 
 def _general(n, tri):
-    t = Topology(n, np.arange(0, 3 * len(tri) + 1, 3), tri.ravel())
-    return t
+    return Topology(n, np.arange(0, 3 * len(tri) + 1, 3), tri.ravel())
+
+
+@pytest.fixture(params=["C", "numpy"], autouse=True)
+def path(request):
+    """Every test on the C path (when the library is there) and the numpy one."""
+    if request.param == "C" and not native.available():
+        pytest.skip("advgfx_native not loaded")
+    old = native.use_native(request.param == "C")
+    yield
+    native.use_native(old)
 
 
 def test_matches_the_general_topology_on_polygonized_meshes():
-    rng = np.random.default_rng(3)
-    neg = np.zeros(30, bool)
-    neg[:3] = True
-    f = metaball_field(rng.uniform(0, 5, (30, 3)), radius=1.3, stiffness=2.0, threshold=0.6,
-                       negative=neg)
+    centres = np.random.default_rng(3).uniform(0, 5, (30, 3))
+    f = metaball_field(centres, radius=1.3, stiffness=2.0, threshold=0.6,
+                       negative=np.arange(30) < 3)
     p = polygonize(f, 0.25, measure=False)
     tri = p.corners.reshape(-1, 3)
     c, t = closed_topology(len(p.positions), tri), _general(len(p.positions), tri)

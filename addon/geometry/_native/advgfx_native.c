@@ -1200,3 +1200,85 @@ void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const doub
         }
     out[0] = mx; out[1] = sum;
 }
+
+/* implicit/closed_mesh.closed_topology in C: the edges (E = 3 nt / 2, sorted by (min, max)) and
+ * corner edges of a closed, consistently oriented, edge- and vertex-manifold triangle mesh with
+ * every vertex on a face, and its number of components (stats = {1: verified, components};
+ * stats[0] = 0: not such a mesh, nothing else meaningful; -1: out of memory). Each half-edge's
+ * twin is found in its head's list of outgoing half-edges (linear time, no sort). */
+static int64_t mb_root(int64_t *parent, int64_t x)
+{
+    while (parent[x] != x) { parent[x] = parent[parent[x]]; x = parent[x]; }
+    return x;
+}
+
+void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_t *edges,
+                               int64_t *corner_edge, int64_t *stats)
+{
+    const int64_t C = 3 * nt;
+    stats[0] = 0; stats[1] = 0;
+    if (n <= 0 || nt <= 0 || C % 2) return;
+    int64_t *off = calloc((size_t)(n + 1), sizeof(int64_t)), *out = malloc((size_t)C * sizeof(int64_t));
+    int64_t *twin = malloc((size_t)C * sizeof(int64_t)), *parent = malloc((size_t)n * sizeof(int64_t));
+    if (!off || !out || !twin || !parent) { stats[0] = -1; goto done; }
+#define MB_HEAD(c) tri[(c) - (c) % 3 + ((c) % 3 + 1) % 3]
+    for (int64_t c = 0; c < C; ++c) {
+        if (tri[c] < 0 || tri[c] >= n || tri[c] == MB_HEAD(c)) goto done;
+        ++off[tri[c] + 1];
+    }
+    for (int64_t v = 0; v < n; ++v) {
+        if (off[v + 1] == 0) goto done;  /* a vertex on no face */
+        off[v + 1] += off[v];
+    }
+    for (int64_t v = 0; v < n; ++v) parent[v] = off[v];  /* fill cursor, reset below */
+    for (int64_t c = 0; c < C; ++c) out[parent[tri[c]]++] = c;
+    for (int64_t c = 0; c < C; ++c) {  /* twin: the one half-edge b -> a */
+        const int64_t a = tri[c], b = MB_HEAD(c);
+        int64_t found = -1;
+        for (int64_t j = off[b]; j < off[b + 1]; ++j)
+            if (MB_HEAD(out[j]) == a) {
+                if (found >= 0) goto done;  /* b -> a twice: more than two faces or misoriented */
+                found = out[j];
+            }
+        if (found < 0) goto done;  /* open, or a neighbour traverses it the same way */
+        twin[c] = found;
+    }
+    for (int64_t c = 0; c < C; ++c)  /* a -> b twice (its twins would coincide) */
+        if (twin[twin[c]] != c) goto done;
+    int64_t e = 0;
+    for (int64_t v = 0; v < n; ++v) {
+        /* the edges (v, b > v) in order of b: insertion sort of v's few outgoing half-edges */
+        for (int64_t j = off[v] + 1; j < off[v + 1]; ++j) {
+            const int64_t c = out[j];
+            int64_t i = j - 1;
+            while (i >= off[v] && MB_HEAD(out[i]) > MB_HEAD(c)) { out[i + 1] = out[i]; --i; }
+            out[i + 1] = c;
+        }
+        for (int64_t j = off[v]; j < off[v + 1]; ++j) {
+            const int64_t c = out[j], b = MB_HEAD(c);
+            if (b < v) continue;
+            edges[2 * e] = v; edges[2 * e + 1] = b;
+            corner_edge[c] = corner_edge[twin[c]] = e;
+            ++e;
+        }
+        /* one fan: the rotation next(twin(c)) visits all of v's corners from one of them */
+        int64_t steps = 0, c = out[off[v]];
+        do {
+            const int64_t t = twin[c];
+            c = t - t % 3 + (t % 3 + 1) % 3;
+            ++steps;
+        } while (c != out[off[v]] && steps <= off[v + 1] - off[v]);
+        if (steps != off[v + 1] - off[v]) goto done;
+    }
+    if (2 * e != C) goto done;
+    for (int64_t v = 0; v < n; ++v) parent[v] = v;
+    int64_t k = n;
+    for (int64_t i = 0; i < e; ++i) {
+        const int64_t ra = mb_root(parent, edges[2 * i]), rb = mb_root(parent, edges[2 * i + 1]);
+        if (ra != rb) { parent[ra < rb ? rb : ra] = ra < rb ? ra : rb; --k; }
+    }
+    stats[0] = 1; stats[1] = k;
+#undef MB_HEAD
+done:
+    free(off); free(out); free(twin); free(parent);
+}

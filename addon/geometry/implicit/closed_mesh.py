@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import native
 from ..mesh.topology import connected_components
 
 try:  # optional fast path (Blender ships without scipy): its C union of the edge graph
@@ -42,6 +43,9 @@ def closed_topology(n, triangles):
     tri = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
     if not len(tri) or tri.min() < 0 or tri.max() >= n:
         return None
+    if native.available():  # the same checks in linear time (twins from per-vertex lists)
+        got = native.mb_closed_topology(n, tri)
+        return None if got is None else ClosedTopology(*got)
     a = tri.ravel()
     b = tri[:, [1, 2, 0]].ravel()
     fwd = a < b
