@@ -28,7 +28,11 @@ vertices lie on the surface (``on_surface``), the distance to the face's nearest
 an edge for a midpoint) bounds it too. Every figure is thus an upper bound of the distance along
 some path to the surface, which is at least the Euclidean distance; to first order they agree.
 With the ``advgfx_native`` library a metaball field does all of this in one C pass
-(:meth:`~.metaballs.MetaballField.face_distance`), the field's elements gathered once per face.
+(:meth:`~.metaballs.MetaballField.face_distance`). There, with ``on_surface``, a sample whose
+vertex bound is at most the running maximum cannot raise the maximum, so it skips step 1's
+check (one evaluation instead of two; the mean takes its ``t1``, capped by the bound, when
+``t1`` is in step 1's range): the maximum is the same, the mean that of step 1 wherever its
+check would have passed.
 """
 
 from __future__ import annotations
