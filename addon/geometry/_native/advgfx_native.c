@@ -713,27 +713,38 @@ static int64_t mb_edge_root(const mb_field *fd, const mb_local *L, const double 
                             double *V, double *G, double *Fv)
 {
     const double eps = 2.220446049250313e-16, sign = a_inside ? 1.0 : -1.0;
-    double lo = 0.0, hi = 1.0, dx_old = 1.0, x[3], S;
+    double lo = 0.0, hi = 1.0, dx_old = 1.0, x[3], S, F = 0.0, u = 0.0;
     int64_t spent = 0;
+    int settled = 0;  /* 1: x is the vertex (hit); 2: a Newton step of at most 1e-8 from x */
     for (int64_t it = 0; it < steps; ++it) {
         for (int a = 0; a < 3; ++a) x[a] = pa[a] + t * e[a];
-        const double F = mb_eval_local(fd, L, x, G, &S);
+        F = mb_eval_local(fd, L, x, G, &S);
         ++spent;
-        const double u = sign * (F - T), du = sign * (G[0] * e[0] + G[1] * e[1] + G[2] * e[2]);
+        u = sign * (F - T);
+        const double du = sign * (G[0] * e[0] + G[1] * e[1] + G[2] * e[2]);
         if (u > 0) lo = t;
         if (u < 0) hi = t;
         double tn = t - u / du;
-        if (!(tn > lo && tn < hi) || fabs(2.0 * u) > fabs(dx_old * du)) tn = 0.5 * (lo + hi);
+        const int newton = tn > lo && tn < hi && !(fabs(2.0 * u) > fabs(dx_old * du));
+        if (!newton) tn = 0.5 * (lo + hi);
         const int hit = fabs(u) <= 4.0 * eps * (fabs(T) + S);
         const double step = fabs(tn - t);
-        if (!hit) t = tn;
+        if (hit) { settled = 1; break; }
+        t = tn;
         dx_old = step;
         /* a Newton step below 1e-8 of the edge leaves an error of its square: taken, not checked */
-        if (hit || hi - lo <= 4.0 * eps || step <= 4.0 * eps || (step <= 1e-8 && tn > lo && tn < hi))
-            break;
+        if (newton && step <= 1e-8) { settled = 2; break; }
+        if (hi - lo <= 4.0 * eps || step <= 4.0 * eps) break;
     }
     t = t < lo ? lo : (t > hi ? hi : t);
     for (int a = 0; a < 3; ++a) V[a] = pa[a] + t * e[a];
+    if (settled) {
+        /* F and the normal at the vertex from the last evaluation, at most 1e-8 of the edge
+         * away: F there is T to within that step squared (Newton's remainder), the gradient
+         * to within 1e-8 of its change along the edge; no evaluation more */
+        *Fv = settled == 1 ? F : T;
+        return spent;
+    }
     *Fv = mb_eval_local(fd, L, V, G, NULL);  /* F and the normal at the vertex itself */
     return spent + 1;
 }
@@ -1037,7 +1048,7 @@ static double mb_line_root(const mb_field *fd, const mb_local *L, const double *
 
 /* distance._project for one point p: its distance from F = T, *est (the figure the mean takes)
  * and *up (an upper bound: the maximum takes it), at most reach; returns 1 when no root was
- * found within reach (both are reach then). In order:
+ * found within reach (both are reach then); rG: {F - T, gradient} at p when already known. In order:
  * - delta > 0: the first-order estimate t1 = |F - T| / |grad F|, accepted when F has crossed T
  *   at (1 + delta) t1 <= reach / 10 along the gradient line (one evaluation: *up =
  *   (1 + delta) t1); a point farther off may have the surface nearer in another direction;
@@ -1050,12 +1061,16 @@ static double mb_line_root(const mb_field *fd, const mb_local *L, const double *
  *   point's line root the next y) while they bring y nearer; the distance to y, a point of the
  *   surface, bounds the distance. */
 static int mb_sample(const mb_field *fd, const mb_local *L, const double *p, double T, double reach,
-                     double delta, double rtol, int64_t iters, double *est, double *up,
-                     int64_t *spent)
+                     double delta, double rtol, int64_t iters, const double *rG, double *est,
+                     double *up, int64_t *spent)
 {
-    double G[3], d[3], q[3], y[3];
-    const double r = mb_eval_local(fd, L, p, G, NULL) - T;
-    ++*spent;
+    double G[3], d[3], q[3], y[3], r;
+    if (rG) {  /* F - T and the gradient at p, already evaluated */
+        r = rG[0]; G[0] = rG[1]; G[1] = rG[2]; G[2] = rG[3];
+    } else {
+        r = mb_eval_local(fd, L, p, G, NULL) - T;
+        ++*spent;
+    }
     *est = *up = reach;
     if (r == 0.0) { *est = *up = 0.0; return 0; }
     double g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
@@ -1155,9 +1170,39 @@ void advgfx_mb_project(const int64_t *ipar, const double *fpar, const double *el
     stats[0] = 0; stats[1] = 0;
     for (int64_t i = 0; i < n; ++i) {
         double est;
-        stats[0] += mb_sample(&fd, &all, P + 3 * i, T, reach, 0.0, rtol, iters, &est, dist + i,
-                              stats + 1);
+        stats[0] += mb_sample(&fd, &all, P + 3 * i, T, reach, 0.0, rtol, iters, NULL, &est,
+                              dist + i, stats + 1);
     }
+}
+
+/* sample j of advgfx_mb_mesh_distance's enumeration (triangle i's centroid, k = 0, and its
+ * a < b edges' midpoints, k = 1..3; or edge i - nt's midpoint) into p and the distance to the
+ * face's nearest vertex into *bound; 0 when it is no sample (an edge with a > b) */
+static int mb_face_sample(const double *V, int64_t nt, const int64_t *tri, const int64_t *edges,
+                          int64_t i, int k, double *p, double *bound)
+{
+    const int is_edge = i >= nt;
+    const int64_t *ids = is_edge ? edges + 2 * (i - nt) : tri + 3 * i;
+    *bound = INFINITY;
+    if (k == 0) {
+        for (int a = 0; a < 3; ++a)
+            p[a] = (V[3 * ids[0] + a] + V[3 * ids[1] + a] + V[3 * ids[2] + a]) / 3.0;
+        for (int c = 0; c < 3; ++c) {
+            double r2 = 0.0;
+            for (int a = 0; a < 3; ++a) r2 += (p[a] - V[3 * ids[c] + a]) * (p[a] - V[3 * ids[c] + a]);
+            if (sqrt(r2) < *bound) *bound = sqrt(r2);
+        }
+        return 1;
+    }
+    const int64_t u = is_edge ? ids[0] : ids[k - 1], w = is_edge ? ids[1] : ids[k % 3];
+    if (!is_edge && u > w) return 0;
+    double r2 = 0.0;
+    for (int a = 0; a < 3; ++a) {
+        p[a] = 0.5 * (V[3 * u + a] + V[3 * w + a]);
+        r2 += (V[3 * u + a] - V[3 * w + a]) * (V[3 * u + a] - V[3 * w + a]);
+    }
+    *bound = 0.5 * sqrt(r2);
+    return 1;
 }
 
 /* distance.mesh_distance's default samples in one pass: each triangle's centroid, and each
@@ -1165,7 +1210,14 @@ void advgfx_mb_project(const int64_t *ipar, const double *fpar, const double *el
  * consistently oriented mesh's edges), measured by mb_sample. on_surface: the vertices lie on F = T (to
  * rounding), so the distance to the nearest vertex of the face also bounds a sample's (a
  * centroid's: to its nearest corner, a midpoint's: half its edge). out = {max of the upper
- * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order}. */
+ * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order}.
+ *
+ * With on_surface and delta > 0, a sample whose vertex bound is at most the running maximum M
+ * of the upper bounds (it cannot raise the maximum: its own upper bound is at most that bound)
+ * and whose first-order distance t1 is within the first-order range (reach / 10) takes t1
+ * (capped by the vertex bound) for the mean without mb_sample's check; every other sample gets
+ * the full bracketed search, which starts from the evaluation already made. The maximum is the
+ * same as with the full search everywhere; a skipped sample costs 1 evaluation. */
 void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const double *el,
                              const int64_t *start, const int64_t *items, const double *V,
                              int64_t nt, const int64_t *tri, int64_t ne, const int64_t *edges,
@@ -1176,35 +1228,27 @@ void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const doub
     const double T = par[0], reach = par[1], delta = par[2], rtol = par[3];
     mb_local all = {-1, NULL};  /* each point's own bucket: a list per face measured no faster */
     double mx = 0.0, sum = 0.0;
+    const int skip = on_surface && delta > 0.0;
     for (int a = 0; a < 4; ++a) stats[a] = 0;
-    for (int64_t i = 0; i < nt + (edges ? ne : 0); ++i) {
-        /* the samples of triangle i: its centroid and (edges == NULL) its a < b edges; of edge
-         * i - nt: its midpoint */
-        const int is_edge = i >= nt;
-        const int64_t *ids = is_edge ? edges + 2 * (i - nt) : tri + 3 * i;
-        for (int k = is_edge ? 1 : 0; k < (is_edge ? 2 : (edges ? 1 : 4)); ++k) {
-            double p[3], bound = INFINITY;
-            if (k == 0) {
-                for (int a = 0; a < 3; ++a)
-                    p[a] = (V[3 * ids[0] + a] + V[3 * ids[1] + a] + V[3 * ids[2] + a]) / 3.0;
-                for (int c = 0; c < 3; ++c) {
-                    double r2 = 0.0;
-                    for (int a = 0; a < 3; ++a) r2 += (p[a] - V[3 * ids[c] + a]) * (p[a] - V[3 * ids[c] + a]);
-                    if (sqrt(r2) < bound) bound = sqrt(r2);
+    for (int64_t i = 0; i < nt + (edges ? ne : 0); ++i)
+        for (int k = i >= nt ? 1 : 0; k < (i >= nt ? 2 : (edges ? 1 : 4)); ++k) {
+            double p[3], bound, est, up, rG[4];
+            if (!mb_face_sample(V, nt, tri, edges, i, k, p, &bound)) continue;
+            ++stats[0];
+            if (skip && bound <= mx) {
+                rG[0] = mb_eval(&fd, p, rG + 1, NULL) - T;
+                ++stats[2];
+                const double g = sqrt(rG[1] * rG[1] + rG[2] * rG[2] + rG[3] * rG[3]);
+                const double t1 = rG[0] == 0.0 ? 0.0 : (g > 0.0 ? fabs(rG[0]) / g : INFINITY);
+                if ((1.0 + delta) * t1 <= 0.1 * reach) {  /* cannot raise the maximum */
+                    sum += t1 < bound ? t1 : bound;
+                    ++stats[3];
+                    continue;
                 }
-            } else {
-                const int64_t u = is_edge ? ids[0] : ids[k - 1], w = is_edge ? ids[1] : ids[k % 3];
-                if (!is_edge && u > w) continue;
-                double r2 = 0.0;
-                for (int a = 0; a < 3; ++a) {
-                    p[a] = 0.5 * (V[3 * u + a] + V[3 * w + a]);
-                    r2 += (V[3 * u + a] - V[3 * w + a]) * (V[3 * u + a] - V[3 * w + a]);
-                }
-                bound = 0.5 * sqrt(r2);
             }
-            double est, up;
-            const int64_t before = stats[2];
-            const int miss = mb_sample(&fd, &all, p, T, reach, delta, rtol, iters, &est, &up, stats + 2);
+            const int64_t before = stats[2] - (skip && bound <= mx);  /* rG's evaluation */
+            const int miss = mb_sample(&fd, &all, p, T, reach, delta, rtol, iters,
+                                       skip && bound <= mx ? rG : NULL, &est, &up, stats + 2);
             stats[3] += !miss && stats[2] - before == 2 && delta > 0.0;
             stats[1] += miss;
             if (on_surface) {
@@ -1213,8 +1257,88 @@ void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const doub
             }
             if (up > mx) mx = up;
             sum += est;
-            ++stats[0];
         }
-    }
     out[0] = mx; out[1] = sum;
+}
+
+/* implicit/closed_mesh.closed_topology in C: the edges (E = 3 nt / 2, sorted by (min, max)) and
+ * corner edges of a closed, consistently oriented, edge- and vertex-manifold triangle mesh with
+ * every vertex on a face, and its number of components (stats = {1: verified, components};
+ * stats[0] = 0: not such a mesh, nothing else meaningful; -1: out of memory). Each half-edge's
+ * twin is found in its head's list of outgoing half-edges (linear time, no sort). */
+static int64_t mb_root(int64_t *parent, int64_t x)
+{
+    while (parent[x] != x) { parent[x] = parent[parent[x]]; x = parent[x]; }
+    return x;
+}
+
+void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_t *edges,
+                               int64_t *corner_edge, int64_t *stats)
+{
+    const int64_t C = 3 * nt;
+    stats[0] = 0; stats[1] = 0;
+    if (n <= 0 || nt <= 0 || C % 2) return;
+    int64_t *off = calloc((size_t)(n + 1), sizeof(int64_t)), *out = malloc((size_t)C * sizeof(int64_t));
+    int64_t *twin = malloc((size_t)C * sizeof(int64_t)), *parent = malloc((size_t)n * sizeof(int64_t));
+    if (!off || !out || !twin || !parent) { stats[0] = -1; goto done; }
+#define MB_HEAD(c) tri[(c) - (c) % 3 + ((c) % 3 + 1) % 3]
+    for (int64_t c = 0; c < C; ++c) {
+        if (tri[c] < 0 || tri[c] >= n || tri[c] == MB_HEAD(c)) goto done;
+        ++off[tri[c] + 1];
+    }
+    for (int64_t v = 0; v < n; ++v) {
+        if (off[v + 1] == 0) goto done;  /* a vertex on no face */
+        off[v + 1] += off[v];
+    }
+    for (int64_t v = 0; v < n; ++v) parent[v] = off[v];  /* fill cursor, reset below */
+    for (int64_t c = 0; c < C; ++c) out[parent[tri[c]]++] = c;
+    for (int64_t c = 0; c < C; ++c) {  /* twin: the one half-edge b -> a */
+        const int64_t a = tri[c], b = MB_HEAD(c);
+        int64_t found = -1;
+        for (int64_t j = off[b]; j < off[b + 1]; ++j)
+            if (MB_HEAD(out[j]) == a) {
+                if (found >= 0) goto done;  /* b -> a twice: more than two faces or misoriented */
+                found = out[j];
+            }
+        if (found < 0) goto done;  /* open, or a neighbour traverses it the same way */
+        twin[c] = found;
+    }
+    for (int64_t c = 0; c < C; ++c)  /* a -> b twice (its twins would coincide) */
+        if (twin[twin[c]] != c) goto done;
+    int64_t e = 0;
+    for (int64_t v = 0; v < n; ++v) {
+        /* the edges (v, b > v) in order of b: insertion sort of v's few outgoing half-edges */
+        for (int64_t j = off[v] + 1; j < off[v + 1]; ++j) {
+            const int64_t c = out[j];
+            int64_t i = j - 1;
+            while (i >= off[v] && MB_HEAD(out[i]) > MB_HEAD(c)) { out[i + 1] = out[i]; --i; }
+            out[i + 1] = c;
+        }
+        for (int64_t j = off[v]; j < off[v + 1]; ++j) {
+            const int64_t c = out[j], b = MB_HEAD(c);
+            if (b < v) continue;
+            edges[2 * e] = v; edges[2 * e + 1] = b;
+            corner_edge[c] = corner_edge[twin[c]] = e;
+            ++e;
+        }
+        /* one fan: the rotation next(twin(c)) visits all of v's corners from one of them */
+        int64_t steps = 0, c = out[off[v]];
+        do {
+            const int64_t t = twin[c];
+            c = t - t % 3 + (t % 3 + 1) % 3;
+            ++steps;
+        } while (c != out[off[v]] && steps <= off[v + 1] - off[v]);
+        if (steps != off[v + 1] - off[v]) goto done;
+    }
+    if (2 * e != C) goto done;
+    for (int64_t v = 0; v < n; ++v) parent[v] = v;
+    int64_t k = n;
+    for (int64_t i = 0; i < e; ++i) {
+        const int64_t ra = mb_root(parent, edges[2 * i]), rb = mb_root(parent, edges[2 * i + 1]);
+        if (ra != rb) { parent[ra < rb ? rb : ra] = ra < rb ? ra : rb; --k; }
+    }
+    stats[0] = 1; stats[1] = k;
+#undef MB_HEAD
+done:
+    free(off); free(out); free(twin); free(parent);
 }
