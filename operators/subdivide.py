@@ -12,6 +12,7 @@ from ..addon import bridge, reports
 from ..addon.geometry.subdivision import butterfly as bf
 from ..addon.geometry.subdivision import catmull_clark as cc
 from ..addon.geometry.subdivision import doo_sabin as ds
+from ..addon.geometry.subdivision import edge_data
 from ..addon.geometry.subdivision import loop as lp
 from ..addon.geometry.subdivision import partial as selection
 from ..addon.geometry.subdivision.transfer import refine_mesh, refine_vertex_groups
@@ -191,7 +192,10 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         if settings.selected_only:  # the faces left as they were keep their edge data and creases
             kept = selection.keep_rest_attributes(arrays, refined, ref, [*dropped, *CREASES])
             dropped = [k for k in dropped if k not in kept]
-        refuse_dropped(obj, dropped, settings.drop_attributes)  # nothing is written yet
+        elif settings.scheme != "DOO_SABIN":  # edge and integer point data, as Blender's Subsurf
+            dropped = edge_data.carry_discrete(arrays, refined, ref, dropped)
+        # custom normals are dropped as Blender's modifier drops them, named in the report
+        refuse_dropped(obj, edge_data.refused(dropped), settings.drop_attributes)  # nothing is written yet
         # vertex groups: the same operator as positions (names, order, locks, active kept);
         # shape keys went through it inside refine_mesh
         groups, weights, members = bridge.read_vertex_groups(obj)

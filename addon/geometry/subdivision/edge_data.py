@@ -1,0 +1,204 @@
+"""Edge data and integer/boolean point data through a refinement, from its vertex numbering
+(bpy-free).
+
+Catmull-Clark, Loop and Butterfly number every level's vertices the same way: the level's
+input vertices first (same ids), then one point per edge, then (Catmull-Clark) one per face.
+So in a refined level, an edge joining an old vertex ``u`` to a new one ``m`` is half of the
+parent edge ``m`` was made from, and ``m``'s two old neighbours *are* that parent edge's ends;
+every other refined edge (edge point to face point, edge point to edge point) lies inside a
+parent face. The parent level's edges are thus read off the refined one, level by level down to
+the input, with nothing but the per-level vertex counts (:func:`level_sizes`): no scheme code.
+
+- Edge attributes (:func:`edge_parents`): a refined edge lying on an input edge ``e`` inherits
+  ``e``'s value, edges inside a face get 0/False. That is what Blender's Subdivision Surface
+  modifier does with ``sharp_edge``, ``uv_seam`` and any other edge attribute.
+- Integer and boolean point attributes (:func:`point_values`): input vertices keep their value;
+  a new point gets the bilinear (ptex) interpolation of the values of the face or edge it was
+  made from, level by level (an edge point the mean of its edge's ends, a face point the mean
+  of the edge points around it, i.e. of its face's corners), rounded to the nearest integer at
+  the end (halves away from zero); a boolean is True when any vertex it is interpolated from is. This is Blender's
+  Subdivision Surface modifier's result (tests/subdivision/test_edge_data.py, against bpy).
+- Custom normals (``custom_normal``) are dropped as that modifier drops them: normals of the
+  unrefined shape do not describe the refined one (:data:`DROPPED_LIKE_BLENDER`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..mesh.arrays import Attribute
+
+__all__ = ["carry_discrete", "edge_parents", "point_values", "level_sizes", "refused",
+           "DROPPED_LIKE_BLENDER", "POINT_TYPES"]
+
+#: dropped without asking, as Blender's Subdivision Surface modifier drops them (see module notes)
+DROPPED_LIKE_BLENDER = ("custom_normal",)
+#: point data rounded after interpolation (a boolean: any of its sources)
+POINT_TYPES = {"INT", "INT8", "INT32_2D", "BOOLEAN"}
+_INT_RANGE = {"INT8": (-128, 127)}
+
+
+def refused(dropped):
+    """The dropped attributes an operator must refuse unless the user opted in (those Blender's
+    modifier keeps too)."""
+    return [name for name in dropped if name not in DROPPED_LIKE_BLENDER]
+
+
+def level_sizes(ref):
+    """Vertex counts of every level of ``ref``, input first: ``[n_0, ..., n_L]``."""
+    shapes = [st.shape for st in ref.stencils] if ref.stencils else None
+    if shapes is None or any(s is None for s in shapes):
+        shapes = [op.shape for op in ref.ops.ops]
+    sizes = [int(ref.n_verts_in)] + [int(s[0]) for s in shapes]
+    if any(int(s[1]) != n for s, n in zip(shapes, sizes)):
+        raise ValueError("the refinement's levels do not fit together")
+    return sizes
+
+
+def _split(edges, n_old):
+    """One level down: ``edges`` (k, 2) of a refined level whose first ``n_old`` vertices are
+    the previous level's. Returns the previous level's edges (one sorted row per edge point, in
+    edge point order) and, per refined edge, the row of the edge it lies on (-1: inside a face)."""
+    lo, hi = edges.min(axis=1), edges.max(axis=1)
+    if np.any(hi < n_old):
+        raise ValueError("a refined edge joins two old vertices: not a one-point-per-edge refinement")
+    half = np.flatnonzero(lo < n_old)
+    order = half[np.argsort(hi[half], kind="stable")]
+    points = hi[order]
+    if points.size % 2 or np.any(points[0::2] != points[1::2]) or np.any(points[2::2] == points[1:-1:2]):
+        raise ValueError("an edge point without exactly two old neighbours: not a one-point-per-edge refinement")
+    pairs = np.sort(lo[order].reshape(-1, 2), axis=1)
+    row = np.full(len(edges), -1, dtype=np.int64)
+    row[order] = np.arange(order.size, dtype=np.int64) // 2
+    return pairs, points[0::2], row
+
+
+def _levels(edges, sizes):
+    """Every level's edges, finest first, each with its split (:func:`_split`)."""
+    out, cur = [], np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    for n_old in reversed(sizes[:-1]):
+        pairs, points, row = _split(cur, n_old)
+        out.append((cur, pairs, points, row))
+        cur = pairs
+    return out, cur
+
+
+def edge_parents(edges_in, edges, sizes):
+    """The input edge every refined edge lies on.
+
+    Parameters
+    ----------
+    edges_in : (E, 2) int
+        The input mesh's edges (any order, either orientation).
+    edges : (E', 2) int
+        The refined mesh's edges.
+    sizes : list of int
+        Vertex counts per level (:func:`level_sizes`).
+
+    Returns
+    -------
+    (E',) int64: index into ``edges_in``, -1 for an edge inside a face (or on an edge the
+    refinement added itself, e.g. a triangulation's diagonal).
+    """
+    levels, base = _levels(edges, sizes)
+    parent = np.arange(len(edges), dtype=np.int64)
+    for _, _, _, row in levels:
+        parent = np.where(parent >= 0, row[np.maximum(parent, 0)], -1)
+    edges_in = np.sort(np.asarray(edges_in, dtype=np.int64).reshape(-1, 2), axis=1)
+    n = max(int(sizes[0]), 1)
+    keys_in = edges_in[:, 0] * n + edges_in[:, 1]
+    order = np.argsort(keys_in, kind="stable")
+    keys = base[:, 0] * n + base[:, 1]
+    at = np.minimum(np.searchsorted(keys_in[order], keys), max(len(order) - 1, 0))
+    found = order[at] if len(order) else np.full(len(keys), -1, dtype=np.int64)
+    found = np.where((keys_in[found] == keys) if len(order) else False, found, -1)
+    return np.where(parent >= 0, found[np.maximum(parent, 0)], -1)
+
+
+def point_values(values, edges, sizes):
+    """Bilinear (ptex) interpolation of point values through the levels (see module notes).
+
+    Parameters
+    ----------
+    values : (n_0, ...) numeric
+    edges : (E', 2) int
+        The refined mesh's edges.
+    sizes : list of int
+        Vertex counts per level (:func:`level_sizes`).
+
+    Returns
+    -------
+    (n_L, ...) float64 (not rounded).
+    """
+    levels, _ = _levels(edges, sizes)
+    v = np.asarray(values, dtype=np.float64)
+    for (cur, pairs, points, _), n_new in zip(reversed(levels), sizes[1:]):
+        n_old = len(v)
+        out = np.zeros((n_new,) + v.shape[1:])
+        out[:n_old] = v
+        out[points] = 0.5 * (v[pairs[:, 0]] + v[pairs[:, 1]])
+        is_edge_point = np.zeros(n_new, dtype=bool)
+        is_edge_point[points] = True
+        is_edge_point[:n_old] = False
+        # face points: the mean of the edge points around them
+        a, b = cur[:, 0], cur[:, 1]
+        face_a = (a >= n_old) & ~is_edge_point[a] & is_edge_point[b]
+        face_b = (b >= n_old) & ~is_edge_point[b] & is_edge_point[a]
+        face, around = np.concatenate([a[face_a], b[face_b]]), np.concatenate([b[face_a], a[face_b]])
+        if face.size:
+            flat = out.reshape(n_new, -1)
+            count = np.bincount(face, minlength=n_new)
+            for k in range(flat.shape[1]):
+                total = np.bincount(face, weights=flat[around, k], minlength=n_new)
+                flat[count > 0, k] = total[count > 0] / count[count > 0]
+        v = out
+    return v
+
+
+def carry_discrete(arrays, refined, ref, dropped):
+    """Carry what :func:`.transfer.refine_mesh` dropped and the vertex numbering allows: edge
+    attributes (:func:`edge_parents`) and integer/boolean point attributes
+    (:func:`point_values`), into ``refined.attributes``.
+
+    Parameters
+    ----------
+    arrays, refined : MeshArrays
+        The input mesh and its refinement by ``ref`` (Catmull-Clark, Loop or Butterfly).
+    ref : Refinement
+    dropped : list of str
+        Names :func:`.transfer.refine_mesh` left out.
+
+    Returns
+    -------
+    list of str: what is still dropped (sorted). A refinement that does not number its vertices
+    so (e.g. Doo-Sabin) carries nothing here.
+    """
+    todo = [n for n in dropped if n in arrays.attributes
+            and (arrays.attributes[n].domain == "EDGE"
+                 or (arrays.attributes[n].domain == "POINT" and arrays.attributes[n].data_type in POINT_TYPES))]
+    if not todo:
+        return sorted(dropped)
+    try:
+        sizes = level_sizes(ref)
+        parent = None
+        if any(arrays.attributes[n].domain == "EDGE" for n in todo):
+            parent = edge_parents(arrays.edges, refined.edges, sizes)
+        if any(arrays.attributes[n].domain == "POINT" for n in todo):
+            _levels(refined.edges, sizes)  # checks the numbering before anything is carried
+    except ValueError:
+        return sorted(dropped)
+    for name in todo:
+        attr = arrays.attributes[name]
+        if attr.domain == "EDGE":
+            values = np.zeros((len(parent),) + attr.values.shape[1:], dtype=attr.values.dtype)
+            values[parent >= 0] = attr.values[parent[parent >= 0]]
+        elif attr.data_type == "BOOLEAN":
+            values = point_values(np.asarray(attr.values, dtype=bool), refined.edges, sizes) > 0
+        else:
+            mean = point_values(attr.values, refined.edges, sizes)
+            values = np.sign(mean) * np.floor(np.abs(mean) + 0.5)   # halves away from zero, as Blender
+            lo, hi = _INT_RANGE.get(attr.data_type, (-2 ** 31, 2 ** 31 - 1))
+            values = np.clip(values, lo, hi).astype(attr.values.dtype)
+        refined.attributes[name] = Attribute(attr.domain, attr.data_type, values)
+    return sorted(n for n in dropped if n not in todo)
+
