@@ -74,9 +74,10 @@ def test_attributes_carried_and_materials_inherited(blender):
         m.attributes.new("material_index", "INT", "FACE").data.foreach_set("value", mi)
     w = m.attributes.new("weight", "FLOAT", "POINT")
     w.data.foreach_set("value", np.arange(8, dtype=np.float32))
-    m.attributes.new("flag", "BOOLEAN", "POINT")
-    # a boolean point attribute can't be interpolated: refused by default, nothing changed
-    with pytest.raises(RuntimeError, match=r"flag \(point boolean\) cannot be carried.*Drop Attributes"):
+    m.attributes.new("flag", "INT", "CORNER")
+    # integer corner data is not carried (edge and integer point data are): refused by default,
+    # nothing changed
+    with pytest.raises(RuntimeError, match=r"flag \(corner int\) cannot be carried.*Drop Attributes"):
         bpy.ops.advgfx.subdivide(levels=2)
     assert obj.data == m and len(m.polygons) == 6 and "flag" in m.attributes
     bpy.ops.advgfx.subdivide(levels=2, drop_attributes=True)  # the user opts in
@@ -200,16 +201,13 @@ def test_cli_subdivide(tmp_path):
     code, _, err = run("subdivide", "--scheme", "doo-sabin", "--limit", torus)
     assert code == 2 and "Catmull-Clark and Loop only" in err
     ico = tmp_path / "ico.obj"
-    # its OBJ normals import as custom normals and sharp edges, which can't be carried: refused
-    # (exit 2, nothing written) unless the user opts in, then named in the report
+    # its OBJ normals import as custom normals and sharp edges: the sharp edges are carried, the
+    # custom normals dropped as Blender's Subdivision Surface modifier drops them, and named
     source = meshes.OPENSUBDIV / "loop_icosahedron.obj"
-    code, _, err = run("subdivide", "--scheme", "loop", "--levels", "1", source, "-o", ico)
-    assert code == 2 and "sharp_edge (edge boolean)" in err and "--drop-attributes" in err and not ico.exists()
-    code, lines, err = run("subdivide", "--scheme", "loop", "--levels", "1", "--drop-attributes", source, "-o", ico)
+    code, lines, err = run("subdivide", "--scheme", "loop", "--levels", "1", source, "-o", ico)
     assert code == 0, err
     # (Blender 4.2's OBJ importer makes no custom normals)
-    assert "sharp_edge" in lines[0]["dropped_attributes"]
-    assert set(lines[0]["dropped_attributes"]) <= {"custom_normal", "sharp_edge"}
+    assert set(lines[0]["dropped_attributes"]) <= {"custom_normal"}
     for args, field in ((("--scheme", "loop", "--beta", "warren"), "limit_error"),
                         (("--scheme", "butterfly", "--rules", "classic"), "level_change")):
         code, lines, err = run("subdivide", *args, "--levels", "2", ico)

@@ -17,7 +17,8 @@ the input, with nothing but the per-level vertex counts (:func:`level_sizes`): n
   made from, level by level (an edge point the mean of its edge's ends, a face point the mean
   of the edge points around it, i.e. of its face's corners), rounded to the nearest integer at
   the end (halves away from zero); a boolean is True when any vertex it is interpolated from is. This is Blender's
-  Subdivision Surface modifier's result (tests/subdivision/test_edge_data.py, against bpy).
+  Subdivision Surface modifier's result at one level (tests/subdivision/test_edge_data.py, against
+  bpy); from two levels on Blender rounds otherwise (about 0.5 % of Suzanne's points differ by 1).
 - Custom normals (``custom_normal``) are dropped as that modifier drops them: normals of the
   unrefined shape do not describe the refined one (:data:`DROPPED_LIKE_BLENDER`).
 """
@@ -115,7 +116,7 @@ def edge_parents(edges_in, edges, sizes):
     return np.where(parent >= 0, found[np.maximum(parent, 0)], -1)
 
 
-def point_values(values, edges, sizes):
+def point_values(values, edges, sizes, each_level=None):
     """Bilinear (ptex) interpolation of point values through the levels (see module notes).
 
     Parameters
@@ -125,10 +126,12 @@ def point_values(values, edges, sizes):
         The refined mesh's edges.
     sizes : list of int
         Vertex counts per level (:func:`level_sizes`).
+    each_level : callable, optional
+        Applied to every level's values.
 
     Returns
     -------
-    (n_L, ...) float64 (not rounded).
+    (n_L, ...) float64.
     """
     levels, _ = _levels(edges, sizes)
     v = np.asarray(values, dtype=np.float64)
@@ -151,8 +154,13 @@ def point_values(values, edges, sizes):
             for k in range(flat.shape[1]):
                 total = np.bincount(face, weights=flat[around, k], minlength=n_new)
                 flat[count > 0, k] = total[count > 0] / count[count > 0]
-        v = out
+        v = out if each_level is None else each_level(out)
     return v
+
+
+def round_half_away(x):
+    """Nearest integer, halves away from zero (as Blender rounds interpolated integers)."""
+    return np.sign(x) * np.floor(np.abs(x) + 0.5)
 
 
 def carry_discrete(arrays, refined, ref, dropped):
@@ -195,8 +203,10 @@ def carry_discrete(arrays, refined, ref, dropped):
         elif attr.data_type == "BOOLEAN":
             values = point_values(np.asarray(attr.values, dtype=bool), refined.edges, sizes) > 0
         else:
+            # halves away from zero, as Blender; a half reached through thirds (a triangle's
+            # centre) may come out a rounding error short of it
             mean = point_values(attr.values, refined.edges, sizes)
-            values = np.sign(mean) * np.floor(np.abs(mean) + 0.5)   # halves away from zero, as Blender
+            values = round_half_away(mean * (1.0 + 1e-12))
             lo, hi = _INT_RANGE.get(attr.data_type, (-2 ** 31, 2 ** 31 - 1))
             values = np.clip(values, lo, hi).astype(attr.values.dtype)
         refined.attributes[name] = Attribute(attr.domain, attr.data_type, values)
