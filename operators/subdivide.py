@@ -291,9 +291,10 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
                     "the faces around gain the new border vertices (Catmull-Clark, Loop, Butterfly)")
     drop_attributes: bpy.props.BoolProperty(
         name="Drop Attributes", default=False,
-        description="Subdivide even when some attributes can't be carried (edge data such as sharp "
-                    "edges and seams, integer or boolean point data): they are removed and named in "
-                    "the report; off, such meshes are refused with their names")
+        description="Subdivide even when some attributes can't be carried (Doo-Sabin's edge data, "
+                    "integer corner data): they are removed and named in the report; off, such meshes "
+                    "are refused with their names. Sharp edges, seams and integer point data are carried; "
+                    "custom normals are dropped (and named) as Blender's Subdivision Surface drops them")
     error_figures: bpy.props.BoolProperty(
         name="Error Figures", default=True,
         description="Report the limit error (Catmull-Clark, Loop) or the level change (Butterfly); "
@@ -359,8 +360,9 @@ def cli_family():
         parser.add_argument("--no-error", action="store_true",
                             help="skip the error figures (limit_error, level_change are then null)")
         parser.add_argument("--drop-attributes", action="store_true",
-                            help="go on when attributes can't be carried (edge data, integer/boolean point "
-                                 "data): they are removed and listed in dropped_attributes (default: refused)")
+                            help="go on when attributes can't be carried (Doo-Sabin's edge data, integer "
+                                 "corner data): they are removed and listed in dropped_attributes (default: "
+                                 "refused; custom normals are always dropped and listed, as Blender's modifier)")
 
     def run(obj, args):
         settings = SubdivideSettings(args.scheme.upper().replace("-", "_"), args.levels,

@@ -37,16 +37,17 @@ SAMPLES = _ROOT_SAMPLES + (sorted(_ROOT_SAMPLES[0].parent.glob("rangemaps/*.ply"
 # that need a manifold surface are cheap and stay in the fast one
 LARGE = {"bunny", "face000"}
 
-# OBJ normals import as custom normals and sharp edges, which subdivision can't carry: the
-# geometry runs here opt in to dropping them (the refusal is shown by
-# subdivision/test_operators_subdivide.py::test_cli_subdivide)
+# OBJ normals import as custom normals and sharp edges: Catmull-Clark, Loop and Butterfly carry
+# the sharp edges and drop the custom normals as Blender's modifier does (named, not refused);
+# Doo-Sabin can't carry edge data, so its runs opt in to dropping them (the refusal is shown by
+# subdivision/test_operators_subdivide.py)
 DROP = ["--drop-attributes"]
 SCHEMES = {  # CLI flags; Loop and Butterfly triangulate polygons (no-op on triangle meshes)
-    "catmull-clark": ["--scheme", "catmull-clark", *DROP],
+    "catmull-clark": ["--scheme", "catmull-clark"],
     "doo-sabin": ["--scheme", "doo-sabin", *DROP],
-    "loop": ["--scheme", "loop", "--triangulate", *DROP],
-    "butterfly-modified": ["--scheme", "butterfly", "--rules", "modified", "--triangulate", *DROP],
-    "butterfly-classic": ["--scheme", "butterfly", "--rules", "classic", "--triangulate", *DROP],
+    "loop": ["--scheme", "loop", "--triangulate"],
+    "butterfly-modified": ["--scheme", "butterfly", "--rules", "modified", "--triangulate"],
+    "butterfly-classic": ["--scheme", "butterfly", "--rules", "classic", "--triangulate"],
 }
 NEEDS_MANIFOLD = {"doo-sabin", "butterfly-modified", "butterfly-classic"}
 
@@ -227,6 +228,10 @@ def test_subdivide(scheme, path):
     for name in r["dropped_attributes"]:
         attr = before.attributes[name]
         assert attr.domain == "EDGE" or attr.data_type not in ("FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR"), name
+    if scheme != "doo-sabin":  # edge data (sharp_edge) carried; only the custom normals dropped, named
+        assert set(r["dropped_attributes"]) <= {"custom_normal"}
+        for name, attr in before.attributes.items():
+            assert attr.domain != "EDGE" or name in mesh.attributes, name
     if not scheme.startswith("butterfly"):
         assert r["split_corner_vertices"] == {}
 
@@ -240,9 +245,8 @@ def test_butterfly_carries_pinched_uvs(rules):
     path = next((p for p in SAMPLES if p.stem == "bunny10k_textured"), None)
     if path is None:
         pytest.skip("pymeshlab's sample meshes are not installed")
-    obj, before, r = run_family(path, "subdivide", "--scheme", "butterfly", "--rules", rules, "--levels", "1",
-                                *DROP)
-    assert r["split_corner_vertices"] == {"UVMap": 76} and r["dropped_attributes"] == []
+    obj, before, r = run_family(path, "subdivide", "--scheme", "butterfly", "--rules", rules, "--levels", "1")
+    assert r["split_corner_vertices"] == {"UVMap": 76} and set(r["dropped_attributes"]) <= {"custom_normal"}
     after = bridge.read_object(obj)
     assert after.uv_maps == ["UVMap"] and after.active_uv == "UVMap"
     uv0, uv1 = before.attributes["UVMap"].values, after.attributes["UVMap"].values
@@ -322,7 +326,7 @@ def test_cli_exit_codes():
     if not {"bunny10k_textured", "face000"} <= set(by_name):
         pytest.skip("pymeshlab's sample meshes are not installed")
     bunny, scan = by_name["bunny10k_textured"], by_name["face000"]
-    calls = [["subdivide", "--scheme", "butterfly", "--rules", rules, "--levels", "1", *DROP, bunny, scan]
+    calls = [["subdivide", "--scheme", "butterfly", "--rules", rules, "--levels", "1", bunny, scan]
              for rules in ("modified", "classic")]
     procs = [subprocess.Popen([sys.executable, str(CLI), *map(str, c)], stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for c in calls]
