@@ -104,7 +104,7 @@ def _read(mesh):
     return P.reshape(-1, 3).astype(np.float64), E.reshape(-1, 2), attrs, mesh.has_custom_normals
 
 
-def _compare_with_subsurf(obj, levels, names):
+def _compare_with_subsurf(obj, levels, names, exact=False):
     import bpy
     from scipy.spatial import cKDTree
     from advanced_graphics_toolkit.addon import reports
@@ -120,9 +120,9 @@ def _compare_with_subsurf(obj, levels, names):
             ours = {tuple(sorted(e)) for e in j[E[A[name] != 0]].tolist()}
             theirs = {tuple(sorted(e)) for e in E0[A0[name] != 0].tolist()}
             assert ours == theirs and len(ours) > 0, name
-        elif levels == 1 or A[name].dtype == bool:
+        elif exact or levels == 1 or A[name].dtype == bool:
             np.testing.assert_array_equal(A[name], A0[name][j], err_msg=name)
-        else:  # from two levels on Blender rounds its interpolated integers otherwise
+        else:  # from two levels on, inside non-quads Blender rounds its ptex corners first
             diff = A[name].astype(np.int64) - A0[name][j]
             assert np.abs(diff).max() <= 1 and np.count_nonzero(diff) < 0.01 * len(diff), name
     return reports.get(obj, "subdivide"), custom
@@ -151,6 +151,24 @@ def test_like_blender_subsurf_on_suzanne(blender, levels):
     assert m.has_custom_normals
     r, custom = _compare_with_subsurf(obj, levels, ["sharp_edge", "uv_seam", "edge_id", "vert_id", "vert_flag"])
     assert r["dropped_attributes"] == ["custom_normal"] and not custom
+
+
+@pytest.mark.bpy
+@pytest.mark.parametrize("levels", [2, 3])
+def test_integer_points_exactly_as_blender_on_quads(blender, levels):
+    """On quads Blender interpolates integers bilinearly from the corners at every level and
+    rounds once, as we do. (Inside a triangle or n-gon, from two levels on, it interpolates
+    from its ptex sub-quads' rounded corner values instead: Suzanne's test allows 1 off there.)"""
+    import bpy
+
+    bpy.ops.mesh.primitive_torus_add()
+    obj = bpy.context.object
+    m = obj.data
+    rng = np.random.default_rng(2)
+    m.attributes.new("vert_id", "INT", "POINT").data.foreach_set("value", rng.integers(-9, 10, len(m.vertices)))
+    m.attributes.new("sharp_edge", "BOOLEAN", "EDGE").data.foreach_set("value", rng.random(len(m.edges)) < 0.2)
+    r, _ = _compare_with_subsurf(obj, levels, ["vert_id", "sharp_edge"], exact=True)
+    assert r["dropped_attributes"] == []
 
 
 @pytest.mark.bpy
