@@ -104,7 +104,7 @@ def _read(mesh):
     return P.reshape(-1, 3).astype(np.float64), E.reshape(-1, 2), attrs, mesh.has_custom_normals
 
 
-def _compare_with_subsurf(obj, levels, names, exact=False):
+def _compare_with_subsurf(obj, levels, names):
     import bpy
     from scipy.spatial import cKDTree
     from advanced_graphics_toolkit.addon import reports
@@ -120,16 +120,13 @@ def _compare_with_subsurf(obj, levels, names, exact=False):
             ours = {tuple(sorted(e)) for e in j[E[A[name] != 0]].tolist()}
             theirs = {tuple(sorted(e)) for e in E0[A0[name] != 0].tolist()}
             assert ours == theirs and len(ours) > 0, name
-        elif exact or levels == 1 or A[name].dtype == bool:
+        else:
             np.testing.assert_array_equal(A[name], A0[name][j], err_msg=name)
-        else:  # from two levels on, inside non-quads Blender rounds its ptex corners first
-            diff = A[name].astype(np.int64) - A0[name][j]
-            assert np.abs(diff).max() <= 1 and np.count_nonzero(diff) < 0.01 * len(diff), name
     return reports.get(obj, "subdivide"), custom
 
 
 @pytest.mark.bpy
-@pytest.mark.parametrize("levels", [1, 2])
+@pytest.mark.parametrize("levels", [1, 2, 3])
 def test_like_blender_subsurf_on_suzanne(blender, levels):
     """sharp_edge, uv_seam, an integer edge attribute and integer/boolean point attributes as
     Blender's modifier carries them (Suzanne: quads, triangles, open boundaries); the custom
@@ -157,8 +154,7 @@ def test_like_blender_subsurf_on_suzanne(blender, levels):
 @pytest.mark.parametrize("levels", [2, 3])
 def test_integer_points_exactly_as_blender_on_quads(blender, levels):
     """On quads Blender interpolates integers bilinearly from the corners at every level and
-    rounds once, as we do. (Inside a triangle or n-gon, from two levels on, it interpolates
-    from its ptex sub-quads' rounded corner values instead: Suzanne's test allows 1 off there.)"""
+    rounds once (inside triangles and n-gons it rounds its ptex corners first: Suzanne's test)."""
     import bpy
 
     bpy.ops.mesh.primitive_torus_add()
@@ -167,7 +163,7 @@ def test_integer_points_exactly_as_blender_on_quads(blender, levels):
     rng = np.random.default_rng(2)
     m.attributes.new("vert_id", "INT", "POINT").data.foreach_set("value", rng.integers(-9, 10, len(m.vertices)))
     m.attributes.new("sharp_edge", "BOOLEAN", "EDGE").data.foreach_set("value", rng.random(len(m.edges)) < 0.2)
-    r, _ = _compare_with_subsurf(obj, levels, ["vert_id", "sharp_edge"], exact=True)
+    r, _ = _compare_with_subsurf(obj, levels, ["vert_id", "sharp_edge"])
     assert r["dropped_attributes"] == []
 
 

@@ -16,9 +16,10 @@ the input, with nothing but the per-level vertex counts (:func:`level_sizes`): n
   a new point gets the bilinear (ptex) interpolation of the values of the face or edge it was
   made from, level by level (an edge point the mean of its edge's ends, a face point the mean
   of the edge points around it, i.e. of its face's corners), rounded to the nearest integer at
-  the end (halves away from zero); a boolean is True when any vertex it is interpolated from is. This is Blender's
-  Subdivision Surface modifier's result at one level (tests/subdivision/test_edge_data.py, against
-  bpy); from two levels on Blender rounds otherwise (about 0.5 % of Suzanne's points differ by 1).
+  the end (halves away from zero); a boolean is True when any vertex it is interpolated from is.
+  Inside (or first on the edge of) a triangle or n-gon, from two levels on, Blender interpolates
+  from the rounded values of its ptex sub-quad's corners (:func:`integer_values`). This is Blender's
+  Subdivision Surface modifier's result (tests/subdivision/test_edge_data.py, against bpy).
 - Custom normals (``custom_normal``) are dropped as that modifier drops them: normals of the
   unrefined shape do not describe the refined one (:data:`DROPPED_LIKE_BLENDER`).
 """
@@ -116,7 +117,7 @@ def edge_parents(edges_in, edges, sizes):
     return np.where(parent >= 0, found[np.maximum(parent, 0)], -1)
 
 
-def point_values(values, edges, sizes, each_level=None):
+def point_values(values, edges, sizes, first_level=None):
     """Bilinear (ptex) interpolation of point values through the levels (see module notes).
 
     Parameters
@@ -126,8 +127,8 @@ def point_values(values, edges, sizes, each_level=None):
         The refined mesh's edges.
     sizes : list of int
         Vertex counts per level (:func:`level_sizes`).
-    each_level : callable, optional
-        Applied to every level's values.
+    first_level : callable, optional
+        Applied to the first level's values before the next levels are made from them.
 
     Returns
     -------
@@ -154,8 +155,47 @@ def point_values(values, edges, sizes, each_level=None):
             for k in range(flat.shape[1]):
                 total = np.bincount(face, weights=flat[around, k], minlength=n_new)
                 flat[count > 0, k] = total[count > 0] / count[count > 0]
-        v = out if each_level is None else each_level(out)
+        v = out if first_level is None or n_old != sizes[0] else first_level(out)
     return v
+
+
+def integer_values(values, edges, sizes, parent, offsets_in, face_parent, offsets, corners):
+    """Integer point data as Blender's Subdivision Surface modifier makes it (unrounded float64;
+    round with :func:`round_half_away`).
+
+    Blender interpolates a quad's points bilinearly from its corners; a triangle's or n-gon's
+    from its ptex sub-quads, whose corners (a vertex, its two edges' midpoints, the face centre)
+    hold rounded values; a point on an input edge takes the first face around it (in face
+    order). So a new point whose first face is not a quad is the bilinear result from the first
+    level's values rounded; every other point (inside or first on a quad, or with one level
+    only) is the plain bilinear value (:func:`point_values`). Matched exactly against Blender
+    on Suzanne (quads and triangles) at 1-3 levels (tests/subdivision/test_edge_data.py).
+
+    Parameters
+    ----------
+    values : (n_0, ...) numeric
+    edges, sizes, parent
+        The refined edges, :func:`level_sizes` and :func:`edge_parents`.
+    offsets_in : (F + 1,) int
+        The input faces.
+    face_parent : (F',) int
+        Input face of every refined face.
+    offsets, corners : the refined faces.
+    """
+    exact = point_values(values, edges, sizes)
+    sides = np.diff(np.asarray(offsets_in, dtype=np.int64))
+    n_in, n_out = sizes[0], sizes[-1]
+    # face points on the first level (one per input face after one per edge): Catmull-Clark
+    with_face_points = sizes[1] - n_in == int(np.sum(parent >= 0)) // 2 ** (len(sizes) - 1) + len(sides)
+    if len(sizes) < 3 or not with_face_points or np.all(sides == 4):
+        return exact
+    rounded = point_values(values, edges, sizes, first_level=round_half_away)
+    # a point on an input edge is written by the first face around it (in face order)
+    vertex_face = np.full(n_out, len(sides), dtype=np.int64)
+    np.minimum.at(vertex_face, corners, np.repeat(np.asarray(face_parent, dtype=np.int64), np.diff(offsets)))
+    use = sides[vertex_face] != 4
+    use[:n_in] = False
+    return np.where(use.reshape((-1,) + (1,) * (exact.ndim - 1)), rounded, exact)
 
 
 def round_half_away(x):
@@ -188,11 +228,7 @@ def carry_discrete(arrays, refined, ref, dropped):
         return sorted(dropped)
     try:
         sizes = level_sizes(ref)
-        parent = None
-        if any(arrays.attributes[n].domain == "EDGE" for n in todo):
-            parent = edge_parents(arrays.edges, refined.edges, sizes)
-        if any(arrays.attributes[n].domain == "POINT" for n in todo):
-            _levels(refined.edges, sizes)  # checks the numbering before anything is carried
+        parent = edge_parents(arrays.edges, refined.edges, sizes)  # checks the numbering first
     except ValueError:
         return sorted(dropped)
     for name in todo:
@@ -205,7 +241,8 @@ def carry_discrete(arrays, refined, ref, dropped):
         else:
             # halves away from zero, as Blender; a half reached through thirds (a triangle's
             # centre) may come out a rounding error short of it
-            mean = point_values(attr.values, refined.edges, sizes)
+            mean = integer_values(attr.values, refined.edges, sizes, parent, arrays.offsets, ref.face_parent,
+                                  refined.offsets, refined.corners)
             values = round_half_away(mean * (1.0 + 1e-12))
             lo, hi = _INT_RANGE.get(attr.data_type, (-2 ** 31, 2 ** 31 - 1))
             values = np.clip(values, lo, hi).astype(attr.values.dtype)
