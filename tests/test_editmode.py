@@ -408,16 +408,23 @@ def test_ao_image_from_edit_mode_bakes_the_edited_shape(blender, tmp_path):
 
 
 def test_a_refusal_in_edit_mode_leaves_the_edit_as_it_was(blender):
-    """Marked sharp edges can't be carried by subdivision: refused with their name, the user
-    still in Edit Mode with the unflushed edit, the selection and the marks (issue #20)."""
+    """Marked sharp edges can't be carried by Doo-Sabin: refused with their name, the user
+    still in Edit Mode with the unflushed edit, the selection and the marks (issue #20).
+    Catmull-Clark carries them as Blender's Subdivision Surface does: each marked edge's two
+    halves are marked, from Edit Mode too."""
     import bpy
 
     obj, expected = _moved_cube(bpy)
     bpy.ops.mesh.mark_sharp()  # the selected face's four edges
     with pytest.raises(RuntimeError, match=r"sharp_edge \(edge boolean\) cannot be carried"):
-        bpy.ops.advgfx.subdivide(levels=1)
+        bpy.ops.advgfx.subdivide(scheme="DOO_SABIN", levels=1)
     assert obj.mode == "EDIT"
     bpy.ops.object.mode_set(mode="OBJECT")
     np.testing.assert_allclose(scene.positions(obj.data), expected, atol=1e-6)
     assert scene.read(obj.data.attributes["sharp_edge"].data, "value", 1, bool).sum() == 4
     assert scene.flags(obj.data)["select_face"].tolist() == [True] + [False] * 5
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert bpy.ops.advgfx.subdivide(levels=2) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    assert scene.read(obj.data.attributes["sharp_edge"].data, "value", 1, bool).sum() == 4 * 4
