@@ -146,8 +146,9 @@ def test_like_blender_subsurf_on_suzanne(blender, levels):
         m.attributes.new(name, kind, domain).data.foreach_set("value", values)
     m.normals_split_custom_set_from_vertices([(0, 0, 1)] * len(m.vertices))
     assert m.has_custom_normals
+    as_attribute = "custom_normal" in m.attributes  # (Blender 4.2 keeps them elsewhere)
     r, custom = _compare_with_subsurf(obj, levels, ["sharp_edge", "uv_seam", "edge_id", "vert_id", "vert_flag"])
-    assert r["dropped_attributes"] == ["custom_normal"] and not custom
+    assert r["dropped_attributes"] == ["custom_normal"] * as_attribute and not custom
 
 
 @pytest.mark.bpy
@@ -184,6 +185,8 @@ def test_like_blender_subsurf_on_a_scan_with_seams(blender):
     bpy.ops.uv.seams_from_islands()
     bpy.ops.object.mode_set(mode="OBJECT")
     m = obj.data
+    if "uv_seam" not in m.attributes:
+        pytest.skip("seams are a public attribute from Blender 5.0 on")
     seams = np.zeros(len(m.edges), bool)
     m.attributes["uv_seam"].data.foreach_get("value", seams)
     assert seams.sum() > 100
