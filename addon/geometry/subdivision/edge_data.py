@@ -60,19 +60,26 @@ def level_sizes(ref):
 def _split(edges, n_old):
     """One level down: ``edges`` (k, 2) of a refined level whose first ``n_old`` vertices are
     the previous level's. Returns the previous level's edges (one sorted row per edge point, in
-    edge point order) and, per refined edge, the row of the edge it lies on (-1: inside a face)."""
-    lo, hi = edges.min(axis=1), edges.max(axis=1)
+    edge point order), the edge points and, per refined edge, the row of the edge it lies on
+    (-1: inside a face). No sort: an edge point's two old neighbours are one of them (either)
+    and their sum minus it."""
+    a, b = edges[:, 0], edges[:, 1]
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
     if np.any(hi < n_old):
         raise ValueError("a refined edge joins two old vertices: not a one-point-per-edge refinement")
-    half = np.flatnonzero(lo < n_old)
-    order = half[np.argsort(hi[half], kind="stable")]
-    points = hi[order]
-    if points.size % 2 or np.any(points[0::2] != points[1::2]) or np.any(points[2::2] == points[1:-1:2]):
+    half = lo < n_old
+    point = hi[half] - n_old
+    end = lo[half]
+    n_points = int(point.max()) + 1 if point.size else 0
+    if np.any(np.bincount(point, minlength=n_points) != 2):
         raise ValueError("an edge point without exactly two old neighbours: not a one-point-per-edge refinement")
-    pairs = np.sort(lo[order].reshape(-1, 2), axis=1)
+    one = np.empty(n_points, dtype=np.int64)
+    one[point] = end
+    other = np.bincount(point, weights=end, minlength=n_points).astype(np.int64) - one
+    pairs = np.stack([np.minimum(one, other), np.maximum(one, other)], axis=1)
     row = np.full(len(edges), -1, dtype=np.int64)
-    row[order] = np.arange(order.size, dtype=np.int64) // 2
-    return pairs, points[0::2], row
+    row[half] = point
+    return pairs, np.arange(n_old, n_old + n_points, dtype=np.int64), row
 
 
 def _levels(edges, sizes):
@@ -106,7 +113,8 @@ def edge_parents(edges_in, edges, sizes):
     parent = np.arange(len(edges), dtype=np.int64)
     for _, _, _, row in levels:
         parent = np.where(parent >= 0, row[np.maximum(parent, 0)], -1)
-    edges_in = np.sort(np.asarray(edges_in, dtype=np.int64).reshape(-1, 2), axis=1)
+    edges_in = np.asarray(edges_in, dtype=np.int64).reshape(-1, 2)
+    edges_in = np.stack([edges_in.min(axis=1), edges_in.max(axis=1)], axis=1)
     n = max(int(sizes[0]), 1)
     keys_in = edges_in[:, 0] * n + edges_in[:, 1]
     order = np.argsort(keys_in, kind="stable")
