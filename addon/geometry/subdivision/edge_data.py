@@ -92,7 +92,7 @@ def _levels(edges, sizes):
     return out, cur
 
 
-def edge_parents(edges_in, edges, sizes):
+def edge_parents(edges_in, edges, sizes, split=None):
     """The input edge every refined edge lies on.
 
     Parameters
@@ -103,13 +103,15 @@ def edge_parents(edges_in, edges, sizes):
         The refined mesh's edges.
     sizes : list of int
         Vertex counts per level (:func:`level_sizes`).
+    split : optional
+        ``_levels(edges, sizes)`` when the caller has it already.
 
     Returns
     -------
     (E',) int64: index into ``edges_in``, -1 for an edge inside a face (or on an edge the
     refinement added itself, e.g. a triangulation's diagonal).
     """
-    levels, base = _levels(edges, sizes)
+    levels, base = split or _levels(edges, sizes)
     parent = np.arange(len(edges), dtype=np.int64)
     for _, _, _, row in levels:
         parent = np.where(parent >= 0, row[np.maximum(parent, 0)], -1)
@@ -125,7 +127,7 @@ def edge_parents(edges_in, edges, sizes):
     return np.where(parent >= 0, found[np.maximum(parent, 0)], -1)
 
 
-def point_values(values, edges, sizes, first_level=None):
+def point_values(values, edges, sizes, first_level=None, split=None):
     """Bilinear (ptex) interpolation of point values through the levels (see module notes).
 
     Parameters
@@ -137,12 +139,14 @@ def point_values(values, edges, sizes, first_level=None):
         Vertex counts per level (:func:`level_sizes`).
     first_level : callable, optional
         Applied to the first level's values before the next levels are made from them.
+    split : optional
+        ``_levels(edges, sizes)`` when the caller has it already.
 
     Returns
     -------
     (n_L, ...) float64.
     """
-    levels, _ = _levels(edges, sizes)
+    levels, _ = split or _levels(edges, sizes)
     v = np.asarray(values, dtype=np.float64)
     for (cur, pairs, points, _), n_new in zip(reversed(levels), sizes[1:]):
         n_old = len(v)
@@ -167,7 +171,7 @@ def point_values(values, edges, sizes, first_level=None):
     return v
 
 
-def integer_values(values, edges, sizes, parent, offsets_in, face_parent, offsets, corners):
+def integer_values(values, edges, sizes, parent, offsets_in, face_parent, offsets, corners, split=None):
     """Integer point data as Blender's Subdivision Surface modifier makes it (unrounded float64;
     round with :func:`round_half_away`).
 
@@ -190,14 +194,14 @@ def integer_values(values, edges, sizes, parent, offsets_in, face_parent, offset
         Input face of every refined face.
     offsets, corners : the refined faces.
     """
-    exact = point_values(values, edges, sizes)
+    exact = point_values(values, edges, sizes, split=split)
     sides = np.diff(np.asarray(offsets_in, dtype=np.int64))
     n_in, n_out = sizes[0], sizes[-1]
     # face points on the first level (one per input face after one per edge): Catmull-Clark
     with_face_points = sizes[1] - n_in == int(np.sum(parent >= 0)) // 2 ** (len(sizes) - 1) + len(sides)
     if len(sizes) < 3 or not with_face_points or np.all(sides == 4):
         return exact
-    rounded = point_values(values, edges, sizes, first_level=round_half_away)
+    rounded = point_values(values, edges, sizes, first_level=round_half_away, split=split)
     # a point on an input edge is written by the first face around it (in face order)
     vertex_face = np.full(n_out, len(sides), dtype=np.int64)
     np.minimum.at(vertex_face, corners, np.repeat(np.asarray(face_parent, dtype=np.int64), np.diff(offsets)))
@@ -236,7 +240,8 @@ def carry_discrete(arrays, refined, ref, dropped):
         return sorted(dropped)
     try:
         sizes = level_sizes(ref)
-        parent = edge_parents(arrays.edges, refined.edges, sizes)  # checks the numbering first
+        split = _levels(refined.edges, sizes)  # checks the numbering before anything is carried
+        parent = edge_parents(arrays.edges, refined.edges, sizes, split)
     except ValueError:
         return sorted(dropped)
     for name in todo:
@@ -245,12 +250,12 @@ def carry_discrete(arrays, refined, ref, dropped):
             values = np.zeros((len(parent),) + attr.values.shape[1:], dtype=attr.values.dtype)
             values[parent >= 0] = attr.values[parent[parent >= 0]]
         elif attr.data_type == "BOOLEAN":
-            values = point_values(np.asarray(attr.values, dtype=bool), refined.edges, sizes) > 0
+            values = point_values(np.asarray(attr.values, dtype=bool), refined.edges, sizes, split=split) > 0
         else:
             # halves away from zero, as Blender; a half reached through thirds (a triangle's
             # centre) may come out a rounding error short of it
             mean = integer_values(attr.values, refined.edges, sizes, parent, arrays.offsets, ref.face_parent,
-                                  refined.offsets, refined.corners)
+                                  refined.offsets, refined.corners, split)
             values = round_half_away(mean * (1.0 + 1e-12))
             lo, hi = _INT_RANGE.get(attr.data_type, (-2 ** 31, 2 ** 31 - 1))
             values = np.clip(values, lo, hi).astype(attr.values.dtype)
