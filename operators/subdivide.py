@@ -12,6 +12,7 @@ from ..addon import bridge, reports
 from ..addon.geometry.subdivision import butterfly as bf
 from ..addon.geometry.subdivision import catmull_clark as cc
 from ..addon.geometry.subdivision import doo_sabin as ds
+from ..addon.geometry.subdivision import edge_data
 from ..addon.geometry.subdivision import loop as lp
 from ..addon.geometry.subdivision import partial as selection
 from ..addon.geometry.subdivision.transfer import refine_mesh, refine_vertex_groups
@@ -192,7 +193,10 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         if settings.selected_only:  # the faces left as they were keep their edge data and creases
             kept = selection.keep_rest_attributes(arrays, refined, ref, [*dropped, *CREASES])
             dropped = [k for k in dropped if k not in kept]
-        refuse_dropped(obj, dropped, settings.drop_attributes)  # nothing is written yet
+        elif settings.scheme != "DOO_SABIN":  # edge and integer point data, as Blender's Subsurf
+            dropped = edge_data.carry_discrete(arrays, refined, ref, dropped)
+        # custom normals are dropped as Blender's modifier drops them, named in the report
+        refuse_dropped(obj, edge_data.refused(dropped), settings.drop_attributes)  # nothing is written yet
         # vertex groups: the same operator as positions (names, order, locks, active kept);
         # shape keys went through it inside refine_mesh
         groups, weights, members = bridge.read_vertex_groups(obj)
@@ -288,9 +292,10 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
                     "the faces around gain the new border vertices (Catmull-Clark, Loop, Butterfly)")
     drop_attributes: bpy.props.BoolProperty(
         name="Drop Attributes", default=False,
-        description="Subdivide even when some attributes can't be carried (edge data such as sharp "
-                    "edges and seams, integer or boolean point data): they are removed and named in "
-                    "the report; off, such meshes are refused with their names")
+        description="Subdivide even when some attributes can't be carried (Doo-Sabin's edge data, "
+                    "integer corner data): they are removed and named in the report; off, such meshes "
+                    "are refused with their names. Sharp edges, seams and integer point data are carried; "
+                    "custom normals are dropped (and named) as Blender's Subdivision Surface drops them")
     error_figures: bpy.props.BoolProperty(
         name="Error Figures", default=True,
         description="Report the limit error (Catmull-Clark, Loop) or the level change (Butterfly); "
@@ -356,8 +361,9 @@ def cli_family():
         parser.add_argument("--no-error", action="store_true",
                             help="skip the error figures (limit_error, level_change are then null)")
         parser.add_argument("--drop-attributes", action="store_true",
-                            help="go on when attributes can't be carried (edge data, integer/boolean point "
-                                 "data): they are removed and listed in dropped_attributes (default: refused)")
+                            help="go on when attributes can't be carried (Doo-Sabin's edge data, integer "
+                                 "corner data): they are removed and listed in dropped_attributes (default: "
+                                 "refused; custom normals are always dropped and listed, as Blender's modifier)")
 
     def run(obj, args):
         settings = SubdivideSettings(args.scheme.upper().replace("-", "_"), args.levels,

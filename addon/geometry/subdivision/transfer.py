@@ -19,7 +19,8 @@ One topology step serves every attribute (see :mod:`.refine`):
   their parent's, and a vertex or edge is selected when it lies on a selected child face and
   hidden when every face around it is hidden (:func:`refine_flags`);
 - what can't be interpolated (integer or boolean point/corner data, edge data, whose child edges
-  need scheme-specific parentage) is left out and named in ``dropped``.
+  need scheme-specific parentage) is left out here and named in ``dropped`` (edge data and
+  integer/boolean point data are carried afterwards by :mod:`.edge_data`).
 """
 
 from __future__ import annotations
