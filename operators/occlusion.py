@@ -57,6 +57,9 @@ class ImageSettings:
     use_material : bool
         Add the image to the object's material as an image texture node (made active; a new
         material is created, with the image as its base colour, when the object has none).
+    smoothing : bool
+        A texel's value from a local quadratic fit of its 5 x 5 neighbourhood on the same surface
+        where that has less noise and fits (``occlusion.smoothing``); else the texel alone.
     """
 
     size: int = 512
@@ -64,6 +67,7 @@ class ImageSettings:
     float_buffer: bool = False
     path: str = ""
     use_material: bool = True
+    smoothing: bool = True
 
     def validate(self):
         lo, hi = IMAGE_SIZES
@@ -153,7 +157,7 @@ def prepare_image(obj, settings, image, occluders="SCENE", collection=None, sele
     texels, steps = texel_ambient_occlusion(
         arrays.positions, arrays.offsets, arrays.corners, arrays.attributes[uv_name].values, image.size,
         others, settings=settings, sharp_faces=None if sharp is None else sharp.values.astype(bool),
-        matrix=np.array(obj.matrix_world, dtype=np.float64), steps=True)
+        matrix=np.array(obj.matrix_world, dtype=np.float64), steps=True, smoothing=image.smoothing)
     counts = (arrays.n_verts, len(arrays.edges), arrays.n_faces)
     return texels, steps, counts, uv_name
 
@@ -202,7 +206,8 @@ def write_image(obj, texels, result, image, uv_name, several=False):
         _wire_material(obj, img, uv_name)
     return {"image": img.name, "image_path": path, "image_size": image.size, "margin": image.margin,
             "texels": int(covered.sum()), "texels_margin": int((filled & ~covered).sum()),
-            "texels_overlapping": int(texels.overlapping), "float_buffer": bool(float_buffer)}
+            "texels_overlapping": int(texels.overlapping), "float_buffer": bool(float_buffer),
+            "texels_smoothed": 0 if result.smoothed is None else int(result.smoothed.sum())}
 
 
 def _wire_material(obj, img, uv_name):
@@ -388,6 +393,10 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
     use_material: bpy.props.BoolProperty(
         name="Add to Material", default=True,
         description="Add the image to the object's material as an image texture node")
+    smoothing: bpy.props.BoolProperty(
+        name="Smoothing", default=True,
+        description="Fit each texel's AO over its 5x5 neighbours on the same surface where the fit has "
+                    "less noise and matches the noise (not across creases, steps or islands)")
     selected_only: bpy.props.BoolProperty(
         name="Selected Vertices Only", default=False,
         description="Bake only the selected (visible) vertices; the others keep their previous AO "
@@ -404,7 +413,8 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
 
     def _image(self):
         return ImageSettings(size=self.image_size, margin=self.margin, float_buffer=self.float_buffer,
-                             path=self.image_path, use_material=self.use_material).validate()
+                             path=self.image_path, use_material=self.use_material,
+                             smoothing=self.smoothing).validate()
 
     def draw(self, context):
         layout = self.layout
@@ -417,7 +427,7 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
         if self.occluders == "COLLECTION":
             layout.prop_search(self, "collection", bpy.data, "collections")
         if self.target == "IMAGE":
-            for name in ("image_size", "margin", "float_buffer", "image_path", "use_material"):
+            for name in ("image_size", "margin", "float_buffer", "image_path", "use_material", "smoothing"):
                 layout.prop(self, name)
         layout.prop(self, "seed")
 
@@ -566,6 +576,8 @@ def cli_family():
         parser.add_argument("--image-path", default="",
                             help="image target: PNG or OpenEXR (.exr) file, or directory (default: "
                                  "<object>_AO.png next to the -o output, else next to the input)")
+        parser.add_argument("--no-smoothing", action="store_true",
+                            help="image target: every texel from its own rays only (no neighbourhood fit)")
         parser.add_argument("--occluders", choices=("self", "scene"), default="scene",
                             help="what casts occlusion (default: every mesh of the file)")
         parser.add_argument("--seed", type=int, default=0)
@@ -592,7 +604,7 @@ def cli_family():
 
                 path = str(Path(args.output or args.inputs[0]).resolve().parent) + os.sep
             image = ImageSettings(size=args.image_size, margin=args.margin, float_buffer=args.float,
-                                  path=path).validate()
+                                  path=path, smoothing=not args.no_smoothing).validate()
         return bake_ao_report(obj, settings, args.occluders.upper(), progress=progress,
                               target=args.target.upper(), image=image, use_modifiers=args.modifiers)
 

@@ -258,8 +258,9 @@ def image_bench(args, size):
     def error(ao):
         return float(np.abs(ao - ref)[both].mean())
 
-    ours_specs = [dict(samples=s) for s in args.image_samples] + [
-        dict(samples=args.image_cap, tolerance=t) for t in args.image_tolerances]
+    ours_specs = ([dict(samples=s) for s in args.image_samples]
+                  + [dict(samples=args.image_cap, tolerance=t) for t in args.image_tolerances]
+                  + [dict(samples=s, smoothing=False) for s in args.image_raw_samples])
     cycles_samples = [s for s in (16, 64, 256) if size <= 512 or s <= 64]
     runs = []
     for spec in ours_specs:
@@ -272,19 +273,21 @@ def image_bench(args, size):
     both = np.any([ao < 1.0 for _, (_, ao, _) in runs], axis=0) & (ref > 0)
     for spec, (dt, ao, report) in runs:
         label = f"tol {spec['tolerance']} (cap {spec['samples']})" if "tolerance" in spec else str(spec["samples"])
-        rows.append(dict(method="ours" if "tolerance" not in spec else "ours adaptive", label=label,
-                         rays=report["rays"], time=dt, error=error(ao), stderr=report["stderr_mean"]))
+        method = ("ours (no smoothing)" if spec.get("smoothing") is False
+                  else "ours adaptive" if "tolerance" in spec else "ours")
+        rows.append(dict(method=method, label=label, rays=report["rays"], time=dt, error=error(ao),
+                         stderr=report["stderr_mean"], smoothed=report["texels_smoothed"] / report["texels"]))
         print(f"bench: ours {label}: {dt:.2f} s, error {rows[-1]['error']:.4f}", file=sys.stderr)
     for s in cycles_samples:
         dt, ao = cycles_image_bake(suzanne, s, size, distance)
         rows.append(dict(method="Cycles", label=str(s), rays=s * int(both.sum()), time=dt, error=error(ao),
-                         stderr=float("nan")))
+                         stderr=float("nan"), smoothed=0.0))
         print(f"bench: Cycles {s}: {dt:.2f} s, error {rows[-1]['error']:.4f}", file=sys.stderr)
     tmp.cleanup()
     return rows, int(both.sum())
 
 
-def image_honesty(size=128, pick_every=1, seeds=16, samples=(16, 64, 256)):
+def image_honesty(size=128, pick_every=1, seeds=16, samples=(16, 64, 256), smoothing=True):
     """Reported / actual per-texel standard error on every ``pick_every``-th texel of the bench
     scene at ``size`` (coarse: the texel footprints are wide), over ``seeds`` independent bakes (root mean square of the reported error over the
     spread of the estimate), through the kernel with the operator's arrays."""
@@ -299,7 +302,8 @@ def image_honesty(size=128, pick_every=1, seeds=16, samples=(16, 64, 256)):
     for s in samples:
         runs = [texel_ambient_occlusion(a.positions, a.offsets, a.corners, a.attributes[a.active_uv].values, size,
                                         others, AOSettings(samples=s, seed=500 + k, max_distance=10.0),
-                                        matrix=np.array(suzanne.matrix_world))[1] for k in range(seeds)]
+                                        matrix=np.array(suzanne.matrix_world), smoothing=smoothing)[1]
+                for k in range(seeds)]
         ao = np.array([r.ao[::pick_every] for r in runs])
         reported = np.array([r.stderr[::pick_every] for r in runs]) ** 2
         out[s] = float(np.sqrt(reported.mean(axis=0).sum() / ao.var(axis=0, ddof=1).sum()))
@@ -313,24 +317,36 @@ def image_main(args):
         rows, n = image_bench(args, size)
         print(f"\n{size} x {size} image, {n:,} texels both bake; error = mean |AO - Cycles at "
               f"{args.reference_samples} samples|\n")
-        print("| method | samples | rays | time (s) | error | reported stderr (mean) |")
-        print("|---|---:|---:|---:|---:|---:|")
+        print("| method | samples | rays | time (s) | error | reported stderr (mean) | texels smoothed |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
         for r in rows:
             print(f"| {r['method']} | {r['label']} | {r['rays']:,} | {r['time']:.2f} | {r['error']:.4f} | "
-                  f"{r['stderr']:.4f} |")
-        print("\n| Cycles samples | Cycles time (s) | Cycles error | ours time at that error (s), fixed samples "
-              "| Cycles / ours | ours adaptive at that error (s) | Cycles / ours adaptive |")
-        print("|---:|---:|---:|---:|---:|---:|---:|")
+                  f"{r['stderr']:.4f} | {100 * r['smoothed']:.0f}% |")
+        # the reference's own noise from Cycles' rows: error^2 = a / samples + noise^2 (mean
+        # absolute errors of Gaussian noise add in quadrature), fitted on the two largest counts
+        cyc = sorted((int(r["label"]), r["error"]) for r in rows if r["method"] == "Cycles")
+        if len(cyc) >= 2:
+            (s1, e1), (s2, e2) = cyc[-2:]
+            a = (e1 ** 2 - e2 ** 2) / (1 / s1 - 1 / s2)
+            noise = float(np.sqrt(max(e2 ** 2 - a / s2, 0.0)))
+            print(f"\nThe reference's own noise (from Cycles at {s1} and {s2}: error^2 = a / samples + noise^2): "
+                  f"{noise:.4f}; Cycles' predicted error at {args.reference_samples} samples "
+                  f"{np.sqrt(a / args.reference_samples):.4f}")
+        methods = [m for m in dict.fromkeys(r["method"] for r in rows) if m != "Cycles"]
+        print("\n| Cycles samples | Cycles time (s) | Cycles error | "
+              + " | ".join(f"{m} at that error (s) | Cycles / {m}" for m in methods) + " |")
+        print("|---:|---:|---:|" + "---:|---:|" * len(methods))
         for c in [r for r in rows if r["method"] == "Cycles"]:
             cells = [c["label"], f"{c['time']:.2f}", f"{c['error']:.4f}"]
-            for method in ("ours", "ours adaptive"):
+            for method in methods:
                 t = _time_at([(r["error"], r["time"]) for r in rows if r["method"] == method], c["error"])
                 cells += ["out of range", "-"] if t is None else [f"{t:.3f}", f"{c['time'] / t:.2f}x"]
             print("| " + " | ".join(cells) + " |")
     if args.honesty:
-        h = image_honesty()
-        print("\nReported / actual per-texel standard error (every texel of the scene at 128 x 128, 16 seeds): "
-              + ", ".join(f"{s} rays {v:.2f}" for s, v in h.items()))
+        for smoothing in (True, False):
+            h = image_honesty(smoothing=smoothing)
+            print(f"\nReported / actual per-texel standard error (every texel of the scene at 128 x 128, 16 seeds"
+                  f"{'' if smoothing else ', no smoothing'}): " + ", ".join(f"{s} rays {v:.2f}" for s, v in h.items()))
     pkg.unregister()
     return 0
 
@@ -348,6 +364,8 @@ def main(argv=None):
     parser.add_argument("--reference-samples", type=int, default=4096, help="image: Cycles' reference samples")
     parser.add_argument("--fresh-reference", action="store_true", help="image: bake the reference again")
     parser.add_argument("--image-samples", default="16,64,256", help="image: our fixed sample counts")
+    parser.add_argument("--image-raw-samples", default="",
+                        help="image: our fixed sample counts without the neighbourhood fit")
     parser.add_argument("--image-tolerances", default="", help="image: our adaptive tolerances (with --image-cap)")
     parser.add_argument("--image-cap", type=int, default=1024, help="image: the adaptive runs' sample cap")
     parser.add_argument("--honesty", action="store_true", help="image: reported / actual standard error")
@@ -355,6 +373,7 @@ def main(argv=None):
     if args.image:
         args.image_samples = [int(s) for s in args.image_samples.split(",") if s]
         args.image_tolerances = [float(t) for t in args.image_tolerances.split(",") if t]
+        args.image_raw_samples = [int(s) for s in args.image_raw_samples.split(",") if s]
         args.repeat = min(args.repeat, 2)
         return image_main(args)
     samples = [16, 64] if args.quick else [int(s) for s in args.samples.split(",")]

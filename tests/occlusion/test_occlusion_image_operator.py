@@ -162,3 +162,35 @@ def test_cli_bake_ao_image(tmp_path):
     bad = subprocess.run([sys.executable, str(CLI), "bake-ao", str(obj), "--target", "image",
                           "--image-size", "0"], capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "image size" in bad.stderr
+
+
+def test_progress_and_esc_of_the_image_target_write_nothing(blender, tmp_path):
+    # what the modal operator does: step the job's generator on timer events (progress bar),
+    # close it on Esc (nothing written), or write once it is done
+    import bpy
+    from advanced_graphics_toolkit.addon.geometry.occlusion.ao import BakeCancelled
+    from advanced_graphics_toolkit.operators.occlusion import ImageSettings, _Job, bake_ao_report, settings_from
+
+    ground, _ = _plane_under_square(bpy)
+    images, png = len(bpy.data.images), tmp_path / "ao.png"
+    image = ImageSettings(size=32, path=str(png))
+    settings = settings_from(samples=1024)
+    job = _Job(ground, settings, "SCENE", target="IMAGE", image=image)
+    fractions = [next(job.steps) for _ in range(2)]
+    job.steps.close()  # Esc
+    assert 0 < fractions[0] < fractions[1] < 1
+    seen = []
+    with pytest.raises(BakeCancelled):
+        bake_ao_report(ground, settings, target="IMAGE", image=image, progress=lambda f: seen.append(f) or f < 0.5)
+    assert seen and seen[-1] >= 0.5 and seen == sorted(seen)
+    assert len(bpy.data.images) == images and not png.exists() and ground.active_material is None
+    # stepped to the end, then written (the modal's finish)
+    job = _Job(ground, settings_from(samples=64), "SCENE", target="IMAGE", image=image)
+    steps = []
+    with pytest.raises(StopIteration) as done:
+        while True:
+            steps.append(next(job.steps))
+    job.result = done.value.value
+    extra = job.write()
+    assert steps[-1] == 1.0 and png.is_file() and extra["texels"] == 32 * 32
+    assert 0 < extra["texels_smoothed"] <= extra["texels"] and len(bpy.data.images) == images + 1

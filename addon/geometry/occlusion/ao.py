@@ -127,6 +127,9 @@ class Occlusion:
     rays : int
     engine : str
     time_s : float
+    smoothed : (n,) bool or None
+        The image target: the texels whose value and error are a fit of their neighbourhood
+        (:mod:`.smoothing`).
     """
 
     ao: np.ndarray
@@ -137,6 +140,7 @@ class Occlusion:
     time_s: float
     unshaded: int = 0
     settings: AOSettings = field(default_factory=AOSettings)
+    smoothed: np.ndarray | None = None  # (n,) bool: texels whose value is their window's fit
 
     def summary(self):
         """The report figures: ``ao_mean``, ``stderr_mean``, ``stderr_max``, ``rays``, ``engine``..."""

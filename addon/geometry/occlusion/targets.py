@@ -9,7 +9,7 @@ import numpy as np
 
 from .texels import corner_triangles
 
-from .ao import AOSettings, IMAGE_SIZES, _warm_engine, ambient_occlusion, ambient_occlusion_steps
+from .ao import AOSettings, IMAGE_SIZES, _warm_engine, ambient_occlusion, ambient_occlusion_steps, drive
 from .surface import corner_normals, fan_triangles, normals_and_spacing
 
 
@@ -85,7 +85,7 @@ def _check_size(size):
 
 
 def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), settings=None, sharp_faces=None,
-                            matrix=None, progress=None, steps=False, footprint=True):
+                            matrix=None, progress=None, steps=False, footprint=True, smoothing=True):
     """Per-texel ambient occlusion through a UV map: the texels covered by the mesh's UV layout.
 
     Every texel whose centre lies in a UV triangle gets the world position and the interpolated
@@ -113,6 +113,10 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
         Flat-shaded faces (their texels use the face normal).
     footprint : bool
         Texel means (Cycles' convention) instead of values at the texel centres.
+    smoothing : bool
+        Each texel's value from a local quadratic fit over the 5 x 5 texels of the same surface
+        where that fit has less noise and its residuals are what the noise explains
+        (:mod:`.smoothing`); ``result.smoothed`` (k,) bool says where.
     steps : bool
         Return ``(texels, generator)`` instead of ``(texels, Occlusion)``.
 
@@ -175,11 +179,26 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
         edge = np.linalg.norm(X - np.roll(X, -1, axis=1), axis=2).mean(axis=1)
         spacing = edge[tri]
         prepared = build.result()
-    foot = (*_footprints(uv[CT] * size, X, NT), tri, b) if footprint else None
-    args = (P, Nt, allV, allT, settings, spacing)
+    D, dB = _footprints(uv[CT] * size, X, NT)
+    foot = (D, dB, tri, b) if footprint else None
+    gen = ambient_occlusion_steps(P, Nt, allV, allT, settings, spacing, prepared=prepared, footprint=foot)
+    if smoothing:
+        gen = _smoothed(gen, texels, P, Nt, D[tri, :2])
     if steps:
-        return texels, ambient_occlusion_steps(*args, prepared=prepared, footprint=foot)
-    return texels, ambient_occlusion(*args, progress=progress, prepared=prepared, footprint=foot)
+        return texels, gen
+    return texels, drive(gen, progress)
+
+
+def _smoothed(gen, texels, P, N, dP):
+    """The bake generator ``gen`` whose result is smoothed through :func:`.smoothing.smooth_texels`."""
+    from .smoothing import smooth_texels
+
+    result = yield from gen
+    length = np.linalg.norm(N, axis=1, keepdims=True)
+    unit = np.divide(N, length, out=np.zeros_like(N), where=length > 0)
+    ao, var, smoothed = smooth_texels(texels.index, texels.size, result.ao, result.stderr ** 2, P, unit, dP)
+    result.ao, result.stderr, result.smoothed = ao, np.sqrt(var), smoothed
+    return result
 
 
 def _interpolate(X, tri, b):
