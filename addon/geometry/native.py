@@ -18,7 +18,7 @@ import ctypes
 import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
-           "intersect8", "mb_eval", "mb_polygonize", "mb_project"]
+           "intersect8", "mb_eval", "mb_polygonize", "mb_project", "sm_smooth"]
 
 VERSION = 7  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -42,6 +42,8 @@ _SIGNATURES = {
     "advgfx_mb_take": [_PTR] * 4,
     "advgfx_mb_project": [_PTR] * 5 + [_I64, _PTR, ctypes.c_double, ctypes.c_double,
                                         ctypes.c_double, _I64, _PTR, _PTR],
+    # the AO image target's texel fit (#21, ABI 7)
+    "advgfx_sm_smooth": [_I64, _I64, _I64] + [_PTR] * 6 + [ctypes.c_double] + [_PTR] * 3,
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p}
 
@@ -284,3 +286,22 @@ def mb_project(packed, P, T, reach, rtol, iters):
     _load().advgfx_mb_project(*_field_args(packed), len(P), P.ctypes.data, float(T), float(reach),
                               float(rtol), int(iters), dist.ctypes.data, stats.ctypes.data)
     return dist, int(stats[0]), int(stats[1])
+
+
+# --- the AO image target's texel fit (issue #21, ABI 7) ------------------------------------------
+
+def sm_smooth(size, radius, index, patch, y, s, var, G, ridge):
+    """``(ao, var, smoothed)`` per texel of ``occlusion.smoothing.smooth_texels`` (see the C
+    source): ``patch``, ``y``, ``s`` images of size * size, ``index`` and ``var`` per texel."""
+    index = np.ascontiguousarray(index, dtype=np.int64)
+    patch, y, s = (np.ascontiguousarray(a, dtype=d).reshape(-1) for a, d in
+                   ((patch, np.int64), (y, np.float64), (s, np.float64)))
+    var, G = np.ascontiguousarray(var, dtype=np.float64), np.ascontiguousarray(G, dtype=np.float64).reshape(36)
+    k = len(index)
+    if not (len(patch) == len(y) == len(s) == size * size and len(var) == k):
+        raise ValueError("texel images and lists of the wrong size")
+    out_ao, out_var, smoothed = np.empty(k), np.empty(k), np.empty(k, dtype=np.int8)
+    _load().advgfx_sm_smooth(size, k, radius, index.ctypes.data, patch.ctypes.data, y.ctypes.data, s.ctypes.data,
+                             var.ctypes.data, G.ctypes.data, float(ridge), out_ao.ctypes.data,
+                             out_var.ctypes.data, smoothed.ctypes.data)
+    return out_ao, out_var, smoothed.view(bool)

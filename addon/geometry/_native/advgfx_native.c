@@ -929,3 +929,152 @@ void advgfx_mb_project(const int64_t *ipar, const double *fpar, const double *el
         dist[i] = t < 0.0 ? 0.0 : (t > reach ? reach : t);
     }
 }
+
+/* ======================================================================================== *
+ * AO image target (#21): every texel from a local quadratic fit of its window of the same
+ * surface patch (occlusion/smoothing.py, whose numpy form this follows step by step).
+ * Everything of this section is prefixed advgfx_sm_.
+ * ======================================================================================== */
+
+/* The inverse of the symmetric positive definite 6 x 6 matrix ``a`` into ``inv`` by Cholesky;
+ * 0 when a pivot is not positive (the caller keeps the texel). */
+static int advgfx_sm_inverse6(const double *a, double *inv)
+{
+    double L[36] = {0};
+    for (int i = 0; i < 6; ++i)
+        for (int j = 0; j <= i; ++j) {
+            double s = a[i * 6 + j];
+            for (int q = 0; q < j; ++q) s -= L[i * 6 + q] * L[j * 6 + q];
+            if (i == j) {
+                if (!(s > 0.0)) return 0;
+                L[i * 6 + i] = sqrt(s);
+            } else {
+                L[i * 6 + j] = s / L[j * 6 + j];
+            }
+        }
+    for (int c = 0; c < 6; ++c) {  /* column c of the inverse: L L^T x = e_c */
+        double z[6], x[6];
+        for (int i = 0; i < 6; ++i) {
+            double s = i == c ? 1.0 : 0.0;
+            for (int q = 0; q < i; ++q) s -= L[i * 6 + q] * z[q];
+            z[i] = s / L[i * 6 + i];
+        }
+        for (int i = 5; i >= 0; --i) {
+            double s = z[i];
+            for (int q = i + 1; q < 6; ++q) s -= L[q * 6 + i] * x[q];
+            x[i] = s / L[i * 6 + i];
+        }
+        for (int i = 0; i < 6; ++i) inv[i * 6 + c] = x[i];
+    }
+    return 1;
+}
+
+/* Texels ``index`` (k) of a size x size image; images (size * size) ``patch`` (-1: not baked),
+ * ``y`` the values, ``s`` the variances (floored); per texel ``var`` its own variance. The
+ * window is (2 radius + 1)^2 with ``G`` (36) the inverse of a whole window's X^T X (monomials
+ * 1, x, y, x^2, xy, y^2 of the offsets); other masks get (X^T M X + ridge I)^-1. A texel takes
+ * the fit's value where it has >= 4 degrees of freedom, its residual sum of squares is at most
+ * (1 + 3 sqrt(2 / dof)) sum (1 - h_jj) s_j, its variance sum w_j^2 s_j is below ``var`` and
+ * its weights sum to 1 within 1e-6; out_ao, out_var and smoothed (0/1) per texel. */
+void advgfx_sm_smooth(int64_t size, int64_t k, int64_t radius, const int64_t *index, const int64_t *patch,
+                      const double *y, const double *s, const double *var, const double *G, double ridge,
+                      double *out_ao, double *out_var, int8_t *smoothed)
+{
+    const int64_t side = 2 * radius + 1, W = side * side;
+    double *xs = (double *)malloc(sizeof(double) * (size_t)W * 8);
+    double *full = (double *)malloc(sizeof(double) * (size_t)W * 8);  /* per offset: x (6), w, h */
+    if (!xs || !full) { free(xs); free(full); return; }
+    for (int64_t q = 0; q < W; ++q) {  /* a whole window's monomials, centre weights and leverages */
+        double *x = full + q * 8;
+        x[0] = 1.0; x[1] = (double)(q % side - radius); x[2] = (double)(q / side - radius);
+        x[3] = x[1] * x[1]; x[4] = x[1] * x[2]; x[5] = x[2] * x[2];
+        x[6] = x[7] = 0.0;
+        for (int i = 0; i < 6; ++i) {
+            double gi = 0.0;
+            for (int j = 0; j < 6; ++j) gi += G[i * 6 + j] * x[j];
+            x[7] += x[i] * gi;
+            x[6] += x[i] * G[i * 6];
+        }
+    }
+    for (int64_t t = 0; t < k; ++t) {
+        const int64_t at = index[t], r0 = at / size, c0 = at % size, p = patch[at];
+        out_ao[t] = y[at];
+        out_var[t] = var[t];
+        smoothed[t] = 0;
+        int whole = r0 >= radius && r0 < size - radius && c0 >= radius && c0 < size - radius;
+        for (int64_t dy = -radius; whole && dy <= radius; ++dy)
+            for (int64_t dx = -radius; dx <= radius; ++dx)
+                if (patch[(r0 + dy) * size + c0 + dx] != p) { whole = 0; break; }
+        double beta[6], wsum = 0.0, fvar = 0.0, rss = 0.0, expected = 0.0, dof;
+        if (whole) {  /* the fixed weights */
+            double b[6] = {0}, yy = 0.0;
+            for (int64_t q = 0; q < W; ++q) {
+                const double *x = full + q * 8;
+                const int64_t j = (r0 + q / side - radius) * size + c0 + q % side - radius;
+                for (int i = 0; i < 6; ++i) b[i] += x[i] * y[j];
+                yy += y[j] * y[j];
+                wsum += x[6];
+                fvar += x[6] * x[6] * s[j];
+                expected += (1.0 - x[7]) * s[j];
+            }
+            double yhy = 0.0;  /* RSS = y.y - y^T H y, y^T H y = b^T G b */
+            for (int i = 0; i < 6; ++i) {
+                beta[i] = 0.0;
+                for (int j = 0; j < 6; ++j) beta[i] += G[i * 6 + j] * b[j];
+                yhy += b[i] * beta[i];
+            }
+            rss = yy - yhy;
+            dof = (double)(W - 6);
+        } else {  /* the window's own mask: (X^T M X + ridge I)^-1 */
+            int64_t n = 0;
+            double A[36] = {0}, b[6] = {0}, Ainv[36];
+            for (int64_t dy = -radius; dy <= radius; ++dy) {
+                const int64_t rr = r0 + dy;
+                if (rr < 0 || rr >= size) continue;
+                for (int64_t dx = -radius; dx <= radius; ++dx) {
+                    const int64_t cc = c0 + dx;
+                    if (cc < 0 || cc >= size || patch[rr * size + cc] != p) continue;
+                    double *x = xs + n * 8;
+                    x[0] = 1.0; x[1] = (double)dx; x[2] = (double)dy;
+                    x[3] = x[1] * x[1]; x[4] = x[1] * x[2]; x[5] = x[2] * x[2];
+                    x[6] = y[rr * size + cc]; x[7] = s[rr * size + cc];
+                    for (int i = 0; i < 6; ++i) {
+                        b[i] += x[i] * x[6];
+                        for (int j = 0; j < 6; ++j) A[i * 6 + j] += x[i] * x[j];
+                    }
+                    ++n;
+                }
+            }
+            dof = (double)(n - 6);
+            if (dof < 4) continue;
+            for (int i = 0; i < 6; ++i) A[i * 6 + i] += ridge;
+            if (!advgfx_sm_inverse6(A, Ainv)) continue;
+            for (int i = 0; i < 6; ++i) {
+                beta[i] = 0.0;
+                for (int j = 0; j < 6; ++j) beta[i] += Ainv[i * 6 + j] * b[j];
+            }
+            for (int64_t q = 0; q < n; ++q) {
+                const double *x = xs + q * 8;
+                double w = 0.0, fit = 0.0, h = 0.0;
+                for (int i = 0; i < 6; ++i) {
+                    double ai = 0.0;
+                    for (int j = 0; j < 6; ++j) ai += Ainv[i * 6 + j] * x[j];
+                    h += x[i] * ai;
+                    w += x[i] * Ainv[i * 6];
+                    fit += x[i] * beta[i];
+                }
+                wsum += w;
+                fvar += w * w * x[7];
+                rss += (x[6] - fit) * (x[6] - fit);
+                expected += (1.0 - h) * x[7];
+            }
+        }
+        if (rss <= (1.0 + 3.0 * sqrt(2.0 / dof)) * expected && fvar < var[t] && fabs(wsum - 1.0) < 1e-6) {
+            out_ao[t] = beta[0] < 0.0 ? 0.0 : (beta[0] > 1.0 ? 1.0 : beta[0]);
+            out_var[t] = fvar;
+            smoothed[t] = 1;
+        }
+    }
+    free(xs);
+    free(full);
+}

@@ -6,10 +6,11 @@ noise than the texel alone (Savitzky and Golay's filter, here on the 2-D image w
 arbitrary mask; the sparse-sampling-plus-interpolation idea of irradiance caching with every
 texel a sample). For each texel:
 
-- the window: the texels within ``radius`` (default 2: 5 x 5) that are baked, lie on the same
-  piece of surface (their world position where the texel's footprint ``dP/dx, dP/dy`` predicts
-  it, within half a texel step per step: another island mapped beside it is far away in 3-D),
-  and whose normals agree (``cos >= 0.95``: flat-shaded creases are not smoothed over);
+- the window: the texels within ``radius`` (default 2: 5 x 5) that are baked and lie on the same
+  *patch* of surface as the texel (:func:`surface_patches`: triangles joined across edges whose
+  two sides have the same UVs, where the shading normal is continuous - both faces smooth, or
+  one polygon's triangles), so neither another island mapped beside it nor a flat-shaded
+  crease is smoothed over;
 - an ordinary least-squares fit ``a + b x + c y + d x^2 + e xy + f y^2`` over the window, its
   value at the texel ``a = sum_j w_j y_j``. A quadratic fits the texel *means* (docs: texel
   convention) exactly where the AO is quadratic: the footprint mean of a quadratic is the
@@ -32,11 +33,47 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["smooth_texels"]
+from .. import native
 
-CHUNK = 1 << 16  # texels per batch (the window arrays are (CHUNK, (2r+1)^2))
-NORMAL_COS = 0.95
+__all__ = ["smooth_texels", "surface_patches"]
+
+CHUNK = 1 << 15  # texels per batch (their windows are gathered: (CHUNK, 25) arrays)
 RIDGE = 1e-9
+
+
+def surface_patches(offsets, corners, uv, triangles, sharp_faces=None):
+    """(T,) int64 patch label of every triangle (corner indices ``triangles``, as
+    :func:`.texels.corner_triangles`): triangles are joined across an edge when both sides give
+    its two vertices the same UVs and the shading normal is continuous there (both faces
+    smooth, or the same face). Labels are the smallest triangle index of the patch."""
+    offsets, corners = np.asarray(offsets, dtype=np.int64), np.asarray(corners, dtype=np.int64)
+    triangles = np.asarray(triangles, dtype=np.int64)
+    T = len(triangles)
+    face = np.searchsorted(offsets, triangles[:, 0], side="right") - 1
+    flat = np.zeros(T, dtype=bool) if sharp_faces is None else np.asarray(sharp_faces, dtype=bool)[face]
+    a = triangles.reshape(-1)
+    b = np.roll(triangles, -1, axis=1).reshape(-1)
+    va, vb = corners[a], corners[b]
+    swap = va > vb
+    lo, hi = np.where(swap, b, a), np.where(swap, a, b)  # corners, ordered by vertex
+    uvs = np.asarray(uv, dtype=np.float64)
+    key = np.column_stack([corners[lo], corners[hi], uvs[lo], uvs[hi]])
+    order = np.lexsort(key.T[::-1])
+    key = key[order]
+    same = (key[1:] == key[:-1]).all(axis=1)
+    e0, e1 = order[:-1][same] // 3, order[1:][same] // 3  # triangles on both sides
+    join = (face[e0] == face[e1]) | ~(flat[e0] | flat[e1])
+    e0, e1 = e0[join], e1[join]
+    label = np.arange(T, dtype=np.int64)
+    while len(e0):
+        low = np.minimum(label[e0], label[e1])
+        before = label.copy()
+        np.minimum.at(label, e0, low)
+        np.minimum.at(label, e1, low)
+        label = label[label]  # pointer jumping
+        if np.array_equal(label, before):
+            break
+    return label
 
 
 def _basis(radius):
@@ -48,7 +85,14 @@ def _basis(radius):
     return o, np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
 
 
-def smooth_texels(index, size, ao, var, P, N, dP, radius=2):
+def _decide(ao_c, var_c, est, fvar, rss, expected, dof, wsum):
+    """Where the fit replaces the texel: better (less variance), fits (residuals within ~3
+    standard deviations of what the noise gives), enough neighbours, weights that sum to 1."""
+    fits = rss <= (1.0 + 3.0 * np.sqrt(2.0 / np.maximum(dof, 1))) * expected
+    return (dof >= 4) & fits & (fvar < var_c) & (np.abs(wsum - 1.0) < 1e-6)
+
+
+def smooth_texels(index, size, ao, var, patch, radius=2):
     """Fitted AO of every texel from its window (module docstring), where it is better and fits.
 
     Parameters
@@ -58,10 +102,8 @@ def smooth_texels(index, size, ao, var, P, N, dP, radius=2):
     size : int
     ao, var : (k,) float64
         The texels' estimates and their variances (standard error squared).
-    P, N : (k, 3) float64
-        World position and unit shading normal of every texel centre.
-    dP : (k, 2, 3) float64
-        dP/dx, dP/dy per texel (a step of one texel in the image).
+    patch : (k,) int64
+        The surface patch of every texel (:func:`surface_patches` of its triangle).
     radius : int
 
     Returns
@@ -69,6 +111,9 @@ def smooth_texels(index, size, ao, var, P, N, dP, radius=2):
     ao, var : (k,) float64
         Fitted where ``smoothed``, else the input.
     smoothed : (k,) bool
+
+    Texels whose whole window is on their patch take the fixed Savitzky-Golay weights (one
+    matrix product per batch); the others a least-squares fit of their own mask.
     """
     index = np.asarray(index, dtype=np.int64)
     ao, var = np.asarray(ao, dtype=np.float64), np.asarray(var, dtype=np.float64)
@@ -76,49 +121,55 @@ def smooth_texels(index, size, ao, var, P, N, dP, radius=2):
     out_ao, out_var, smoothed = ao.copy(), var.copy(), np.zeros(k, dtype=bool)
     if k == 0 or radius < 1:
         return out_ao, out_var, smoothed
-    lookup = np.full(size * size, -1, dtype=np.int64)
-    lookup[index] = np.arange(k)
     offsets, X = _basis(radius)
-    full_inv = np.linalg.inv(X.T @ X)
+    n = len(X)
+    G = np.linalg.inv(X.T @ X)
+    wc = X @ G[:, 0]  # the full window's centre weights
+    hat = (X @ G * X).sum(axis=1)
+    # per window variance: sum w^2 s, and the residual's expectation sum (1 - h) s
+    KS = np.column_stack([wc * wc, 1.0 - hat])
+    XX = (X[:, :, None] * X[:, None, :]).reshape(n, 36)
     # a texel whose rays all agreed reports 0: a small floor keeps the residual test defined
     floor = np.maximum(var, 1e-8)
+    images = [_grid(index, size, v, f) for v, f in ((np.asarray(patch, dtype=np.int64), -1), (ao, 0.0), (floor, 0.0))]
+    if native.available():  # the same steps in C, one texel at a time (~100x faster)
+        return native.sm_smooth(size, radius, index, *images, var, G, RIDGE)
+    views = [np.lib.stride_tricks.sliding_window_view(np.pad(im, radius, constant_values=f),
+                                                      (2 * radius + 1,) * 2)
+             for im, f in zip(images, (-1, 0.0, 0.0))]
     row, col = index // size, index % size
-    for s in range(0, k, CHUNK):
+    for s in range(0, k, CHUNK):  # (timed)
         i = np.arange(s, min(k, s + CHUNK))
-        r, c = row[i, None] + offsets[None, :, 1], col[i, None] + offsets[None, :, 0]
-        inside = (r >= 0) & (r < size) & (c >= 0) & (c < size)
-        j = np.where(inside, lookup[np.clip(r, 0, size - 1) * size + np.clip(c, 0, size - 1)], -1)
-        M = j >= 0
-        jj = np.where(M, j, 0)
-        # the same surface: where the footprint predicts the neighbour, within half a step per step
-        pred = offsets[None, :, 0, None] * dP[i, None, 0] + offsets[None, :, 1, None] * dP[i, None, 1]
-        miss = np.linalg.norm(P[jj] - P[i, None] - pred, axis=2)
-        step = np.linalg.norm(dP[i], axis=2).max(axis=1)  # (c,)
-        reach = np.abs(offsets).max(axis=1)[None, :] * step[:, None]
-        M &= (miss <= 0.5 * reach + 1e-12) & ((N[jj] * N[i, None]).sum(axis=2) >= NORMAL_COS)
-        Mf = M.astype(np.float64)
-        Y, S = np.where(M, ao[jj], 0.0), np.where(M, floor[jj], 0.0)
+        Pw, Yw, Sw = (v[row[i], col[i]].reshape(len(i), n) for v in views)
+        M = Pw == Pw[:, n // 2, None]
         full = M.all(axis=1)
-        Ainv = np.empty((len(i), 6, 6))
-        Ainv[full] = full_inv
-        part = ~full
-        if part.any():
-            A = np.einsum("cj,jk,jl->ckl", Mf[part], X, X)
-            A += RIDGE * np.eye(6)
-            Ainv[part] = np.linalg.inv(A)
-        # centre weights w_j = m_j x_j . A^-1 e0; coefficients beta = A^-1 X^T M y
-        w = Mf * (X @ Ainv[:, :, 0].T).T
-        beta = np.einsum("ckl,jl,cj->ck", Ainv, X, Mf * Y)
-        est = beta[:, 0]
-        fvar = (w * w * S).sum(axis=1)
-        resid = Mf * (Y - beta @ X.T)
-        rss = (resid * resid).sum(axis=1)
-        hat = Mf * np.einsum("jk,ckl,jl->cj", X, Ainv, X)
-        expected = (Mf * (1.0 - hat) * S).sum(axis=1)
-        dof = Mf.sum(axis=1) - 6
-        fits = rss <= (1.0 + 3.0 * np.sqrt(2.0 / np.maximum(dof, 1))) * expected
-        good = (dof >= 4) & fits & (fvar < var[i]) & (np.abs(w.sum(axis=1) - 1.0) < 1e-6)
-        out_ao[i[good]] = np.clip(est[good], 0.0, 1.0)
-        out_var[i[good]] = fvar[good]
-        smoothed[i[good]] = True
+        est, fvar, rss, expected = (np.empty(len(i)) for _ in range(4))
+        dof, wsum = np.full(len(i), n - 6.0), np.full(len(i), wc.sum())
+        # whole windows on the patch: the fixed weights; RSS = y.y - (X^T y)^T G (X^T y)
+        f = np.flatnonzero(full)
+        m = Yw[f] @ X  # the moments X^T y
+        est[f] = m @ G[:, 0]
+        rss[f] = np.einsum("cj,cj->c", Yw[f], Yw[f]) - np.einsum("ck,kl,cl->c", m, G, m)
+        fvar[f], expected[f] = (Sw[f] @ KS).T
+        # the others: a least-squares fit of the window's own mask
+        p = np.flatnonzero(~full)
+        if len(p):
+            Mf = M[p].astype(np.float64)
+            Yp, Sp = Yw[p] * Mf, Sw[p] * Mf
+            Ainv = np.linalg.inv((Mf @ XX).reshape(-1, 6, 6) + RIDGE * np.eye(6))
+            w = Mf * (X @ Ainv[:, :, 0].T).T
+            beta = np.matmul(Ainv, (Yp @ X)[:, :, None])[:, :, 0]
+            resid = Mf * (Yp - beta @ X.T)
+            h = Mf * (np.matmul(X[None], Ainv) * X[None]).sum(axis=2)
+            est[p], fvar[p] = beta[:, 0], (w * w * Sp).sum(axis=1)
+            rss[p], expected[p] = (resid * resid).sum(axis=1), ((1.0 - h) * Sp).sum(axis=1)
+            dof[p], wsum[p] = Mf.sum(axis=1) - 6, w.sum(axis=1)
+        good = _decide(ao[i], var[i], est, fvar, rss, expected, dof, wsum)
+        out_ao[i[good]], out_var[i[good]], smoothed[i[good]] = np.clip(est[good], 0, 1), fvar[good], True
     return out_ao, out_var, smoothed
+
+
+def _grid(index, size, values, fill):
+    out = np.full(size * size, fill, dtype=np.asarray(values).dtype)
+    out[index] = values
+    return out.reshape(size, size)

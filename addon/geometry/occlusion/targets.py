@@ -183,20 +183,21 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
     foot = (D, dB, tri, b) if footprint else None
     gen = ambient_occlusion_steps(P, Nt, allV, allT, settings, spacing, prepared=prepared, footprint=foot)
     if smoothing:
-        gen = _smoothed(gen, texels, P, Nt, D[tri, :2])
+        from .smoothing import surface_patches
+
+        gen = _smoothed(gen, texels, surface_patches(offsets, corners, uv, CT, sharp_faces)[tri])
     if steps:
         return texels, gen
     return texels, drive(gen, progress)
 
 
-def _smoothed(gen, texels, P, N, dP):
-    """The bake generator ``gen`` whose result is smoothed through :func:`.smoothing.smooth_texels`."""
+def _smoothed(gen, texels, patch):
+    """The bake generator ``gen`` whose result is smoothed through :func:`.smoothing.smooth_texels`
+    (``patch`` the surface patch of every texel)."""
     from .smoothing import smooth_texels
 
     result = yield from gen
-    length = np.linalg.norm(N, axis=1, keepdims=True)
-    unit = np.divide(N, length, out=np.zeros_like(N), where=length > 0)
-    ao, var, smoothed = smooth_texels(texels.index, texels.size, result.ao, result.stderr ** 2, P, unit, dP)
+    ao, var, smoothed = smooth_texels(texels.index, texels.size, result.ao, result.stderr ** 2, patch)
     result.ao, result.stderr, result.smoothed = ao, np.sqrt(var), smoothed
     return result
 
