@@ -29,7 +29,7 @@ def test_a_quadratic_field_is_kept_and_its_noise_falls_as_reported():
     runs, reported, used = [], [], []
     for _ in range(200):
         ao, var, smoothed = smooth_texels(index, size, truth + rng.normal(0, sigma, truth.shape),
-                                          np.full(truth.shape, sigma ** 2), patch)
+                                          np.full(truth.shape, sigma ** 2), patch, radius=2)
         runs.append(ao)
         reported.append(var)
         used.append(smoothed)
@@ -42,7 +42,7 @@ def test_a_quadratic_field_is_kept_and_its_noise_falls_as_reported():
     assert 0.85 < np.sqrt(np.mean(ratio ** 2)) < 1.15
     # a full 5 x 5 window: the standard error falls to 0.39x (the sum of the squared
     # Savitzky-Golay weights is 27/175 = 0.154), a 3 x 3 corner's more (fewer neighbours)
-    full = np.zeros((size, size), dtype=bool)
+    full = np.zeros((size, size), dtype=bool)  # (radius 2: 5 x 5 windows)
     full[2:-2, 2:-2] = True
     fitted = used & full.ravel()
     assert np.allclose(reported[fitted], sigma ** 2 * 27 / 175, rtol=1e-9)

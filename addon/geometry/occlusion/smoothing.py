@@ -39,6 +39,7 @@ __all__ = ["smooth_texels", "surface_patches"]
 
 CHUNK = 1 << 15  # texels per batch (their windows are gathered: (CHUNK, 25) arrays)
 RIDGE = 1e-9
+RADIUS = 3  # the window is (2 RADIUS + 1)^2 texels
 
 
 def surface_patches(offsets, corners, uv, triangles, sharp_faces=None):
@@ -92,7 +93,7 @@ def _decide(ao_c, var_c, est, fvar, rss, expected, dof, wsum):
     return (dof >= 4) & fits & (fvar < var_c) & (np.abs(wsum - 1.0) < 1e-6)
 
 
-def smooth_texels(index, size, ao, var, patch, radius=2):
+def smooth_texels(index, size, ao, var, patch, radius=None, samples=None):
     """Fitted AO of every texel from its window (module docstring), where it is better and fits.
 
     Parameters
@@ -105,6 +106,10 @@ def smooth_texels(index, size, ao, var, patch, radius=2):
     patch : (k,) int64
         The surface patch of every texel (:func:`surface_patches` of its triangle).
     radius : int
+        The window is ``(2 radius + 1)^2`` texels (default ``RADIUS``).
+    samples : (k,) int, optional
+        Rays per texel: a texel that reports no spread (all its rays agreed) then counts with
+        the variance of half a ray, ``(0.5 / n)^2``.
 
     Returns
     -------
@@ -115,6 +120,7 @@ def smooth_texels(index, size, ao, var, patch, radius=2):
     Texels whose whole window is on their patch take the fixed Savitzky-Golay weights (one
     matrix product per batch); the others a least-squares fit of their own mask.
     """
+    radius = RADIUS if radius is None else int(radius)
     index = np.asarray(index, dtype=np.int64)
     ao, var = np.asarray(ao, dtype=np.float64), np.asarray(var, dtype=np.float64)
     k = len(index)
@@ -129,11 +135,14 @@ def smooth_texels(index, size, ao, var, patch, radius=2):
     # per window variance: sum w^2 s, and the residual's expectation sum (1 - h) s
     KS = np.column_stack([wc * wc, 1.0 - hat])
     XX = (X[:, :, None] * X[:, None, :]).reshape(n, 36)
-    # a texel whose rays all agreed reports 0: a small floor keeps the residual test defined
-    floor = np.maximum(var, 1e-8)
+    # a texel whose rays all agreed reports 0, which says nothing of its spread: it counts as
+    # half a ray's worth, (0.5 / n)^2 (the adaptive rule), in the window and against the fit
+    floor = np.maximum(var, 1e-12) if samples is None else np.where(
+        var > 0, var, (0.5 / np.maximum(np.asarray(samples, dtype=np.float64), 1.0)) ** 2)
     images = [_grid(index, size, v, f) for v, f in ((np.asarray(patch, dtype=np.int64), -1), (ao, 0.0), (floor, 0.0))]
     if native.available():  # the same steps in C, one texel at a time (~100x faster)
-        return native.sm_smooth(size, radius, index, *images, var, G, RIDGE)
+        fit, fvar, smoothed = native.sm_smooth(size, radius, index, *images, floor, G, RIDGE)
+        return fit, np.where(smoothed, fvar, var), smoothed
     views = [np.lib.stride_tricks.sliding_window_view(np.pad(im, radius, constant_values=f),
                                                       (2 * radius + 1,) * 2)
              for im, f in zip(images, (-1, 0.0, 0.0))]
@@ -164,7 +173,7 @@ def smooth_texels(index, size, ao, var, patch, radius=2):
             est[p], fvar[p] = beta[:, 0], (w * w * Sp).sum(axis=1)
             rss[p], expected[p] = (resid * resid).sum(axis=1), ((1.0 - h) * Sp).sum(axis=1)
             dof[p], wsum[p] = Mf.sum(axis=1) - 6, w.sum(axis=1)
-        good = _decide(ao[i], var[i], est, fvar, rss, expected, dof, wsum)
+        good = _decide(ao[i], floor[i], est, fvar, rss, expected, dof, wsum)
         out_ao[i[good]], out_var[i[good]], smoothed[i[good]] = np.clip(est[good], 0, 1), fvar[good], True
     return out_ao, out_var, smoothed
 

@@ -197,7 +197,8 @@ def _smoothed(gen, texels, patch):
     from .smoothing import smooth_texels
 
     result = yield from gen
-    ao, var, smoothed = smooth_texels(texels.index, texels.size, result.ao, result.stderr ** 2, patch)
+    ao, var, smoothed = smooth_texels(texels.index, texels.size, result.ao, result.stderr ** 2, patch,
+                                      samples=result.samples)
     result.ao, result.stderr, result.smoothed = ao, np.sqrt(var), smoothed
     return result
 
