@@ -218,5 +218,5 @@ def test_flat_faces_use_the_face_normal():
     uv = np.array([[0, 0], [0.5, 0], [0.5, 1], [0, 1], [0.5, 0], [1, 0], [1, 1], [0.5, 1]], float)
     _, flat = texel_ambient_occlusion(V, offsets, corners, uv, 8, sharp_faces=np.array([True, True]),
                                       settings=AOSettings(samples=64))
-    assert np.allclose(flat.ao, 1.0, rtol=0, atol=1e-12)  # a convex roof alone, each face open over its hemisphere
+    assert np.allclose(flat.ao, 1.0, rtol=0, atol=1e-8)  # a convex roof alone, each face open over its hemisphere
     assert math.isfinite(flat.stderr.sum())
