@@ -1008,15 +1008,23 @@ void advgfx_sm_smooth(int64_t size, int64_t k, int64_t radius, const int64_t *in
         double beta[6], wsum = 0.0, fvar = 0.0, rss = 0.0, expected = 0.0, dof;
         if (whole) {  /* the fixed weights */
             double b[6] = {0}, yy = 0.0;
-            for (int64_t q = 0; q < W; ++q) {
-                const double *x = full + q * 8;
-                const int64_t j = (r0 + q / side - radius) * size + c0 + q % side - radius;
-                for (int i = 0; i < 6; ++i) b[i] += x[i] * y[j];
-                yy += y[j] * y[j];
-                wsum += x[6];
-                fvar += x[6] * x[6] * s[j];
-                expected += (1.0 - x[7]) * s[j];
+            const double *x = full;
+            for (int64_t dy = -radius; dy <= radius; ++dy) {
+                const double *yr = y + (r0 + dy) * size + c0, *sr = s + (r0 + dy) * size + c0;
+                const double fy = (double)dy;
+                double b0 = 0.0, b1 = 0.0, b3 = 0.0;  /* sums of y, x y, x^2 y along the row */
+                for (int64_t dx = -radius; dx <= radius; ++dx, x += 8) {
+                    const double v = yr[dx], fx = (double)dx;
+                    b0 += v;
+                    b1 += fx * v;
+                    b3 += fx * fx * v;
+                    yy += v * v;
+                    fvar += x[6] * x[6] * sr[dx];
+                    expected += (1.0 - x[7]) * sr[dx];
+                }
+                b[0] += b0; b[1] += b1; b[2] += fy * b0; b[3] += b3; b[4] += fy * b1; b[5] += fy * fy * b0;
             }
+            wsum = 1.0;  /* a whole window's weights: checked once, in the numpy form */
             double yhy = 0.0;  /* RSS = y.y - y^T H y, y^T H y = b^T G b */
             for (int i = 0; i < 6; ++i) {
                 beta[i] = 0.0;
