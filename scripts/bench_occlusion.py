@@ -261,7 +261,7 @@ def image_bench(args, size):
     ours_specs = ([dict(samples=s) for s in args.image_samples]
                   + [dict(samples=args.image_cap, tolerance=t) for t in args.image_tolerances]
                   + [dict(samples=s, smoothing=False) for s in args.image_raw_samples])
-    cycles_samples = [s for s in (16, 64, 256) if size <= 512 or s <= 64]
+    cycles_samples = args.image_cycles or [s for s in (16, 64, 256) if size <= 512 or s <= 64]
     runs = []
     for spec in ours_specs:
         best = None
@@ -367,6 +367,8 @@ def main(argv=None):
     parser.add_argument("--image-raw-samples", default="",
                         help="image: our fixed sample counts without the neighbourhood fit")
     parser.add_argument("--image-tolerances", default="", help="image: our adaptive tolerances (with --image-cap)")
+    parser.add_argument("--image-cycles", default="",
+                        help="image: Cycles' sample counts (default 16,64,256; 16,64 above 512 x 512)")
     parser.add_argument("--image-cap", type=int, default=1024, help="image: the adaptive runs' sample cap")
     parser.add_argument("--honesty", action="store_true", help="image: reported / actual standard error")
     args = parser.parse_args(argv)
@@ -374,6 +376,7 @@ def main(argv=None):
         args.image_samples = [int(s) for s in args.image_samples.split(",") if s]
         args.image_tolerances = [float(t) for t in args.image_tolerances.split(",") if t]
         args.image_raw_samples = [int(s) for s in args.image_raw_samples.split(",") if s]
+        args.image_cycles = [int(s) for s in args.image_cycles.split(",") if s]
         args.repeat = min(args.repeat, 2)
         return image_main(args)
     samples = [16, 64] if args.quick else [int(s) for s in args.samples.split(",")]
