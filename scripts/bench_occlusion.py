@@ -322,16 +322,15 @@ def image_main(args):
         for r in rows:
             print(f"| {r['method']} | {r['label']} | {r['rays']:,} | {r['time']:.2f} | {r['error']:.4f} | "
                   f"{r['stderr']:.4f} | {100 * r['smoothed']:.0f}% |")
-        # the reference's own noise from Cycles' rows: error^2 = a / samples + noise^2 (mean
-        # absolute errors of Gaussian noise add in quadrature), fitted on the two largest counts
+        # the reference's own noise: Cycles' error extrapolated log-log along its last two rows
+        # to the reference's samples (its stratified error falls faster than 1 / sqrt(samples))
         cyc = sorted((int(r["label"]), r["error"]) for r in rows if r["method"] == "Cycles")
         if len(cyc) >= 2:
             (s1, e1), (s2, e2) = cyc[-2:]
-            a = (e1 ** 2 - e2 ** 2) / (1 / s1 - 1 / s2)
-            noise = float(np.sqrt(max(e2 ** 2 - a / s2, 0.0)))
-            print(f"\nThe reference's own noise (from Cycles at {s1} and {s2}: error^2 = a / samples + noise^2): "
-                  f"{noise:.4f}; Cycles' predicted error at {args.reference_samples} samples "
-                  f"{np.sqrt(a / args.reference_samples):.4f}")
+            slope = np.log(e1 / e2) / np.log(s2 / s1)
+            print(f"\nCycles' error falls as samples^-{slope:.2f} (its last two rows); at the reference's "
+                  f"{args.reference_samples} samples that is {e2 * (s2 / args.reference_samples) ** slope:.4f}: "
+                  "the reference's own noise, part of every error above")
         methods = [m for m in dict.fromkeys(r["method"] for r in rows) if m != "Cycles"]
         print("\n| Cycles samples | Cycles time (s) | Cycles error | "
               + " | ".join(f"{m} at that error (s) | Cycles / {m}" for m in methods) + " |")
