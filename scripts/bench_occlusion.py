@@ -247,16 +247,13 @@ def _time_at(points, error):
 
 
 def image_bench(args, size):
-    """The image target against Cycles' image bake at one size: rows, then the equal-error ratios."""
+    """The image target against Cycles' image bake at one size: rows, then the equal-error ratios.
+    The timed runs come first, the reference (cached, or baked now: minutes) after them."""
     distance = 10.0
     suzanne, _plane = build_image_scene()
-    ref = _cached_reference(suzanne, args.reference_samples, size, distance, args.fresh_reference)
     tmp = tempfile.TemporaryDirectory()
     path = str(Path(tmp.name) / "ao.exr")
     rows = []
-
-    def error(ao):
-        return float(np.abs(ao - ref)[both].mean())
 
     ours_specs = ([dict(samples=s) for s in args.image_samples]
                   + [dict(samples=args.image_cap, tolerance=t) for t in args.image_tolerances]
@@ -269,21 +266,28 @@ def image_bench(args, size):
             dt, ao, report = ours_image_bake(suzanne, size, distance, path, **spec)
             best = (dt, ao, report) if best is None or dt < best[0] else best
         runs.append((spec, best))
+        print(f"bench: ours {spec}: {best[0]:.2f} s", file=sys.stderr)
+    cycles = []
+    for s in cycles_samples:
+        cycles.append((s, cycles_image_bake(suzanne, s, size, distance)))
+        print(f"bench: Cycles {s}: {cycles[-1][1][0]:.2f} s", file=sys.stderr)
+    tmp.cleanup()
+    ref = _cached_reference(suzanne, args.reference_samples, size, distance, args.fresh_reference)
     # the texels both bake: ours (margin 0: the others stay exactly 1) and Cycles' (> 0)
     both = np.any([ao < 1.0 for _, (_, ao, _) in runs], axis=0) & (ref > 0)
+
+    def error(ao):
+        return float(np.abs(ao - ref)[both].mean())
+
     for spec, (dt, ao, report) in runs:
         label = f"tol {spec['tolerance']} (cap {spec['samples']})" if "tolerance" in spec else str(spec["samples"])
         method = ("ours (no smoothing)" if spec.get("smoothing") is False
                   else "ours adaptive" if "tolerance" in spec else "ours")
         rows.append(dict(method=method, label=label, rays=report["rays"], time=dt, error=error(ao),
                          stderr=report["stderr_mean"], smoothed=report["texels_smoothed"] / report["texels"]))
-        print(f"bench: ours {label}: {dt:.2f} s, error {rows[-1]['error']:.4f}", file=sys.stderr)
-    for s in cycles_samples:
-        dt, ao = cycles_image_bake(suzanne, s, size, distance)
+    for s, (dt, ao) in cycles:
         rows.append(dict(method="Cycles", label=str(s), rays=s * int(both.sum()), time=dt, error=error(ao),
                          stderr=float("nan"), smoothed=0.0))
-        print(f"bench: Cycles {s}: {dt:.2f} s, error {rows[-1]['error']:.4f}", file=sys.stderr)
-    tmp.cleanup()
     return rows, int(both.sum())
 
 
