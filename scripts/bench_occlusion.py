@@ -223,11 +223,14 @@ def ours_image_bake(obj, size, distance, path, **kw):
     return dt, _image_pixels(bpy.data.images[report["image"]], size), report
 
 
-def _cached_reference(obj, samples, size, distance, fresh=False):
+def _cached_reference(obj, samples, size, distance, fresh=False, wait=0.0):
     cache = Path(tempfile.gettempdir()) / "advgfx_bench"
     cache.mkdir(exist_ok=True)
     v = ".".join(map(str, bpy.app.version))
     f = cache / f"cycles_ao_suzanne_{size}_{samples}_d{distance:g}_b{v}.npy"
+    deadline = time.perf_counter() + wait  # another process may be baking it (--wait-reference)
+    while not f.exists() and time.perf_counter() < deadline:
+        time.sleep(5)
     if f.exists() and not fresh:
         return np.load(f)
     t = time.perf_counter()
@@ -272,7 +275,8 @@ def image_bench(args, size):
         cycles.append((s, cycles_image_bake(suzanne, s, size, distance)))
         print(f"bench: Cycles {s}: {cycles[-1][1][0]:.2f} s", file=sys.stderr)
     tmp.cleanup()
-    ref = _cached_reference(suzanne, args.reference_samples, size, distance, args.fresh_reference)
+    ref = _cached_reference(suzanne, args.reference_samples, size, distance, args.fresh_reference,
+                            args.wait_reference)
     # the texels both bake: ours (margin 0: the others stay exactly 1) and Cycles' (> 0)
     both = np.any([ao < 1.0 for _, (_, ao, _) in runs], axis=0) & (ref > 0)
 
@@ -366,6 +370,8 @@ def main(argv=None):
                         help="the image target at this size (repeatable: --image 512 --image 2048)")
     parser.add_argument("--reference-samples", type=int, default=4096, help="image: Cycles' reference samples")
     parser.add_argument("--fresh-reference", action="store_true", help="image: bake the reference again")
+    parser.add_argument("--wait-reference", type=float, default=0.0,
+                        help="image: wait up to this many seconds for another process's reference first")
     parser.add_argument("--image-samples", default="16,64,256", help="image: our fixed sample counts")
     parser.add_argument("--image-raw-samples", default="",
                         help="image: our fixed sample counts without the neighbourhood fit")
