@@ -223,11 +223,14 @@ def ours_image_bake(obj, size, distance, path, **kw):
     return dt, _image_pixels(bpy.data.images[report["image"]], size), report
 
 
-def _cached_reference(obj, samples, size, distance, fresh=False):
+def _cached_reference(obj, samples, size, distance, fresh=False, wait=0.0):
     cache = Path(tempfile.gettempdir()) / "advgfx_bench"
     cache.mkdir(exist_ok=True)
     v = ".".join(map(str, bpy.app.version))
     f = cache / f"cycles_ao_suzanne_{size}_{samples}_d{distance:g}_b{v}.npy"
+    deadline = time.perf_counter() + wait  # another process may be baking it (--wait-reference)
+    while not f.exists() and time.perf_counter() < deadline:
+        time.sleep(5)
     if f.exists() and not fresh:
         return np.load(f)
     t = time.perf_counter()
@@ -247,20 +250,18 @@ def _time_at(points, error):
 
 
 def image_bench(args, size):
-    """The image target against Cycles' image bake at one size: rows, then the equal-error ratios."""
+    """The image target against Cycles' image bake at one size: rows, then the equal-error ratios.
+    The timed runs come first, the reference (cached, or baked now: minutes) after them."""
     distance = 10.0
     suzanne, _plane = build_image_scene()
-    ref = _cached_reference(suzanne, args.reference_samples, size, distance, args.fresh_reference)
     tmp = tempfile.TemporaryDirectory()
     path = str(Path(tmp.name) / "ao.exr")
     rows = []
 
-    def error(ao):
-        return float(np.abs(ao - ref)[both].mean())
-
-    ours_specs = [dict(samples=s) for s in args.image_samples] + [
-        dict(samples=args.image_cap, tolerance=t) for t in args.image_tolerances]
-    cycles_samples = [s for s in (16, 64, 256) if size <= 512 or s <= 64]
+    ours_specs = ([dict(samples=s) for s in args.image_samples]
+                  + [dict(samples=args.image_cap, tolerance=t) for t in args.image_tolerances]
+                  + [dict(samples=s, smoothing=False) for s in args.image_raw_samples])
+    cycles_samples = args.image_cycles or [s for s in (16, 64, 256) if size <= 512 or s <= 64]
     runs = []
     for spec in ours_specs:
         best = None
@@ -268,23 +269,33 @@ def image_bench(args, size):
             dt, ao, report = ours_image_bake(suzanne, size, distance, path, **spec)
             best = (dt, ao, report) if best is None or dt < best[0] else best
         runs.append((spec, best))
+        print(f"bench: ours {spec}: {best[0]:.2f} s", file=sys.stderr)
+    cycles = []
+    for s in cycles_samples:
+        cycles.append((s, cycles_image_bake(suzanne, s, size, distance)))
+        print(f"bench: Cycles {s}: {cycles[-1][1][0]:.2f} s", file=sys.stderr)
+    tmp.cleanup()
+    ref = _cached_reference(suzanne, args.reference_samples, size, distance, args.fresh_reference,
+                            args.wait_reference)
     # the texels both bake: ours (margin 0: the others stay exactly 1) and Cycles' (> 0)
     both = np.any([ao < 1.0 for _, (_, ao, _) in runs], axis=0) & (ref > 0)
+
+    def error(ao):
+        return float(np.abs(ao - ref)[both].mean())
+
     for spec, (dt, ao, report) in runs:
         label = f"tol {spec['tolerance']} (cap {spec['samples']})" if "tolerance" in spec else str(spec["samples"])
-        rows.append(dict(method="ours" if "tolerance" not in spec else "ours adaptive", label=label,
-                         rays=report["rays"], time=dt, error=error(ao), stderr=report["stderr_mean"]))
-        print(f"bench: ours {label}: {dt:.2f} s, error {rows[-1]['error']:.4f}", file=sys.stderr)
-    for s in cycles_samples:
-        dt, ao = cycles_image_bake(suzanne, s, size, distance)
+        method = ("ours (no smoothing)" if spec.get("smoothing") is False
+                  else "ours adaptive" if "tolerance" in spec else "ours")
+        rows.append(dict(method=method, label=label, rays=report["rays"], time=dt, error=error(ao),
+                         stderr=report["stderr_mean"], smoothed=report["texels_smoothed"] / report["texels"]))
+    for s, (dt, ao) in cycles:
         rows.append(dict(method="Cycles", label=str(s), rays=s * int(both.sum()), time=dt, error=error(ao),
-                         stderr=float("nan")))
-        print(f"bench: Cycles {s}: {dt:.2f} s, error {rows[-1]['error']:.4f}", file=sys.stderr)
-    tmp.cleanup()
+                         stderr=float("nan"), smoothed=0.0))
     return rows, int(both.sum())
 
 
-def image_honesty(size=128, pick_every=1, seeds=16, samples=(16, 64, 256)):
+def image_honesty(size=128, pick_every=1, seeds=16, samples=(16, 64, 256), smoothing=True):
     """Reported / actual per-texel standard error on every ``pick_every``-th texel of the bench
     scene at ``size`` (coarse: the texel footprints are wide), over ``seeds`` independent bakes (root mean square of the reported error over the
     spread of the estimate), through the kernel with the operator's arrays."""
@@ -299,7 +310,8 @@ def image_honesty(size=128, pick_every=1, seeds=16, samples=(16, 64, 256)):
     for s in samples:
         runs = [texel_ambient_occlusion(a.positions, a.offsets, a.corners, a.attributes[a.active_uv].values, size,
                                         others, AOSettings(samples=s, seed=500 + k, max_distance=10.0),
-                                        matrix=np.array(suzanne.matrix_world))[1] for k in range(seeds)]
+                                        matrix=np.array(suzanne.matrix_world), smoothing=smoothing)[1]
+                for k in range(seeds)]
         ao = np.array([r.ao[::pick_every] for r in runs])
         reported = np.array([r.stderr[::pick_every] for r in runs]) ** 2
         out[s] = float(np.sqrt(reported.mean(axis=0).sum() / ao.var(axis=0, ddof=1).sum()))
@@ -313,24 +325,35 @@ def image_main(args):
         rows, n = image_bench(args, size)
         print(f"\n{size} x {size} image, {n:,} texels both bake; error = mean |AO - Cycles at "
               f"{args.reference_samples} samples|\n")
-        print("| method | samples | rays | time (s) | error | reported stderr (mean) |")
-        print("|---|---:|---:|---:|---:|---:|")
+        print("| method | samples | rays | time (s) | error | reported stderr (mean) | texels smoothed |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
         for r in rows:
             print(f"| {r['method']} | {r['label']} | {r['rays']:,} | {r['time']:.2f} | {r['error']:.4f} | "
-                  f"{r['stderr']:.4f} |")
-        print("\n| Cycles samples | Cycles time (s) | Cycles error | ours time at that error (s), fixed samples "
-              "| Cycles / ours | ours adaptive at that error (s) | Cycles / ours adaptive |")
-        print("|---:|---:|---:|---:|---:|---:|---:|")
+                  f"{r['stderr']:.4f} | {100 * r['smoothed']:.0f}% |")
+        # the reference's own noise: Cycles' error extrapolated log-log along its last two rows
+        # to the reference's samples (its stratified error falls faster than 1 / sqrt(samples))
+        cyc = sorted((int(r["label"]), r["error"]) for r in rows if r["method"] == "Cycles")
+        if len(cyc) >= 2:
+            (s1, e1), (s2, e2) = cyc[-2:]
+            slope = np.log(e1 / e2) / np.log(s2 / s1)
+            print(f"\nCycles' error falls as samples^-{slope:.2f} (its last two rows); at the reference's "
+                  f"{args.reference_samples} samples that is {e2 * (s2 / args.reference_samples) ** slope:.4f}: "
+                  "the reference's own noise, part of every error above")
+        methods = [m for m in dict.fromkeys(r["method"] for r in rows) if m != "Cycles"]
+        print("\n| Cycles samples | Cycles time (s) | Cycles error | "
+              + " | ".join(f"{m} at that error (s) | Cycles / {m}" for m in methods) + " |")
+        print("|---:|---:|---:|" + "---:|---:|" * len(methods))
         for c in [r for r in rows if r["method"] == "Cycles"]:
             cells = [c["label"], f"{c['time']:.2f}", f"{c['error']:.4f}"]
-            for method in ("ours", "ours adaptive"):
+            for method in methods:
                 t = _time_at([(r["error"], r["time"]) for r in rows if r["method"] == method], c["error"])
                 cells += ["out of range", "-"] if t is None else [f"{t:.3f}", f"{c['time'] / t:.2f}x"]
             print("| " + " | ".join(cells) + " |")
     if args.honesty:
-        h = image_honesty()
-        print("\nReported / actual per-texel standard error (every texel of the scene at 128 x 128, 16 seeds): "
-              + ", ".join(f"{s} rays {v:.2f}" for s, v in h.items()))
+        for smoothing in (True, False):
+            h = image_honesty(smoothing=smoothing)
+            print(f"\nReported / actual per-texel standard error (every texel of the scene at 128 x 128, 16 seeds"
+                  f"{'' if smoothing else ', no smoothing'}): " + ", ".join(f"{s} rays {v:.2f}" for s, v in h.items()))
     pkg.unregister()
     return 0
 
@@ -347,14 +370,22 @@ def main(argv=None):
                         help="the image target at this size (repeatable: --image 512 --image 2048)")
     parser.add_argument("--reference-samples", type=int, default=4096, help="image: Cycles' reference samples")
     parser.add_argument("--fresh-reference", action="store_true", help="image: bake the reference again")
+    parser.add_argument("--wait-reference", type=float, default=0.0,
+                        help="image: wait up to this many seconds for another process's reference first")
     parser.add_argument("--image-samples", default="16,64,256", help="image: our fixed sample counts")
+    parser.add_argument("--image-raw-samples", default="",
+                        help="image: our fixed sample counts without the neighbourhood fit")
     parser.add_argument("--image-tolerances", default="", help="image: our adaptive tolerances (with --image-cap)")
+    parser.add_argument("--image-cycles", default="",
+                        help="image: Cycles' sample counts (default 16,64,256; 16,64 above 512 x 512)")
     parser.add_argument("--image-cap", type=int, default=1024, help="image: the adaptive runs' sample cap")
     parser.add_argument("--honesty", action="store_true", help="image: reported / actual standard error")
     args = parser.parse_args(argv)
     if args.image:
         args.image_samples = [int(s) for s in args.image_samples.split(",") if s]
         args.image_tolerances = [float(t) for t in args.image_tolerances.split(",") if t]
+        args.image_raw_samples = [int(s) for s in args.image_raw_samples.split(",") if s]
+        args.image_cycles = [int(s) for s in args.image_cycles.split(",") if s]
         args.repeat = min(args.repeat, 2)
         return image_main(args)
     samples = [16, 64] if args.quick else [int(s) for s in args.samples.split(",")]
