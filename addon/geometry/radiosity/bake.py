@@ -450,15 +450,19 @@ def _direct_at(engine, sampler, lights, centre, scale, settings):
 
 def _seen(met, front, idx, B, p_emit, back_of):
     """(..., 3): what rays see: ``B`` of the patch met on its front; on a back, its back side's
-    ``B`` when it has one, else the emission (two-sided emitters, as Cycles), else black."""
-    seen = np.where((met & front)[..., None], B[idx], 0.0)
-    back = met & ~front
+    ``B`` when it has one, else the emission (two-sided emitters, as Cycles), else black.
+
+    One row gather from the table ``[B; p_emit; 0]`` (the row each ray reads picked first, on
+    the integer index): three gathers and three ``where`` over (..., 3) before, a fifth of the
+    16-ray gather's numpy."""
+    p = len(B)
+    table = np.concatenate([B, p_emit, np.zeros((1, 3))])
+    row = np.where(met, idx + p, 2 * p)  # a back without a back side: the emission; a miss: black
+    row = np.where(met & front, idx, row)
     if back_of is not None:
         bid = back_of[idx]
-        own = back & (bid >= 0)
-        seen = np.where(own[..., None], B[np.where(own, bid, 0)], seen)
-        back &= ~own
-    return np.where(back[..., None], p_emit[idx], seen)
+        row = np.where(met & ~front & (bid >= 0), bid, row)
+    return np.take(table, row, axis=0)
 
 
 def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None, back_of=None):

@@ -138,19 +138,26 @@ def _points(s, CT, face, target, image_size):
     """(P, N, rho, emission, texels) at the receiver's vertices or covered texels."""
     if target == "VERTEX":
         N = normals_and_spacing(s.V, s.offsets, s.corners)[0]  # the native pass when there is one
-        corner_face = np.repeat(np.arange(len(s.offsets) - 1), np.diff(s.offsets))
-        rho_c = _corner_values(s, s.uv, corner_face, "rho")
-        emit_c = _corner_values(s, None, corner_face, "emission")
-        count = np.bincount(s.corners, minlength=len(s.V)).astype(np.float64)[:, None]
-        mean = lambda X: channel_sums(s.corners, X, len(s.V)) / np.maximum(count, 1)  # noqa: E731
+        sizes = np.diff(s.offsets)
+        faces = np.arange(len(sizes))
+        corner_face = np.repeat(faces, sizes)
+        # the materials' values per face (per corner only through a texture), then every
+        # per-vertex mean in one bincount over (corner, column) slots: reflectance, emission,
+        # the corner's face centroid, and a column of ones (the vertex's corner count)
+        textured = s.uv is not None and any(m.texture is not None for m in s.materials)
+        rho_c = _corner_values(s, s.uv, corner_face, "rho") if textured else \
+            _corner_values(s, None, faces, "rho")[corner_face]
+        emit_c = _corner_values(s, None, faces, "emission")[corner_face]
+        centroid = channel_sums(corner_face, s.V[s.corners], len(sizes)) / np.maximum(sizes, 1)[:, None]
+        sums = channel_sums(s.corners, np.hstack([rho_c, emit_c, centroid[corner_face], np.ones((len(s.corners), 1))]),
+                            len(s.V))
+        count = sums[:, 9:]
+        mean = sums[:, :9] / np.maximum(count, 1)
         # gather from a point a hair inside the vertex's faces: at a vertex on a crease (a floor
         # meeting a wall) the point itself lies in the other surface's plane, and half of its
         # rays would slip behind it (Cycles avoids that by skipping its own primitive)
-        sizes = np.diff(s.offsets)
-        centroid = channel_sums(corner_face, s.V[s.corners], len(sizes)) / np.maximum(sizes, 1)[:, None]
-        inside = mean(centroid[corner_face])
-        P = s.V + INSIDE * np.where(count > 0, inside - s.V, 0.0)
-        return P, N, mean(rho_c), mean(emit_c), None
+        P = s.V + INSIDE * np.where(count > 0, mean[:, 6:9] - s.V, 0.0)
+        return P, N, mean[:, :3], mean[:, 3:6], None
     if target != "IMAGE":
         raise ValueError(f"unknown target '{target}' (use VERTEX or IMAGE)")
     if s.uv is None:

@@ -75,14 +75,15 @@ def _gather_links(links, B, p, square=False):
     return out
 
 
-def _channel_slots(index):
-    return (np.asarray(index, dtype=np.int64)[:, None] * 3 + np.arange(3)).ravel()
+def _channel_slots(index, c=3):
+    return (np.asarray(index, dtype=np.int64)[:, None] * c + np.arange(c)).ravel()
 
 
 def channel_sums(index, values, n):
-    """(n, 3) float64: the rows of ``values`` (k, 3) summed per ``index`` (k,), one ``bincount``."""
-    return np.bincount(_channel_slots(index), np.asarray(values, dtype=np.float64).ravel(),
-                       minlength=3 * n).reshape(n, 3)
+    """(n, c) float64: the rows of ``values`` (k, c) summed per ``index`` (k,), one ``bincount``."""
+    values = np.asarray(values, dtype=np.float64)
+    c = values.shape[1]
+    return np.bincount(_channel_slots(index, c), values.ravel(), minlength=c * n).reshape(n, c)
 
 
 def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iterations=1000, progress=None,
