@@ -28,7 +28,8 @@ curvature, invariants and AO; a 20,480-triangle icosphere for fracture; eight me
 Prints one markdown table (ratios: ``op / kernel`` and ``op / peer``; below 1.0 the operator
 is faster) and optionally writes it to ``--out``.
 
-    python scripts/bench_operators.py [--quick] [--repeat 3] [--out table.md]
+    python scripts/bench_operators.py [--quick] [--repeat 3] [--out table.md] [--only cc ...]
+        [--cc-sizes 64 128] [--cc-levels 1 2 3]
 
 ``--quick``: the 24,576-quad cube at levels 1-2 and smaller meshes elsewhere, one try each.
 """
@@ -418,6 +419,10 @@ def main(argv=None):
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--out", help="also write the table to this file")
     ap.add_argument("--only", nargs="+", help="families: cc triangles doo_sabin attributes fracture metaballs")
+    ap.add_argument("--cc-sizes", type=int, nargs="+", choices=(64, 128),
+                    help="Catmull-Clark: quads along each cube side (default 64 128; --quick 64)")
+    ap.add_argument("--cc-levels", type=int, nargs="+", choices=(1, 2, 3),
+                    help="Catmull-Clark: levels (default 1 2 3; --quick 1 2)")
     args = ap.parse_args(argv)
     repeat = 1 if args.quick else args.repeat
     bpy.ops.wm.read_factory_settings(use_empty=True)
@@ -427,10 +432,9 @@ def main(argv=None):
     table = Table()
     only = set(args.only or ("cc", "triangles", "doo_sabin", "attributes", "fracture", "metaballs"))
     if "cc" in only:
-        if args.quick:
-            bench_catmull_clark(table, (64,), lambda k: (1, 2), repeat)
-        else:
-            bench_catmull_clark(table, (64, 128), lambda k: (1, 2, 3), repeat)
+        sizes = tuple(args.cc_sizes or ((64,) if args.quick else (64, 128)))
+        levels = tuple(args.cc_levels or ((1, 2) if args.quick else (1, 2, 3)))
+        bench_catmull_clark(table, sizes, lambda k: levels, repeat)
     if "triangles" in only:
         # (Blender's subdivisions=7: 81,920 triangles; 5: 5,120)
         for uvs in (True, False):

@@ -185,9 +185,27 @@ class Topology:
         keys = self._edge_keys(a, b)
         if self.extra_edges.size:
             keys = np.concatenate([keys, self._edge_keys(self.extra_edges[:, 0], self.extra_edges[:, 1])])
-        uniq, inverse = np.unique(keys, return_inverse=True)
+        # one stable sort of the side keys gives the unique edges, every side's edge and, as a
+        # by-product, the corners grouped by edge in corner order (:attr:`edge_corners`, which
+        # would otherwise sort the corners' edges again)
+        order = np.argsort(keys, kind="stable")
+        sorted_keys = keys[order]
+        first = np.empty(keys.size, dtype=bool)
+        first[:1] = True
+        np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=first[1:])
+        uniq = sorted_keys[first]
+        inverse = np.empty(keys.size, dtype=np.int64)
+        inverse[order] = np.cumsum(first) - 1
+        corner_edge = inverse[: self.n_corners]
+        if "edge_corners" not in self.__dict__:
+            by_edge = order[order < self.n_corners] if self.extra_edges.size else order
+            count = np.bincount(corner_edge, minlength=uniq.size).astype(np.int64)
+            self.__dict__.setdefault("edge_face_count", count)
+            offs = np.zeros(uniq.size + 1, dtype=np.int64)
+            np.cumsum(count, out=offs[1:])
+            self.__dict__["edge_corners"] = (offs, by_edge.astype(np.int64, copy=False))
         edges = np.stack([uniq // self.n_verts, uniq % self.n_verts], axis=1) if uniq.size else np.zeros((0, 2), np.int64)
-        return edges.astype(np.int64), inverse[: self.n_corners].astype(np.int64)
+        return edges.astype(np.int64), corner_edge
 
     @property
     def edges(self):
