@@ -21,6 +21,20 @@ import numpy as np
 __all__ = ["Topology", "connected_components", "faces_from_lists"]
 
 
+def stable_order(keys, bound=None):
+    """``np.argsort(keys, kind="stable")`` of non-negative int keys below ``bound`` (their max
+    + 1 when not given), sorted as the unique keys ``key * len(keys) + index`` with numpy's
+    default sort when those fit in int64: it is the vectorised quicksort, several times faster
+    than the stable merge sort on int64, and ties keep their index order all the same."""
+    keys = np.asarray(keys, dtype=np.int64)
+    if keys.size < 2:
+        return np.arange(keys.size, dtype=np.int64)
+    bound = int(keys.max()) + 1 if bound is None else int(bound)
+    if bound * keys.size < 2 ** 62:
+        return np.argsort(keys * keys.size + np.arange(keys.size, dtype=np.int64))
+    return np.argsort(keys, kind="stable")
+
+
 def faces_from_lists(faces):
     """Offsets and corners from a sequence of vertex-index sequences.
 
@@ -188,7 +202,7 @@ class Topology:
         # one stable sort of the side keys gives the unique edges, every side's edge and, as a
         # by-product, the corners grouped by edge in corner order (:attr:`edge_corners`, which
         # would otherwise sort the corners' edges again)
-        order = np.argsort(keys, kind="stable")
+        order = stable_order(keys)
         sorted_keys = keys[order]
         first = np.empty(keys.size, dtype=bool)
         first[:1] = True
@@ -236,7 +250,7 @@ class Topology:
     @cached_property
     def edge_corners(self):
         """CSR of the corners whose outgoing side lies on each edge: ``(offsets (E+1,), corners)``."""
-        order = np.argsort(self.corner_edge, kind="stable")
+        order = stable_order(self.corner_edge, self.n_edges)
         offs = np.zeros(self.n_edges + 1, dtype=np.int64)
         np.cumsum(self.edge_face_count, out=offs[1:])
         return offs, order

@@ -44,7 +44,7 @@ from .sharpness import (_CORNER, _CREASE, _SMOOTH, INFINITE_SHARPNESS, crease_to
                         sharpen_topological as _sharpen_topological, vertex_rules as _rules,
                         _vertex_fans_by_walking)
 from .sparse import CSR, LazyChain, Masks, OperatorChain
-from ..mesh.topology import Topology
+from ..mesh.topology import Topology, stable_order
 
 from .quad_stencil import _Stencil
 from ..mesh.bounds import bounding_box_diagonal, largest_row_norm
@@ -261,7 +261,7 @@ def _sharpen_base(topo, es, vs, boundary):
     two = np.flatnonzero(topo.vertex_degree == 2)
     if two.size:
         ends = topo.edges.ravel()
-        order = np.argsort(ends, kind="stable")
+        order = stable_order(ends, n)
         start = np.searchsorted(ends[order], two)
         e0, e1 = order[start] // 2, order[start + 1] // 2
         vs[two] = np.minimum(vs[two] + np.minimum(es[e0], es[e1]), INFINITE_SHARPNESS)
@@ -289,7 +289,7 @@ def _half_positions(topo):
     ar = np.arange(E, dtype=np.int64)
     pos = np.empty((E, 2), dtype=np.int64)
     pos[:, 0] = start[lo] + cnt_hi[lo] + ar - first_lo[lo]
-    by_hi = np.argsort(hi, kind="stable")        # edges come sorted by lo: ties keep that order
+    by_hi = stable_order(hi, n)        # edges come sorted by lo: ties keep that order
     rank_hi = np.empty(E, dtype=np.int64)
     rank_hi[by_hi] = ar - first_hi[hi[by_hi]]
     pos[:, 1] = start[hi] + rank_hi
@@ -541,7 +541,7 @@ def _assemble(topo, n_child, quads, clean, sp, sub, w_self, w_edge, w_face, n_fa
     else:
         ew = w_edge[own] + np.bincount(np.concatenate([slot_out, slot_in]),
                                        weights=np.concatenate([w_fc, w_fc]), minlength=2 * E)
-        order = np.argsort(corners, kind="stable")
+        order = stable_order(corners, n)
         cc = order[clean[corners[order]]]                   # corners at clean vertices, by vertex
         if cc.size:
             g = corners[cc]
