@@ -21,6 +21,20 @@ import numpy as np
 __all__ = ["Topology", "connected_components", "faces_from_lists"]
 
 
+def stable_order(keys, bound=None):
+    """``np.argsort(keys, kind="stable")`` of non-negative int keys below ``bound`` (their max
+    + 1 when not given), sorted as the unique keys ``key * len(keys) + index`` with numpy's
+    default sort when those fit in int64: it is the vectorised quicksort, several times faster
+    than the stable merge sort on int64, and ties keep their index order all the same."""
+    keys = np.asarray(keys, dtype=np.int64)
+    if keys.size < 2:
+        return np.arange(keys.size, dtype=np.int64)
+    bound = int(keys.max()) + 1 if bound is None else int(bound)
+    if bound * keys.size < 2 ** 62:
+        return np.argsort(keys * keys.size + np.arange(keys.size, dtype=np.int64))
+    return np.argsort(keys, kind="stable")
+
+
 def faces_from_lists(faces):
     """Offsets and corners from a sequence of vertex-index sequences.
 
@@ -185,9 +199,27 @@ class Topology:
         keys = self._edge_keys(a, b)
         if self.extra_edges.size:
             keys = np.concatenate([keys, self._edge_keys(self.extra_edges[:, 0], self.extra_edges[:, 1])])
-        uniq, inverse = np.unique(keys, return_inverse=True)
+        # one stable sort of the side keys gives the unique edges, every side's edge and, as a
+        # by-product, the corners grouped by edge in corner order (:attr:`edge_corners`, which
+        # would otherwise sort the corners' edges again)
+        order = stable_order(keys)
+        sorted_keys = keys[order]
+        first = np.empty(keys.size, dtype=bool)
+        first[:1] = True
+        np.not_equal(sorted_keys[1:], sorted_keys[:-1], out=first[1:])
+        uniq = sorted_keys[first]
+        inverse = np.empty(keys.size, dtype=np.int64)
+        inverse[order] = np.cumsum(first) - 1
+        corner_edge = inverse[: self.n_corners]
+        if "edge_corners" not in self.__dict__:
+            by_edge = order[order < self.n_corners] if self.extra_edges.size else order
+            count = np.bincount(corner_edge, minlength=uniq.size).astype(np.int64)
+            self.__dict__.setdefault("edge_face_count", count)
+            offs = np.zeros(uniq.size + 1, dtype=np.int64)
+            np.cumsum(count, out=offs[1:])
+            self.__dict__["edge_corners"] = (offs, by_edge.astype(np.int64, copy=False))
         edges = np.stack([uniq // self.n_verts, uniq % self.n_verts], axis=1) if uniq.size else np.zeros((0, 2), np.int64)
-        return edges.astype(np.int64), inverse[: self.n_corners].astype(np.int64)
+        return edges.astype(np.int64), corner_edge
 
     @property
     def edges(self):
@@ -218,7 +250,7 @@ class Topology:
     @cached_property
     def edge_corners(self):
         """CSR of the corners whose outgoing side lies on each edge: ``(offsets (E+1,), corners)``."""
-        order = np.argsort(self.corner_edge, kind="stable")
+        order = stable_order(self.corner_edge, self.n_edges)
         offs = np.zeros(self.n_edges + 1, dtype=np.int64)
         np.cumsum(self.edge_face_count, out=offs[1:])
         return offs, order
