@@ -395,7 +395,7 @@ class ADVGFX_OT_bake_ao(bpy.types.Operator):
         description="Add the image to the object's material as an image texture node")
     smoothing: bpy.props.BoolProperty(
         name="Smoothing", default=True,
-        description="Fit each texel's AO over its 5x5 neighbours on the same surface where the fit has "
+        description="Fit each texel's AO over its 7x7 neighbours on the same surface where the fit has "
                     "less noise and matches the noise (not across creases, steps or islands)")
     selected_only: bpy.props.BoolProperty(
         name="Selected Vertices Only", default=False,

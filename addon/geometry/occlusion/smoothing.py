@@ -6,7 +6,7 @@ noise than the texel alone (Savitzky and Golay's filter, here on the 2-D image w
 arbitrary mask; the sparse-sampling-plus-interpolation idea of irradiance caching with every
 texel a sample). For each texel:
 
-- the window: the texels within ``radius`` (default 2: 5 x 5) that are baked and lie on the same
+- the window: the texels within ``radius`` (default 3: 7 x 7) that are baked and lie on the same
   *patch* of surface as the texel (:func:`surface_patches`: triangles joined across edges whose
   two sides have the same UVs, where the shading normal is continuous - both faces smooth, or
   one polygon's triangles), so neither another island mapped beside it nor a flat-shaded
@@ -25,8 +25,8 @@ texel a sample). For each texel:
 
 The reported standard error of a smoothed texel is ``sqrt(sum_j w_j^2 s_j^2)``: the spread over
 seeds of the fitted value (the decision to smooth depends on the data too; measured by the
-bench's ``--honesty``). A full 5 x 5 window has ``sum w^2 = 27/175 = 0.154``: 0.39x the
-standard error of the texel alone, i.e. a sixth of the rays for the same noise.
+bench's ``--honesty``). A full 7 x 7 window has ``sum w^2 = 0.075`` (5 x 5: 0.154): 0.27x the
+standard error of the texel alone, i.e. about a thirteenth of the rays for the same noise.
 """
 
 from __future__ import annotations
