@@ -58,14 +58,20 @@ for line in sys.stdin:  # one ray count per line, one JSON answer per line
 """
 
 
-def build_scene():
+def _suzanne(levels):
+    """A factory-empty scene with Suzanne at (0, 0, 1), subdivided ``levels`` times, smooth."""
     bpy.ops.wm.read_factory_settings(use_empty=True)
     bpy.ops.mesh.primitive_monkey_add(size=2, location=(0, 0, 1))
     suzanne = bpy.context.object
     mod = suzanne.modifiers.new("subsurf", "SUBSURF")
-    mod.levels = 3
+    mod.levels = levels
     bpy.ops.object.modifier_apply(modifier=mod.name)
     bpy.ops.object.shade_smooth()
+    return suzanne
+
+
+def build_scene():
+    suzanne = _suzanne(3)
     bpy.ops.mesh.primitive_plane_add(size=8)
     plane = bpy.context.object
     return suzanne, plane
@@ -153,13 +159,7 @@ def plot(rows, path):
 def build_image_scene():
     """Suzanne subdivided twice (7,872 faces, smooth), Smart UV Project (margin 0.02), on a 10 x 10
     plane; the Suzanne object selected and active."""
-    bpy.ops.wm.read_factory_settings(use_empty=True)
-    bpy.ops.mesh.primitive_monkey_add(size=2, location=(0, 0, 1))
-    suzanne = bpy.context.object
-    mod = suzanne.modifiers.new("subsurf", "SUBSURF")
-    mod.levels = 2
-    bpy.ops.object.modifier_apply(modifier=mod.name)
-    bpy.ops.object.shade_smooth()
+    suzanne = _suzanne(2)
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.mesh.select_all(action="SELECT")
     bpy.ops.uv.smart_project(island_margin=0.02)
