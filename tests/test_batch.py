@@ -34,7 +34,7 @@ OPS = [  # (op, args, output suffix): 5 ops x 8 inputs = the 40 jobs
     ("bake-ao", ["--samples", "32", "--seed", "1"], ".blend"),
     ("fracture", ["--cells", "6", "--seed", "3"], ".blend"),
 ]
-SLOW = "subdivide-3"  # a 0.5 s job (level 4 instead of 2): the one whose worker is killed
+SLOW = "subdivide-3"  # level 4 instead of 2: the job whose worker is killed before its output lands
 BATCH_FIELDS = {"job", "status", "attempt", "worker", "output", "reason", "job_time_s", "job_cpu_s", "started"}
 
 
@@ -147,7 +147,7 @@ def test_two_workers_same_outputs_a_worker_killed_mid_job_and_a_missing_input(li
     start = time.monotonic()
     try:
         code, _, err = batch(jobs_file, "--workers", 2, "-o", root / "results.jsonl",
-                             faults={SLOW: {"signal": signal.SIGKILL, "after": 0.25, "attempts": [1]}})
+                             faults={SLOW: {"signal": signal.SIGKILL, "attempts": [1]}})
     finally:
         stop.set()
         watcher.join()
@@ -220,10 +220,10 @@ def test_a_job_that_keeps_crashing_its_worker_is_reported_and_the_others_finish(
     folder = f"crash-{fault}"
     jobs = [dict(j, output=j["output"].replace("out/", f"{folder}/")) for j in jobs[:4]]
     (root / folder).mkdir()
-    doomed = SLOW  # the longest job: the memory fault needs ~0.1 s to pass the limit
+    doomed = SLOW
     assert doomed in {j["id"] for j in jobs}
     code, lines, err = batch(manifest(root / f"{folder}.jsonl", jobs), "--workers", 2, "--retries", 1,
-                             *options, faults={doomed: {"signal": fault, "after": 0.02}})
+                             *options, faults={doomed: {"signal": fault}})
     assert code == 1, err
     by_job = {line["job"]: line for line in lines}
     assert len(lines) == len(jobs)
