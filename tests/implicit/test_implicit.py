@@ -368,17 +368,18 @@ def test_adaptive_is_not_much_slower_than_uniform_on_a_dense_scene():
     # the margin is wide because the machines are shared.
     C = np.random.default_rng(1).uniform(0, 10, (100, 3))
     f = metaball_field(C, radius=2.0, stiffness=2.0, threshold=0.6)
-    # CPU time, best of 5: wall time of a 0.05 s call doubles when another session takes the core
+    # CPU time, best of 5 rounds of 10 calls each, the two methods alternated within a round: one
+    # 5 ms call's CPU time doubles when another session evicts the caches (it failed a full 4.5 run so)
     import time
 
     for h in (0.4, 0.25):
-        t = {}
-        for adaptive in (True, False):
-            times = []
-            for _ in range(5):
+        t = {True: [], False: []}
+        for _ in range(5):
+            for adaptive in (True, False):
                 start = time.process_time()
-                run = polygonize(f, h, adaptive=adaptive, newton_steps=0, measure=False)
-                times.append(time.process_time() - start)
+                for _ in range(10):
+                    run = polygonize(f, h, adaptive=adaptive, newton_steps=0, measure=False)
+                t[adaptive].append(time.process_time() - start)
                 assert run.vertex_error["max"] > 0
-            t[adaptive] = min(times)
+        t = {adaptive: min(times) for adaptive, times in t.items()}
         assert t[True] <= 2.0 * t[False]
