@@ -154,7 +154,7 @@ def refine_selected(arrays, settings):
     return ref, corner
 
 
-def _error_figures(settings, arrays, refined, ref):
+def _error_figures(settings, arrays, refined, ref, level_change=bf.level_change_estimate):
     """``limit_error`` (Catmull-Clark, Loop) or ``level_change`` (Butterfly) of the result."""
     figures = {"limit_error": None, "limit_offset": None, "level_change": None}
     if settings.levels < 1 or not settings.error_figures:
@@ -168,7 +168,9 @@ def _error_figures(settings, arrays, refined, ref):
         err = module.limit_error(control, ref, diagonal)
         figures.update(limit_error=0.0 if settings.limit else err, limit_offset=err if settings.limit else None)
     elif settings.scheme == "BUTTERFLY":
-        figures["level_change"] = bf.level_change(refined.positions, ref)
+        # the whole mesh: read off the levels refined (the next level is not built), within 2x of
+        # the exact figure; the selection: the exact one, its border held
+        figures["level_change"] = level_change(refined.positions, ref)
     return figures
 
 
@@ -206,10 +208,11 @@ def subdivide_report(obj, settings=SubdivideSettings()):
             locks = [g.lock_weight for g in obj.vertex_groups]
             vertex_groups = (groups, *refine_vertex_groups(ref, weights, members), active)
         phases["apply"] = elapsed()
-        figures = _error_figures(settings, *(selection.patch_arrays(arrays, refined, ref) if settings.selected_only
-                                             else (arrays, refined, ref)))
-        if settings.selected_only and figures["level_change"] is not None:   # the next level holds the border too
-            figures["level_change"] = selection.level_change(refined.positions, ref)
+        if settings.selected_only and settings.scheme == "BUTTERFLY":   # the next level holds the border too
+            figures = _error_figures(settings, arrays, refined, ref, selection.level_change)
+        else:
+            figures = _error_figures(settings, *(selection.patch_arrays(arrays, refined, ref)
+                                                 if settings.selected_only else (arrays, refined, ref)))
         phases["error"] = elapsed()
         bridge.replace_object_mesh(obj, refined, vertex_groups=vertex_groups)
         for group, lock in zip(obj.vertex_groups, locks if groups else ()):

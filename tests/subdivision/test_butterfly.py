@@ -24,7 +24,8 @@ from scipy.spatial import cKDTree  # noqa: E402
 
 from addon.geometry.subdivision.butterfly import (  # noqa: E402
     _level, boundary_weights, butterfly, butterfly_refinement, butterfly_weights,
-    crease_vertex_weight, crease_weights, level_change, regular_crease_weights, zorin_weights)
+    crease_vertex_weight, crease_weights, level_change, level_change_estimate, regular_crease_weights,
+    zorin_weights)
 from addon.geometry.subdivision.refine import corner_topology, refine_corner_values  # noqa: E402
 from addon.geometry.mesh.topology import Topology, faces_from_lists  # noqa: E402
 
@@ -331,6 +332,38 @@ def test_level_change_edge_points_equal_the_assembled_level(rules):
         S, _, _ = _level(topo, ref.extra["tension"], rules, stencil=False)
         got = _level(topo, ref.extra["tension"], rules, stencil=False, edge_points_of=X)
         assert np.abs(got - (S @ X)[topo.n_verts:]).max() <= 1e-13 * diagonal(V)
+
+@pytest.mark.parametrize("rules", ["MODIFIED", "CLASSIC"])
+def test_level_change_estimate_is_within_2x_of_the_next_level(rules):
+    # the operator's figure (read off the levels already refined) against what one more level,
+    # refined from scratch, moves the new points off their level-k edges' midpoints; measured
+    # 0.55-1.84x on these (closed, open, valence 3 to 9, noisy), falling to ~1 by level 3
+    rng = np.random.default_rng(0)
+    V, o, c = meshes.icosphere(2)
+    hemi, fan = _hemisphere(), _fan(9, 1.5 * np.pi)
+    cases = [meshes.icosphere(1), meshes.torus(12, 8, triangles=True), meshes.tetrahedron(),
+             (V + 0.05 * rng.normal(size=V.shape), o, c), (hemi[0], *faces_from_lists(hemi[1])),
+             (fan[0], *faces_from_lists(fan[1])), (lambda P, F: (P, *faces_from_lists(F)))(*meshes.bipyramid(3))]
+    for V, o, c in cases:
+        for levels in (1, 2, 3):
+            ref = butterfly_refinement(len(V), o, c, levels, rules=rules)
+            X = ref.apply(V)
+            new = butterfly(V, o, c, levels + 1, rules=rules)[0][len(X):]
+            edges = Topology(len(X), ref.offsets, ref.corners).edges
+            moved = np.linalg.norm(new - X[edges].mean(axis=1), axis=1).max() / diagonal(X)
+            assert moved > 1e-6
+            assert 0.5 < level_change_estimate(X, ref) / moved < 2.0, (levels, rules)
+
+
+def test_level_change_estimate_is_exact_where_the_last_level_moved_nothing():
+    # the tetrahedron under the classic rules: its first edge points are the midpoints, the
+    # next ones are not; the figure is then the exact one, not 0
+    V, o, c = meshes.tetrahedron()
+    ref = butterfly_refinement(len(V), o, c, 1, rules="CLASSIC")
+    X = ref.apply(V)
+    assert level_change(X, ref) > 1e-3
+    assert level_change_estimate(X, ref) == level_change(X, ref)
+
 
 def _local_subdivision_matrix(k, L=4, rho_h=8):
     """The subdivision matrix of the ``rho_h``-edge neighbourhood of the boundary vertex of a

@@ -47,7 +47,7 @@ from .refine import LevelStencil, Refinement, check_scheme_args, refine_position
 from .sparse import CSR, OperatorChain
 from ..mesh.bounds import bounding_box_diagonal, largest_row_norm
 
-__all__ = ["butterfly", "butterfly_refinement", "level_change", "butterfly_weights",
+__all__ = ["butterfly", "butterfly_refinement", "level_change", "level_change_estimate","butterfly_weights",
            "boundary_weights", "zorin_weights", "crease_weights", "crease_vertex_weight",
            "regular_crease_weights", "RULES"]
 
@@ -206,6 +206,35 @@ def level_change(V_refined, ref, diagonal=None):
     if diagonal is None:
         diagonal = bounding_box_diagonal(V_refined)
     d = largest_row_norm(moved - mid)
+    return float(d / diagonal) if diagonal > 0 else float(d)
+
+
+def level_change_estimate(V_refined, ref, diagonal=None):
+    """:func:`level_change` (what the next level would move) estimated from the levels already
+    refined, without building the next level: nearly free (two gathers per level looked at).
+
+    Butterfly interpolates, so the level-j vertices are the first rows of ``V_refined`` and
+    the move ``d_j`` of level j's new points off their edges' midpoints is read off the
+    result, the edges' ends being the columns of the level's stencil. The next level's move is
+    ``d_k / rate``: the rate is the one the last two levels show (``d_{k-1} / d_k``) held to
+    ``[2, 4]``, 2 at level 1. The largest moves sit at extraordinary vertices, where the
+    scheme's subdominant eigenvalue 1/2 makes them halve per level; on regular regions they
+    fall 4x. Measured, the true ratio ``d_k / d_{k+1}`` runs 1.4-3.7 (tests/subdivision:
+    spheres, tori, open meshes, irregular fans; the estimate is held within 2x of
+    :func:`level_change` there). Where the last level moved nothing (a flat mesh, or a
+    symmetric one whose first edge points all land on their midpoints) the exact
+    :func:`level_change` is computed instead, so 0 is reported only when it is 0."""
+    X = np.asarray(V_refined, dtype=np.float64)
+    stencils = ref.stencils or []
+    if diagonal is None:
+        diagonal = bounding_box_diagonal(X)
+    moves = [largest_row_norm(X[st.n:st.n + st.E] - 0.5 * (X[st.cols[0]] + X[st.cols[1]]))
+             for st in stencils[-2:]]
+    scale = max(float(diagonal), float(np.abs(X).max(initial=0.0)))
+    if not moves or moves[-1] <= 1e-12 * scale:
+        return level_change(X, ref, diagonal)
+    rate = 2.0 if len(moves) < 2 else min(max(moves[0] / moves[1], 2.0), 4.0)
+    d = moves[-1] / rate
     return float(d / diagonal) if diagonal > 0 else float(d)
 
 
