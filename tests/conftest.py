@@ -74,3 +74,16 @@ def numpy_only():
     old = sparse.use_scipy(False)
     yield
     sparse.use_scipy(old)
+
+
+@pytest.fixture(params=["native", "numpy"])
+def ring_sums(request):
+    """The limit error's ring sums through the C pass (skipped where the advgfx_native wheel
+    is not installed or lacks it) and through numpy."""
+    from addon.geometry import native
+
+    if request.param == "native" and not native.available():
+        pytest.skip("advgfx_native is not installed here")
+    old = native.use_native(request.param == "native")
+    yield request.param
+    native.use_native(old)

@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance",
-           "mb_closed_topology", "sm_smooth"]
+           "mb_closed_topology", "sm_smooth", "ls_ring_sums"]
 
 VERSION = 7  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -48,6 +48,8 @@ _SIGNATURES = {
     "advgfx_mb_closed_topology": [_I64, _I64] + [_PTR] * 4,
     # the AO image target's texel fit (#21, ABI 7)
     "advgfx_sm_smooth": [_I64, _I64, _I64] + [_PTR] * 6 + [ctypes.c_double] + [_PTR] * 3,
+    # the subdivision operator's limit error (#17)
+    "advgfx_ls_ring_sums": [_I64] * 4 + [_PTR] * 2 + [ctypes.c_double] * 2 + [_PTR],
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p}
 
@@ -107,6 +109,19 @@ def cc_level(offsets, corners, corner_edge, a, b, X, out, n_edges):
     _load().advgfx_cc_level(n, n_edges, F, k, _ptr(offsets, np.int64), _ptr(corners, np.int64),
                             _ptr(corner_edge, np.int64), _ptr(a, np.float64), _ptr(b, np.float64),
                             _ptr(X, np.float64), _ptr(out, np.float64))
+    return out
+
+
+def ls_ring_sums(n, corners, size, X, w_next, w_opp=0.0):
+    """(n, k): per vertex, the sum over its corners of ``w_next`` x[next corner] + ``w_opp``
+    x[the corner after], on faces of ``size`` corners (``corners`` face by face)."""
+    corners = np.ascontiguousarray(corners, dtype=np.int64)
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    if corners.size % size or X.ndim != 2:
+        raise ValueError("corners must fill whole faces and values be (n, k)")
+    out = np.empty((n, X.shape[1]))
+    _load().advgfx_ls_ring_sums(n, corners.size // size, size, X.shape[1], _ptr(corners, np.int64),
+                                _ptr(X, np.float64), float(w_next), float(w_opp), _ptr(out, np.float64))
     return out
 
 

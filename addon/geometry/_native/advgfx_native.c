@@ -1499,3 +1499,31 @@ void advgfx_sm_smooth(int64_t size, int64_t k, int64_t radius, const int64_t *in
     free(xs);
     free(full);
 }
+
+/* ======================================================================================== *
+ * Limit error of the subdivision operator (#17, h_ops): the ring sums of the local limit
+ * masks (catmull_clark._limit_offsets, loop._limit_offsets, whose numpy form is one bincount
+ * per value column). Everything of this section is prefixed advgfx_ls_.
+ * ======================================================================================== */
+
+/* out[v] = sum over v's corners c of  w_next x[next corner of c] + w_opp x[the one after],
+ * on F faces of ``size`` corners each (corners laid out face by face); out is (n, k),
+ * overwritten. w_opp = 0 skips the second gather (triangles: Loop's ring). */
+void advgfx_ls_ring_sums(int64_t n, int64_t F, int64_t size, int64_t k, const int64_t *corners,
+                         const double *X, double w_next, double w_opp, double *out)
+{
+    memset(out, 0, (size_t)(n * k) * sizeof(double));
+    for (int64_t f = 0; f < F; ++f) {
+        const int64_t *c = corners + f * size;
+        for (int64_t j = 0; j < size; ++j) {
+            double *o = out + c[j] * k;
+            const double *xn = X + c[(j + 1) % size] * k;
+            if (w_opp != 0.0) {
+                const double *xo = X + c[(j + 2) % size] * k;
+                for (int64_t d = 0; d < k; ++d) o[d] += w_next * xn[d] + w_opp * xo[d];
+            } else {
+                for (int64_t d = 0; d < k; ++d) o[d] += w_next * xn[d];
+            }
+        }
+    }
+}

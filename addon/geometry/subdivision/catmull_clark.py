@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import native
 from .refine import (Refinement, check_crease_shapes, check_creases, check_scheme_args, exact_limit_operator,
                      limit_distance, ragged_arange, refine_positions, scheme_refinement)
 from .sharpness import (_CORNER, _CREASE, _SMOOTH, INFINITE_SHARPNESS, crease_to_sharpness,  # noqa: F401
@@ -187,17 +188,22 @@ def _limit_offsets(ref, V):
     # values serves both (laid out corner slot by corner slot: every operation runs on whole
     # contiguous rows, not on rows of four)
     f = np.where(clean, 1.0 / (val * (val + 5.0)), 0.0)
-    slots = np.ascontiguousarray(corners.reshape(-1, 4).T)
-    flat = slots.ravel()
-    out = np.empty((n, V.shape[1]))
-    part = np.empty(slots.shape)
-    for k in range(V.shape[1]):
-        x = np.ascontiguousarray(V[:, k])
-        xq = x[slots]
-        for j in range(4):
-            np.multiply(xq[(j + 1) % 4], 4.0, out=part[j])
-            part[j] += xq[(j + 2) % 4]
-        out[:, k] = f * (np.bincount(flat, weights=part.ravel(), minlength=n) - 5.0 * val * x)
+    if native.available():   # the ring sums in one pass over the corners, all columns at once
+        out = native.ls_ring_sums(n, corners, 4, V, 4.0, 1.0)
+        out -= (5.0 * val)[:, None] * V
+        out *= f[:, None]
+    else:
+        slots = np.ascontiguousarray(corners.reshape(-1, 4).T)
+        flat = slots.ravel()
+        out = np.empty((n, V.shape[1]))
+        part = np.empty(slots.shape)
+        for k in range(V.shape[1]):
+            x = np.ascontiguousarray(V[:, k])
+            xq = x[slots]
+            for j in range(4):
+                np.multiply(xq[(j + 1) % 4], 4.0, out=part[j])
+                part[j] += xq[(j + 2) % 4]
+            out[:, k] = f * (np.bincount(flat, weights=part.ravel(), minlength=n) - 5.0 * val * x)
     sp = np.flatnonzero(~clean)
     if sp.size:
         out[sp] = (_limit_operator(topo, es, vs, local=True, only=~clean, rules=rules) @ V)[sp] - V[sp]

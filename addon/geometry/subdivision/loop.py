@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import native
 from .sharpness import INFINITE_SHARPNESS, blend_coefficients, crease_to_sharpness, decrement_sharpness
 from .refine import (LevelStencil, Refinement, check_crease_shapes, check_creases, check_scheme_args, exact_limit_operator,
                      limit_distance, refine_positions, scheme_refinement)
@@ -186,14 +187,18 @@ def _limit_offsets(topo, es, vs, beta, manifold, V):
         clean[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
     val = np.maximum(topo.vertex_degree, 1).astype(np.float64)
     chi = np.where(clean, limit_chi(_BETA_FUNCTIONS[beta](val), val), 0.0)
-    # corner slot by slot (whole contiguous rows; the next corner of slot j is slot j + 1)
-    slots = np.ascontiguousarray(corners.reshape(-1, 3).T)
-    nxt = np.ascontiguousarray(slots[[1, 2, 0]]).ravel()
-    flat = slots.ravel()
-    out = np.empty((n, V.shape[1]))
-    for k in range(V.shape[1]):
-        x = np.ascontiguousarray(V[:, k])
-        out[:, k] = chi * (np.bincount(flat, weights=x[nxt], minlength=n) - val * x)
+    if native.available():   # the ring sums in one pass over the corners, all columns at once
+        out = native.ls_ring_sums(n, corners, 3, V, 1.0)
+        out -= val[:, None] * V
+        out *= chi[:, None]
+    else:   # corner slot by slot (whole contiguous rows; the next corner of slot j is slot j + 1)
+        slots = np.ascontiguousarray(corners.reshape(-1, 3).T)
+        nxt = np.ascontiguousarray(slots[[1, 2, 0]]).ravel()
+        flat = slots.ravel()
+        out = np.empty((n, V.shape[1]))
+        for k in range(V.shape[1]):
+            x = np.ascontiguousarray(V[:, k])
+            out[:, k] = chi * (np.bincount(flat, weights=x[nxt], minlength=n) - val * x)
     sp = np.flatnonzero(~clean)
     if sp.size:
         out[sp] = (_limit_operator(topo, es, vs, beta, local=True, only=~clean) @ V)[sp] - V[sp]
