@@ -20,7 +20,7 @@ from .bridge_curves import read_curves, read_splines, write_curves, write_spline
 from .bridge_keys import read_shape_keys, write_shape_keys
 from .geometry.mesh.arrays import FLAGS, Attribute, MeshArrays
 
-__all__ = ["read_mesh", "read_object", "write_mesh", "set_attributes", "replace_object_mesh", "new_object",
+__all__ = ["read_mesh", "read_object", "read_loose_edges", "write_mesh", "set_attributes", "replace_object_mesh", "new_object",
            "read_shape_keys", "write_shape_keys", "read_splines", "write_splines", "read_curves", "write_curves",
            "read_triangles", "write_image", "read_vertex_groups", "write_vertex_groups"]
 
@@ -58,6 +58,14 @@ def read_mesh(mesh, name=None):
         shape_keys=shape_keys, key_settings=key_settings,
         flags={flag: _flag_get(mesh, flag, sizes[FLAGS[flag]]) for flag in FLAGS},
     )
+
+
+def read_loose_edges(mesh):
+    """(E,) bool: the edges of ``mesh`` that no face uses, from Blender's own corner edges (one
+    buffer copy, where :meth:`MeshArrays.topology` sorts every corner's edge)."""
+    loose = np.ones(len(mesh.edges), dtype=bool)
+    loose[_geometry_get(mesh, "corner_edges", len(mesh.loops))] = False
+    return loose
 
 
 def _flag_collection(mesh, flag):

@@ -81,28 +81,37 @@ def _creases(arrays, topo):
     return ec, vc
 
 
-def _face_creases(arrays, s, topo=None):
-    """The creases on the face topology's edges (or None), once loose edges are refused."""
-    topo = topo or arrays.topology()
-    if topo.loose_edge_mask.any():
-        raise ValueError(f"{int(topo.loose_edge_mask.sum())} loose edges: {SCHEMES[s.scheme]} here "
+def _face_creases(arrays, s, topo=None, loose=None):
+    """The creases on the face topology's edges (or None), once loose edges are refused.
+    ``loose``: (E,) bool over ``arrays.edges`` when known (:func:`bridge.read_loose_edges`),
+    which spares building the topology unless there are edge creases to map onto it."""
+    edge_creases = s.use_creases and "crease_edge" in arrays.attributes
+    if loose is None or edge_creases:
+        topo = topo or arrays.topology()
+        loose = topo.loose_edge_mask
+    n_loose = int(np.count_nonzero(loose))
+    if n_loose:
+        raise ValueError(f"{n_loose} loose edges: {SCHEMES[s.scheme]} here "
                          "needs faces only (delete loose edges or separate them)")
     return _creases(arrays, topo) if s.use_creases else (None, None)
 
 
-def refine(arrays, settings, topo=None):
+def refine(arrays, settings, topo=None, loose=None):
     """The refinement of ``arrays`` for ``settings`` and the one for its corner data (UVs), which
     is the same scheme without creases on the UV mesh (bpy-free; cached by topology). ``topo``:
-    ``arrays.topology()`` when the caller has it already.
+    ``arrays.topology()`` when the caller has it already; ``loose``: which edges are loose,
+    when known (Loop then needs no general topology unless edge creases are mapped).
 
     Butterfly's rules need a manifold UV mesh, which is pinched where islands touch at a point:
     its corner data is refined with such points split, one copy per island (:data:`SPLIT_FANS`,
     :func:`..addon.geometry.refine.corner_topology`)."""
     s = settings
     n, offsets, corners = arrays.n_verts, arrays.offsets, arrays.corners
-    if s.scheme in ("CATMULL_CLARK", "LOOP"):
+    if s.scheme == "CATMULL_CLARK":
         topo = topo or arrays.topology()
         ec, vc = _face_creases(arrays, s, topo)
+    elif s.scheme == "LOOP":   # (it builds its own triangle topology)
+        ec, vc = _face_creases(arrays, s, topo, loose)
     if s.scheme == "CATMULL_CLARK":
         ref = cc.catmull_clark_refinement(n, offsets, corners, s.levels, ec, vc, BOUNDARY[s.boundary], s.limit,
                                           topology=topo)
@@ -184,10 +193,16 @@ def subdivide_report(obj, settings=SubdivideSettings()):
     phases = {}
     with reports.stopwatch() as elapsed:
         arrays = bridge.read_object(obj).validate()
-        before = arrays.topology()
-        euler_in = arrays.n_verts - before.n_edges + arrays.n_faces
+        # Catmull-Clark refines on the general topology; the other schemes build their own
+        # (or none), so Blender's edge list gives the Euler characteristic and its corner
+        # edges which edges are loose, without a sort of the corners here
+        before = arrays.topology() if settings.scheme == "CATMULL_CLARK" else None
+        loose = (bridge.read_loose_edges(obj.data)
+                 if settings.scheme == "LOOP" and not settings.selected_only else None)
+        euler_in = arrays.n_verts - (len(arrays.edges) if before is None else before.n_edges) + arrays.n_faces
         phases["read"] = elapsed()
-        ref, corner = refine_selected(arrays, settings) if settings.selected_only else refine(arrays, settings, before)
+        ref, corner = (refine_selected(arrays, settings) if settings.selected_only
+                       else refine(arrays, settings, before, loose))
         phases["refine"] = elapsed()
         refined, dropped, split = refine_mesh(arrays, ref, corner, limit=settings.limit,
                                               exclude=CREASES if settings.use_creases else (),

@@ -186,6 +186,31 @@ def test_bad_input_leaves_mesh_untouched(blender):
     assert obj.data is mesh and len(mesh.polygons) == 6
 
 
+def test_loop_refuses_loose_edges_and_counts_euler_from_blenders_edges(blender):
+    """Loop reads which edges are loose from Blender's corner edges (no topology of its own
+    input): a wire edge is refused, the mesh left as it was; without it the report's
+    ``euler_in`` is the icosphere's 2 (igl's edge count as the oracle)."""
+    import bpy
+    import igl
+    from advanced_graphics_toolkit.addon import reports
+
+    bpy.ops.mesh.primitive_ico_sphere_add(subdivisions=2)
+    obj = bpy.context.object
+    mesh = obj.data
+    F = np.array([p.vertices[:] for p in mesh.polygons])
+    n = len(mesh.vertices)
+    assert bpy.ops.advgfx.subdivide(scheme="LOOP", levels=1) == {"FINISHED"}
+    assert reports.get(obj, "subdivide")["euler_in"] == n - len(igl.edges(F)) + len(F) == 2
+    mesh = obj.data
+    mesh.vertices.add(1)
+    mesh.edges.add(1)
+    mesh.edges[-1].vertices = (0, len(mesh.vertices) - 1)
+    faces = len(mesh.polygons)
+    with pytest.raises(RuntimeError, match="1 loose edges"):
+        bpy.ops.advgfx.subdivide(scheme="LOOP", levels=1)
+    assert obj.data is mesh and len(mesh.polygons) == faces
+
+
 def test_cli_subdivide(tmp_path):
     torus = meshes.OPENSUBDIV / "catmark_torus.obj"
     out = tmp_path / "torus2.obj"
