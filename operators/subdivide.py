@@ -81,28 +81,37 @@ def _creases(arrays, topo):
     return ec, vc
 
 
-def _face_creases(arrays, s, topo=None):
-    """The creases on the face topology's edges (or None), once loose edges are refused."""
-    topo = topo or arrays.topology()
-    if topo.loose_edge_mask.any():
-        raise ValueError(f"{int(topo.loose_edge_mask.sum())} loose edges: {SCHEMES[s.scheme]} here "
+def _face_creases(arrays, s, topo=None, loose=None):
+    """The creases on the face topology's edges (or None), once loose edges are refused.
+    ``loose``: (E,) bool over ``arrays.edges`` when known (:func:`bridge.read_loose_edges`),
+    which spares building the topology unless there are edge creases to map onto it."""
+    edge_creases = s.use_creases and "crease_edge" in arrays.attributes
+    if loose is None or edge_creases:
+        topo = topo or arrays.topology()
+        loose = topo.loose_edge_mask
+    n_loose = int(np.count_nonzero(loose))
+    if n_loose:
+        raise ValueError(f"{n_loose} loose edges: {SCHEMES[s.scheme]} here "
                          "needs faces only (delete loose edges or separate them)")
     return _creases(arrays, topo) if s.use_creases else (None, None)
 
 
-def refine(arrays, settings, topo=None):
+def refine(arrays, settings, topo=None, loose=None):
     """The refinement of ``arrays`` for ``settings`` and the one for its corner data (UVs), which
     is the same scheme without creases on the UV mesh (bpy-free; cached by topology). ``topo``:
-    ``arrays.topology()`` when the caller has it already.
+    ``arrays.topology()`` when the caller has it already; ``loose``: which edges are loose,
+    when known (Loop then needs no general topology unless edge creases are mapped).
 
     Butterfly's rules need a manifold UV mesh, which is pinched where islands touch at a point:
     its corner data is refined with such points split, one copy per island (:data:`SPLIT_FANS`,
     :func:`..addon.geometry.refine.corner_topology`)."""
     s = settings
     n, offsets, corners = arrays.n_verts, arrays.offsets, arrays.corners
-    if s.scheme in ("CATMULL_CLARK", "LOOP"):
+    if s.scheme == "CATMULL_CLARK":
         topo = topo or arrays.topology()
         ec, vc = _face_creases(arrays, s, topo)
+    elif s.scheme == "LOOP":   # (it builds its own triangle topology)
+        ec, vc = _face_creases(arrays, s, topo, loose)
     if s.scheme == "CATMULL_CLARK":
         ref = cc.catmull_clark_refinement(n, offsets, corners, s.levels, ec, vc, BOUNDARY[s.boundary], s.limit,
                                           topology=topo)
@@ -154,7 +163,7 @@ def refine_selected(arrays, settings):
     return ref, corner
 
 
-def _error_figures(settings, arrays, refined, ref):
+def _error_figures(settings, arrays, refined, ref, level_change=bf.level_change_estimate):
     """``limit_error`` (Catmull-Clark, Loop) or ``level_change`` (Butterfly) of the result."""
     figures = {"limit_error": None, "limit_offset": None, "level_change": None}
     if settings.levels < 1 or not settings.error_figures:
@@ -168,7 +177,9 @@ def _error_figures(settings, arrays, refined, ref):
         err = module.limit_error(control, ref, diagonal)
         figures.update(limit_error=0.0 if settings.limit else err, limit_offset=err if settings.limit else None)
     elif settings.scheme == "BUTTERFLY":
-        figures["level_change"] = bf.level_change(refined.positions, ref)
+        # the whole mesh: read off the levels refined (the next level is not built), within 2x of
+        # the exact figure; the selection: the exact one, its border held
+        figures["level_change"] = level_change(refined.positions, ref)
     return figures
 
 
@@ -182,10 +193,16 @@ def subdivide_report(obj, settings=SubdivideSettings()):
     phases = {}
     with reports.stopwatch() as elapsed:
         arrays = bridge.read_object(obj).validate()
-        before = arrays.topology()
-        euler_in = arrays.n_verts - before.n_edges + arrays.n_faces
+        # Catmull-Clark refines on the general topology; the other schemes build their own
+        # (or none), so Blender's edge list gives the Euler characteristic and its corner
+        # edges which edges are loose, without a sort of the corners here
+        before = arrays.topology() if settings.scheme == "CATMULL_CLARK" else None
+        loose = (bridge.read_loose_edges(obj.data)
+                 if settings.scheme == "LOOP" and not settings.selected_only else None)
+        euler_in = arrays.n_verts - (len(arrays.edges) if before is None else before.n_edges) + arrays.n_faces
         phases["read"] = elapsed()
-        ref, corner = refine_selected(arrays, settings) if settings.selected_only else refine(arrays, settings, before)
+        ref, corner = (refine_selected(arrays, settings) if settings.selected_only
+                       else refine(arrays, settings, before, loose))
         phases["refine"] = elapsed()
         refined, dropped, split = refine_mesh(arrays, ref, corner, limit=settings.limit,
                                               exclude=CREASES if settings.use_creases else (),
@@ -206,10 +223,11 @@ def subdivide_report(obj, settings=SubdivideSettings()):
             locks = [g.lock_weight for g in obj.vertex_groups]
             vertex_groups = (groups, *refine_vertex_groups(ref, weights, members), active)
         phases["apply"] = elapsed()
-        figures = _error_figures(settings, *(selection.patch_arrays(arrays, refined, ref) if settings.selected_only
-                                             else (arrays, refined, ref)))
-        if settings.selected_only and figures["level_change"] is not None:   # the next level holds the border too
-            figures["level_change"] = selection.level_change(refined.positions, ref)
+        if settings.selected_only and settings.scheme == "BUTTERFLY":   # the next level holds the border too
+            figures = _error_figures(settings, arrays, refined, ref, selection.level_change)
+        else:
+            figures = _error_figures(settings, *(selection.patch_arrays(arrays, refined, ref)
+                                                 if settings.selected_only else (arrays, refined, ref)))
         phases["error"] = elapsed()
         bridge.replace_object_mesh(obj, refined, vertex_groups=vertex_groups)
         for group, lock in zip(obj.vertex_groups, locks if groups else ()):
@@ -299,7 +317,8 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
     error_figures: bpy.props.BoolProperty(
         name="Error Figures", default=True,
         description="Report the limit error (Catmull-Clark, Loop) or the level change (Butterfly); "
-                    "off saves their cost: 10-30% of a run, about half of Butterfly's (scripts/bench_operators.py)")
+                    "off saves their cost: up to ~15% of a Catmull-Clark level-1 run, a few percent elsewhere "
+                    "(scripts/bench_operators.py)")
 
     poll = classmethod(poll_selected_meshes)
 
