@@ -190,9 +190,12 @@ def subdivide_report(obj, settings=SubdivideSettings()):
         refined, dropped, split = refine_mesh(arrays, ref, corner, limit=settings.limit,
                                               exclude=CREASES if settings.use_creases else (),
                                               split_fans=settings.scheme in SPLIT_FANS)
-        if settings.selected_only:  # the faces left as they were keep their edge data and creases
+        if settings.selected_only:
+            # the faces left as they were keep their edge data and creases; the patch's edge and
+            # integer point data go through the patch as through the whole mesh
             kept = selection.keep_rest_attributes(arrays, refined, ref, [*dropped, *CREASES])
-            dropped = [k for k in dropped if k not in kept]
+            lost = selection.carry_patch_discrete(arrays, refined, ref, [k for k in dropped if k in kept])
+            dropped = [k for k in dropped if k not in kept or k in lost]
         elif settings.scheme != "DOO_SABIN":  # edge and integer point data, as Blender's Subsurf
             dropped = edge_data.carry_discrete(arrays, refined, ref, dropped)
         # custom normals are dropped as Blender's modifier drops them, named in the report

@@ -61,12 +61,9 @@ def test_one_face_from_edit_mode(blender, scheme, options):
     assert report[figure] is not None and report[figure] < 1e-6
 
 
-def test_the_patch_is_blenders_subsurf_of_the_selection_with_its_border_creased(blender):
-    """The independent check: cut the selection out as its own mesh, crease its border edges
-    and vertices 1.0, let Blender's Subdivision Surface modifier refine it, and find every one
-    of its points among the patch's."""
-    import bpy
-
+def _torus_with_a_selection(bpy):
+    """A torus with the faces right of x = 0.3 and above z = -0.1 selected: its object, positions,
+    faces and selection."""
     scene.object_mode(bpy)
     bpy.ops.mesh.primitive_torus_add(major_segments=16, minor_segments=8)
     obj = bpy.context.object
@@ -76,28 +73,56 @@ def test_the_patch_is_blenders_subsurf_of_the_selection_with_its_border_creased(
     centre = np.array([P[list(f)].mean(0) for f in faces])
     chosen = (centre[:, 0] > 0.3) & (centre[:, 2] > -0.1)
     _select_faces(mesh, chosen)
-    # the cut-out, border marked
+    return obj, P, faces, chosen
+
+
+def _subsurf_of_the_cut_out(bpy, mesh, chosen, levels, attributes=()):
+    """Blender's Subdivision Surface (``levels``, no limit) of the selected faces of ``mesh`` cut
+    out as their own mesh with the border held (edges and vertices shared with an unselected face
+    creased 1.0), the ``attributes`` (names of point and edge attributes of ``mesh``) copied
+    over: ``(positions, edges, {name: values}, vertices shared with an unselected face)``."""
+    P, faces = scene.positions(mesh), _faces(mesh)
     used = sorted({v for f, c in zip(faces, chosen) if c for v in f})
     local = {v: i for i, v in enumerate(used)}
     others = {v for f, c in zip(faces, chosen) if not c for v in f}
     cut = bpy.data.meshes.new("Cut")
     cut.from_pydata(P[used].tolist(), [], [[local[v] for v in f] for f, c in zip(faces, chosen) if c])
     cut.update()
+    cut_edges = [tuple(sorted((used[a], used[b]))) for a, b in (e.vertices for e in cut.edges)]
     other_edges = {tuple(sorted(e)) for f, c in zip(faces, chosen) if not c for e in zip(f, f[1:] + f[:1])}
-    held_e = [1.0 if tuple(sorted((used[a], used[b]))) in other_edges else 0.0 for a, b in
-              (e.vertices for e in cut.edges)]
-    cut.attributes.new("crease_edge", "FLOAT", "EDGE").data.foreach_set("value", held_e)
+    cut.attributes.new("crease_edge", "FLOAT", "EDGE").data.foreach_set(
+        "value", [1.0 if e in other_edges else 0.0 for e in cut_edges])
     cut.attributes.new("crease_vert", "FLOAT", "POINT").data.foreach_set(
         "value", [1.0 if v in others else 0.0 for v in used])
+    edge_row = {tuple(sorted(e.vertices)): e.index for e in mesh.edges}
+    for name in attributes:
+        attr = mesh.attributes[name]
+        values = scene.read(attr.data, "value", 1, bool if attr.data_type == "BOOLEAN" else np.int32)
+        values = values[used] if attr.domain == "POINT" else values[[edge_row[e] for e in cut_edges]]
+        cut.attributes.new(name, attr.data_type, attr.domain).data.foreach_set("value", values)
     cut_obj = bpy.data.objects.new("Cut", cut)
     bpy.context.scene.collection.objects.link(cut_obj)
     mod = cut_obj.modifiers.new("ref", "SUBSURF")
-    mod.levels = 2
+    mod.levels = levels
     mod.use_limit_surface = False
     ev = cut_obj.evaluated_get(bpy.context.evaluated_depsgraph_get())
     ref = ev.to_mesh()
-    expected = scene.positions(ref)
+    out = (scene.positions(ref), scene.read(ref.edges, "vertices", 2, np.int32),
+           {name: scene.read(ref.attributes[name].data, "value", 1,
+                             bool if ref.attributes[name].data_type == "BOOLEAN" else np.int32)
+            for name in attributes}, others)
     ev.to_mesh_clear()
+    return out
+
+
+def test_the_patch_is_blenders_subsurf_of_the_selection_with_its_border_creased(blender):
+    """The independent check: cut the selection out as its own mesh, crease its border edges
+    and vertices 1.0, let Blender's Subdivision Surface modifier refine it, and find every one
+    of its points among the patch's."""
+    import bpy
+
+    obj, P, faces, chosen = _torus_with_a_selection(bpy)
+    expected, _, _, others = _subsurf_of_the_cut_out(bpy, obj.data, chosen, 2)
 
     scene.only(bpy, obj)
     assert bpy.ops.advgfx.subdivide(levels=2, selected_only=True) == {"FINISHED"}
@@ -116,6 +141,61 @@ def test_the_patch_is_blenders_subsurf_of_the_selection_with_its_border_creased(
     from advanced_graphics_toolkit.operators.subdivide import summary
 
     assert f"x2 (the {int(chosen.sum())} selected faces): {len(faces)} -> {len(obj.data.polygons)} faces" in summary(report)
+
+
+DISCRETE = (("sharp_edge", "BOOLEAN", "EDGE"), ("edge_id", "INT", "EDGE"), ("vert_id", "INT", "POINT"),
+            ("vert_flag", "BOOLEAN", "POINT"))
+
+
+@pytest.mark.parametrize("levels", [1, 2])
+def test_edge_and_integer_data_of_the_patch_as_blenders_subsurf(blender, levels):
+    """Sharp edges, an integer edge attribute and integer / boolean point data: in the patch as
+    Blender's Subdivision Surface carries them on the cut-out selection (matched by position),
+    on the unselected faces as they were (each piece of a border edge its edge's value)."""
+    import bpy
+
+    obj, P, faces, chosen = _torus_with_a_selection(bpy)
+    mesh = obj.data
+    rng = np.random.default_rng(5)
+    before = {}
+    for name, kind, domain in DISCRETE:
+        size = len(mesh.vertices) if domain == "POINT" else len(mesh.edges)
+        values = rng.random(size) < 0.3 if kind == "BOOLEAN" else rng.integers(-9, 10, size)
+        mesh.attributes.new(name, kind, domain).data.foreach_set("value", values)
+        before[name] = values
+    names = [name for name, _, _ in DISCRETE]
+    P0, E0, A0, others = _subsurf_of_the_cut_out(bpy, mesh, chosen, levels, names)
+    old_edges = {tuple(sorted(e.vertices)): e.index for e in mesh.edges}
+
+    scene.only(bpy, obj)
+    assert bpy.ops.advgfx.subdivide(levels=levels, selected_only=True) == {"FINISHED"}
+    assert _report(obj)["dropped_attributes"] == []
+    mesh = obj.data
+    k = 4 ** levels * int(chosen.sum())
+    out = scene.positions(mesh)
+    patch = np.array(sorted({v for p in mesh.polygons[:k] for v in p.vertices}))
+    dist, j = cKDTree(P0).query(out[patch])   # our patch vertex -> Blender's, by position
+    assert dist.max() < 1e-5 and len(np.unique(j)) == len(P0)
+    to_blender = np.full(len(out), -1)
+    to_blender[patch] = j
+    E = scene.read(mesh.edges, "vertices", 2, np.int32)
+    in_patch = (to_blender[E] >= 0).all(1)
+    rest_edges = {tuple(sorted(e)) for p in mesh.polygons[k:] for e in zip(p.vertices, p.vertices[1:] + p.vertices[:1])}
+    for name, kind, domain in DISCRETE:
+        attr = mesh.attributes[name]
+        got = scene.read(attr.data, "value", 1, bool if kind == "BOOLEAN" else np.int32)
+        if domain == "POINT":
+            np.testing.assert_array_equal(got[patch], A0[name][j], err_msg=name)
+            rest = np.setdiff1d(np.arange(len(P)), patch)
+            np.testing.assert_array_equal(got[rest], before[name][rest], err_msg=name)
+            continue
+        theirs = {tuple(sorted(e)): v for e, v in zip(E0.tolist(), A0[name].tolist())}
+        ours = {tuple(sorted(e)): v for e, v in zip(to_blender[E[in_patch]].tolist(), got[in_patch].tolist())}
+        assert ours == theirs and any(theirs.values()), name
+        # edges of the unselected faces that were there before keep their values
+        kept = [(i, old_edges[tuple(sorted(e))]) for i, e in enumerate(E.tolist())
+                if tuple(sorted(e)) in rest_edges and tuple(sorted(e)) in old_edges]
+        assert kept and all(got[i] == before[name][o] for i, o in kept), name
 
 
 def test_keys_groups_uvs_and_materials_are_carried(blender):

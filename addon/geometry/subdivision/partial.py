@@ -47,6 +47,7 @@ import numpy as np
 from . import butterfly as bf
 from . import catmull_clark as cc
 from . import loop as lp
+from .edge_data import carry_discrete
 from .refine import Refinement, check_scheme_args
 from .sparse import CSR, OperatorChain
 from .triangles import triangle_topology
@@ -54,7 +55,8 @@ from ..mesh.arrays import Attribute, MeshArrays, ragged_arange
 from ..mesh.topology import Topology
 from ..mesh.bounds import bounding_box_diagonal, largest_row_norm
 
-__all__ = ["partial_refinement", "Patch", "SCHEMES", "patch_arrays", "keep_rest_attributes", "level_change"]
+__all__ = ["partial_refinement", "Patch", "SCHEMES", "patch_arrays", "keep_rest_attributes", "carry_patch_discrete",
+           "level_change"]
 
 SCHEMES = ("CATMULL_CLARK", "LOOP", "BUTTERFLY")
 HELD = 1.0  # Blender crease of a held border edge or vertex: sharpness 10, infinitely sharp
@@ -301,6 +303,67 @@ def keep_rest_attributes(arrays, refined, ref, names):
         refined.attributes[name] = Attribute(attr.domain, attr.data_type, values)
         carried.append(name)
     return carried
+
+
+def _edge_rows(n_verts, offsets, corners, edges, a, b):
+    """Row in ``edges`` (a mesh's own edge order) of every edge ``(a[i], b[i])`` of the mesh, -1
+    for a pair that is not an edge."""
+    topo = Topology(n_verts, offsets, corners, extra_edges=edges)
+    row = np.full(topo.n_edges, -1, dtype=np.int64)
+    row[topo.edge_index(edges[:, 0], edges[:, 1])] = np.arange(len(edges))
+    idx = topo.edge_index(a, b)
+    return np.where(idx >= 0, row[np.maximum(idx, 0)], -1)
+
+
+def carry_patch_discrete(arrays, refined, ref, names):
+    """Carry edge data and integer/boolean point data into the refined patch as the whole-mesh
+    path carries them (:func:`.edge_data.carry_discrete`, Blender's Subdivision Surface rules):
+    the patch is refined on its own (:class:`Patch`), so the rules run on it alone, and its
+    values overwrite the patch part of what :func:`keep_rest_attributes` wrote (the rest's values
+    are kept). A piece of a held border edge gets the border edge's value either way; a vertex
+    on the border keeps its own.
+
+    Parameters
+    ----------
+    arrays, refined : MeshArrays
+        The input and its partial refinement ``ref``; ``refined.attributes`` already holds
+        ``names`` (from :func:`keep_rest_attributes`).
+    ref : Refinement
+    names : iterable of str
+        Edge attributes and integer/boolean point attributes of ``arrays``.
+
+    Returns
+    -------
+    list of str: the names the patch could not carry (sorted; their patch values stay 0).
+    """
+    info = ref.extra["patch"]
+    p = info.refinement
+    names = [k for k in names if k in arrays.attributes and k in refined.attributes]
+    if not names:
+        return []
+    vin, vout = info.vertices_in, info.vertices_out
+    before = MeshArrays(arrays.positions[vin], info.offsets, info.corners)
+    rows_in = _edge_rows(arrays.n_verts, arrays.offsets, arrays.corners, arrays.edges,
+                         vin[before.edges[:, 0]], vin[before.edges[:, 1]])
+    for name in names:
+        attr = arrays.attributes[name]
+        values = attr.values[vin] if attr.domain == "POINT" else attr.values[rows_in]
+        before.attributes[name] = Attribute(attr.domain, attr.data_type, values)
+    after = MeshArrays(refined.positions[vout], p.offsets, p.corners)
+    left = carry_discrete(before, after, p, names)
+    rows_out = _edge_rows(refined.n_verts, refined.offsets, refined.corners, refined.edges,
+                          vout[after.edges[:, 0]], vout[after.edges[:, 1]])
+    for name in names:
+        if name in left:
+            continue
+        attr = refined.attributes[name]
+        values = attr.values.copy()
+        if attr.domain == "POINT":
+            values[vout] = after.attributes[name].values
+        else:
+            values[rows_out] = after.attributes[name].values
+        refined.attributes[name] = Attribute(attr.domain, attr.data_type, values)
+    return sorted(left)
 
 
 # -- the border -----------------------------------------------------------------------------
