@@ -10,11 +10,14 @@ import numpy as np
 from .bridge_attributes import _LAYOUT, _get, _read_attribute, _set, _store
 from .geometry.mesh.arrays import Attribute
 
-__all__ = ["read_splines", "write_splines", "read_curves", "write_curves", "point_attributes_left_out"]
+__all__ = ["read_splines", "write_splines", "read_curves", "write_curves", "point_attributes_left_out",
+           "read_point_selection", "write_point_selection"]
 
 _SPLINE_POINT_FLOATS = ("radius", "tilt", "weight_softbody")
 # Edit Mode flags of a point: record key -> its property on poly/NURBS points, on Bezier points
 _SPLINE_POINT_FLAGS = {"select": ("select", "select_control_point"), "hide": ("hide", "hide")}
+# Edit Mode selection of a Curves' points (absent: everything selected); the handles' of Bezier curves
+_CURVES_SELECTION = (".selection", ".selection_handle_left", ".selection_handle_right")
 _SPLINE_SETTINGS = ("order_u", "resolution_u", "material_index", "use_smooth", "use_endpoint_u",
                     "use_bezier_u", "tilt_interpolation", "radius_interpolation")
 
@@ -102,6 +105,26 @@ def point_attributes_left_out(curves, attributes):
     are not in ``attributes``: what :func:`write_curves` with ``attributes`` removes."""
     return [a.name for a in curves.attributes if not a.name.startswith(".") and a.name != "position"
             and a.domain == "POINT" and a.name not in attributes]
+
+
+def read_point_selection(curves):
+    """Edit Mode's point selection of a ``bpy.types.Curves``: ``{name: (P,) bool or float64}`` for
+    each selection attribute on the point domain (``.selection`` and the Bezier handles'; a float
+    one is a soft selection). Absent ones (everything selected) are left out."""
+    P = len(curves.points)
+    out = {}
+    for name in _CURVES_SELECTION:
+        attr = curves.attributes.get(name)
+        if attr is not None and attr.domain == "POINT" and attr.data_type in ("BOOLEAN", "FLOAT"):
+            out[name] = _read_attribute(attr, P).astype(bool if attr.data_type == "BOOLEAN" else np.float64)
+    return out
+
+
+def write_point_selection(curves, selection):
+    """Write :func:`read_point_selection`'s dict (values for the current points) back."""
+    for name, values in selection.items():
+        kind = "BOOLEAN" if values.dtype == bool else "FLOAT"
+        _store(curves, name, Attribute("POINT", kind, values))
 
 
 def write_curves(curves, positions, offsets, attributes, owner=None):

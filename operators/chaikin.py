@@ -8,7 +8,8 @@ import bpy
 import numpy as np
 
 from ..addon import bridge, bridge_curves, reports
-from ..addon.geometry.subdivision.polylines import chaikin_limit_error, chaikin_polylines_operator, refine_loose_chains
+from ..addon.geometry.subdivision.polylines import (chaikin_limit_error, chaikin_polylines_operator,
+                                                    refine_loose_chains, refine_point_flags)
 from ._common import dropped_note, refuse_dropped, run_on_selected
 
 OP = "chaikin"
@@ -55,10 +56,8 @@ def _refine_splines(curve, s):
                 columns[a:a + k, 4 + j] = r[name]
     S, new_offsets = chaikin_polylines_operator(offsets, cyclic, s.iterations, s.ratio, s.keep_endpoints)
     out = S @ columns
-    # Edit Mode flags: a new point is selected (hidden) when every point it is cut from is (the
-    # weights are positive, so the product with the unflagged points is exactly 0 just then)
-    flags = {key: S @ (~np.concatenate([r[key] for r in splines])).astype(np.float64) == 0
-             for key in ("select", "hide")}
+    # Edit Mode flags: a new point is selected (hidden) when every point it is cut from is
+    flags = {key: refine_point_flags(S, np.concatenate([r[key] for r in splines])) for key in ("select", "hide")}
     refined = []
     for r, a, b in zip(splines, new_offsets[:-1], new_offsets[1:]):
         record = dict(r, co=out[a:b, :r["co"].shape[1]], **{key: f[a:b] for key, f in flags.items()})
@@ -102,7 +101,11 @@ def chaikin_report(obj, settings=ChaikinSettings()):
                     attr.values = (S @ attr.values.reshape(len(positions), -1)).reshape((-1,) + attr.values.shape[1:])
             keep = {n: a for n, a in attributes.items() if a.data_type in ("FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR")}
             refuse_dropped(obj, bridge_curves.point_attributes_left_out(obj.data, keep), settings.drop_attributes)
+            # Edit Mode's point selection (Blender would only pad it with unselected points)
+            selection = {name: refine_point_flags(S, values) if values.dtype == bool else S @ values
+                         for name, values in bridge_curves.read_point_selection(obj.data).items()}
             dropped = bridge.write_curves(obj.data, points, offsets, keep, owner=obj)
+            bridge_curves.write_point_selection(obj.data, selection)
             counts = (len(points), int(np.sum(np.diff(offsets) - ~cyclic)), 0)
         else:
             arrays = bridge.read_object(obj).validate()

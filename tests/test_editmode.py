@@ -224,6 +224,65 @@ def test_chaikin_on_loose_mesh_edges_in_edit_mode(blender):
     assert len(co) == len(expected) and distance.min(0).max() < 1e-5 and distance.min(1).max() < 1e-5
 
 
+def test_chaikin_on_loose_edges_keeps_the_selection_and_hidden_state(blender):
+    """A selected triangle and a loose chain 3-4-5-6 with 4, 5 and their edge selected and end 6
+    hidden: the triangle keeps its flags; of the chain's new points the two cuts of 4-5 are
+    selected (and the edge between them), the kept end 6 is hidden and so is its one edge."""
+    import bpy
+
+    P = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [2, 0, 0], [3, 0, 1], [4, 0, 0], [5, 0, 1]], float)
+    mesh = bpy.data.meshes.new("Tri")
+    mesh.from_pydata(P.tolist(), [(3, 4), (4, 5), (5, 6)], [(0, 1, 2)])
+    edges = [tuple(sorted(e.vertices)) for e in mesh.edges]
+    mesh.vertices.foreach_set("select", np.isin(np.arange(7), (0, 1, 2, 4, 5)))
+    mesh.vertices.foreach_set("hide", np.arange(7) == 6)
+    mesh.edges.foreach_set("select", [max(e) <= 2 or e == (4, 5) for e in edges])
+    mesh.edges.foreach_set("hide", [e == (5, 6) for e in edges])
+    mesh.polygons.foreach_set("select", [True])
+    obj = bpy.data.objects.new("Tri", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    mesh = obj.data
+    co, f = scene.positions(mesh), scene.flags(mesh)
+    assert len(co) == 3 + 8 and f["select_face"].tolist() == [True]
+
+    def at(points):
+        return sorted(int(np.argmin(np.linalg.norm(co - p, axis=1))) for p in points)
+
+    cuts = at([0.75 * P[4] + 0.25 * P[5], 0.25 * P[4] + 0.75 * P[5]])
+    assert np.flatnonzero(f["select_vert"]).tolist() == sorted(at(P[:3]) + cuts)
+    assert np.flatnonzero(f["hide_vert"]).tolist() == at([P[6]])
+    E = [tuple(sorted(e.vertices)) for e in mesh.edges]
+    triangle = {tuple(sorted(e)) for e in ((0, 1), (1, 2), (0, 2))}
+    triangle = {tuple(sorted(at([P[a], P[b]]))) for a, b in triangle}
+    assert {e for e, s in zip(E, f["select_edge"]) if s} == triangle | {tuple(cuts)}
+    last = tuple(sorted(at([0.25 * P[5] + 0.75 * P[6], P[6]])))
+    assert [e for e, h in zip(E, f["hide_edge"]) if h] == [last]
+
+
+def test_chaikin_on_curves_keeps_the_point_selection(blender):
+    """Points 1 and 2 of a Curves' 4-point curve selected in Edit Mode: the two cuts of their
+    segment are selected, nothing else (Blender would keep the first points' flags on the
+    resized curve instead)."""
+    import bpy
+
+    obj, _ = scene.hair(bpy)
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.curves.select_all(action="DESELECT")
+    obj.data.attributes[".selection"].data.foreach_set("value", [False, True, True, False])
+    assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
+    assert obj.mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
+    selection = obj.data.attributes[".selection"]
+    assert len(obj.data.points) == 8 and selection.domain == "POINT"
+    assert np.flatnonzero(scene.read(selection.data, "value", 1, bool)).tolist() == [3, 4]
+
+
 def test_chaikin_on_curves_in_edit_mode(blender):
     import bpy
 

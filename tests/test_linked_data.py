@@ -71,6 +71,22 @@ def test_chaikin_refines_a_shared_curve_once(blender):
     assert _report(b, "chaikin")["shared_with"] == ["Zig"]
 
 
+def test_chaikin_refines_shared_loose_edges_once(blender):
+    """A loose edge chain (a mesh) shared by two selected objects: cut once (4 -> 8 points, not
+    16), still one mesh for both, and each report names the other."""
+    import bpy
+
+    mesh = bpy.data.meshes.new("Chain")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 1), (2, 0, 0), (3, 0, 1)], [(0, 1), (1, 2), (2, 3)], [])
+    a = bpy.data.objects.new("Chain", mesh)
+    bpy.context.scene.collection.objects.link(a)
+    b = scene.linked_duplicate(bpy, a)
+    assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
+    assert a.data == b.data and a.data.users == 2 and len(a.data.vertices) == 8 and len(a.data.edges) == 7
+    assert _report(a, "chaikin")["shared_with"] == ["Chain.001"]
+    assert _report(b, "chaikin")["shared_with"] == ["Chain"] and _report(b, "chaikin")["data"] == "Chain"
+
+
 def test_fracture_fractures_every_linked_duplicate_where_it_stands(blender):
     import bpy
 

@@ -23,7 +23,8 @@ import numpy as np
 
 from .sparse import CSR, OperatorChain
 
-__all__ = ["chaikin_polylines_operator", "chaikin_limit_error", "edge_chains"]
+__all__ = ["chaikin_polylines_operator", "chaikin_limit_error", "edge_chains", "refine_point_flags",
+           "refine_loose_chains"]
 
 
 def _segments(offsets, cyclic):
@@ -109,6 +110,24 @@ def chaikin_polylines_operator(offsets, cyclic, levels=1, ratio=0.25, keep_endpo
     if not ops:
         ops = [CSR.identity(int(offsets[-1]))]
     return OperatorChain(ops), offsets
+
+
+def refine_point_flags(S, flags):
+    """Edit Mode flags (selection, hidden) through a refinement ``S``: a new point is flagged
+    when every point it is made from is (a cut point: both ends of its segment; a kept end
+    point: itself), as Blender's own subdivision flags the points it adds.
+
+    Parameters
+    ----------
+    S : operator with non-negative weights ((P', P), e.g. :func:`chaikin_polylines_operator`)
+    flags : (P,) bool
+
+    Returns
+    -------
+    (P',) bool
+    """
+    # the weights are positive, so the product with the unflagged points is exactly 0 just then
+    return S @ (~np.asarray(flags, dtype=bool)).astype(np.float64) == 0
 
 
 def chaikin_limit_error(points, offsets, cyclic, diagonal=None):
@@ -267,9 +286,11 @@ def refine_loose_chains(arrays, levels=1, ratio=0.25, keep_endpoints=True):
     local = np.arange(len(owner)) - new_offsets[:-1][owner]
     has_next = cyclic[owner] | (local < sizes[owner] - 1)
     nxt = new_offsets[:-1][owner] + (local + 1) % sizes[owner]
-    curve_edges = np.stack([new_index[has_next], new_index[nxt[has_next]]], axis=1)
-    face_edges = topo.edges[topo.edge_face_count > 0]
-    edges = np.concatenate([old_to_new[face_edges], curve_edges])
+    curve_edges_local = np.stack([np.flatnonzero(has_next), nxt[has_next]], axis=1)   # refined curve points
+    curve_edges = new_index[curve_edges_local]
+    face_rows = np.flatnonzero(topo.edge_face_count[idx] > 0)   # the face edges, in the mesh's order
+    edges = np.concatenate([old_to_new[arrays.edges[face_rows]], curve_edges])
+    flags = _chain_flags(arrays.flags, keep, chain_points, S, is_new, face_rows, curve_edges_local)
     attributes, dropped = {}, []
     for name, attr in arrays.attributes.items():
         if attr.domain == "EDGE":
@@ -287,5 +308,30 @@ def refine_loose_chains(arrays, levels=1, ratio=0.25, keep_endpoints=True):
     refined = MeshArrays(positions=positions, offsets=arrays.offsets, corners=old_to_new[arrays.corners],
                          edges=edges, attributes=attributes, uv_maps=arrays.uv_maps,
                          active_uv=arrays.active_uv, color_attributes=arrays.color_attributes,
-                         active_color=arrays.active_color, name=arrays.name)
+                         active_color=arrays.active_color, name=arrays.name, flags=flags)
     return refined, sorted(dropped), (new_offsets, cyclic, curve_positions)
+
+
+def _chain_flags(flags, keep, chain_points, S, is_new, face_rows, curve_edges):
+    """Edit Mode flags of :func:`refine_loose_chains`' result: kept vertices, face edges and faces
+    keep theirs; a new curve point is flagged when both points it is cut from are
+    (:func:`refine_point_flags`); a new curve edge is selected when both its ends are and hidden
+    when one is (as Blender hides a vertex's edges with it). ``curve_edges``: their ends as rows
+    of the refined curve points ``S @ chain_points``."""
+    from ..mesh.arrays import FLAGS
+
+    out = {}
+    for kind in ("select", "hide"):
+        vert = flags.get(f"{kind}_vert")
+        curve = None
+        if vert is not None:
+            vert = np.asarray(vert, dtype=bool)
+            curve = refine_point_flags(S, vert[chain_points])
+            out[f"{kind}_vert"] = np.concatenate([vert[keep], curve[is_new]])
+        edge = flags.get(f"{kind}_edge")
+        if edge is not None:
+            ends = curve[curve_edges] if curve is not None else np.zeros(curve_edges.shape, dtype=bool)
+            new = ends.all(axis=1) if kind == "select" else ends.any(axis=1)
+            out[f"{kind}_edge"] = np.concatenate([np.asarray(edge, dtype=bool)[face_rows], new])
+    out.update({flag: values for flag, values in flags.items() if FLAGS[flag] == "FACE"})
+    return out
