@@ -39,9 +39,16 @@ OTHERS = (("REFLECTORS", "Reflectors", "The other visible meshes reflect and emi
 
 
 def _surface(obj, role, depsgraph, evaluated):
-    arrays = bridge.read_object(obj, evaluated=evaluated, depsgraph=depsgraph).validate()
-    if arrays.n_faces == 0 or not np.isfinite(arrays.positions).all():
-        return None
+    """``(Surface, counts, unsupported material names)`` of ``obj`` in world space, or the
+    reason (a str naming the object) why it cannot take part: no faces (a receiver; another
+    faceless mesh is None, it takes part in nothing), or what :meth:`MeshArrays.validate` refuses
+    (NaN or infinite coordinates...)."""
+    try:
+        arrays = bridge.read_object(obj, evaluated=evaluated, depsgraph=depsgraph).validate()
+    except ValueError as err:
+        return f"{'the evaluated ' if evaluated else ''}{err}"
+    if arrays.n_faces == 0:
+        return (f"mesh '{obj.name}' has no faces: radiosity needs surfaces" if role == "RECEIVER" else None)
     M = np.array(obj.matrix_world, dtype=np.float64)
     if abs(np.linalg.det(M[:3, :3])) < 1e-300:
         raise ValueError(f"'{obj.name}': its transform is degenerate (zero scale on some axis)")
@@ -87,12 +94,12 @@ class _Job:
         scene = scene or bpy.context.scene
         depsgraph = bpy.context.evaluated_depsgraph_get()
         self.receivers, self.target, self.margin, self.image_dir = [], target, int(margin), image_dir
-        self.counts, self.unsupported, surfaces = {}, set(), []
+        self.counts, self.unsupported, self.left_out, surfaces = {}, set(), {}, []
         evaluated = target == "IMAGE" or use_modifiers
         for obj in receivers:
             got = _surface(obj, "RECEIVER", depsgraph, evaluated=evaluated)
-            if got is None:
-                raise ValueError(f"mesh '{obj.name}' has no faces: radiosity needs surfaces")
+            if isinstance(got, str):
+                raise ValueError(got)
             if target == "VERTEX" and got[1][0] != len(obj.data.vertices):
                 raise ValueError(f"the modifiers of '{obj.name}' change its vertex count ({len(obj.data.vertices)} "
                                  f"-> {got[1][0]}), so its vertices cannot hold the radiosity of the evaluated mesh: "
@@ -108,7 +115,9 @@ class _Job:
             duplicate = any(obj.data == r.data for r in receivers)
             if duplicate or role is not None:
                 got = _surface(obj, "REFLECTOR" if duplicate else role, depsgraph, evaluated=True)
-                if got is not None:
+                if isinstance(got, str):   # left out, and the reports say so
+                    self.left_out[obj.name] = got
+                elif got is not None:
                     surfaces.append(got[0])
                     self.unsupported.update(got[2])
         if target == "IMAGE" and not 1 <= int(image_size) <= 16384:
@@ -130,6 +139,7 @@ class _Job:
                            "use_modifiers": self.use_modifiers,
                            "patch_size": self.settings.patch_size, "tolerance": self.settings.tolerance,
                            "receivers": len(self.receivers), "unsupported_materials": sorted(self.unsupported),
+                           "left_out": dict(self.left_out),
                            "object_stderr_mean": float(err.mean()), "object_radiance_mean": float(L.mean())})
             report.update(extra)
             reports.store(obj, report)
@@ -194,7 +204,14 @@ def summary(report):
     return (f"{report['object']}: radiance mean {report['object_radiance_mean']:.4g} (stderr "
             f"{report['object_stderr_mean']:.2g}), {report['patches']:,} patches{backs}, {report['rays']:,} rays, "
             f"{report['iterations']} iterations, residual {report['residual']:.1e}, energy balance "
-            f"{report['energy_balance']:.1e} ({report['engine']}), {reports.format_time(report['time_s'])}{warn}")
+            f"{report['energy_balance']:.1e} ({report['engine']}), {reports.format_time(report['time_s'])}{warn}"
+            f"{left_out_note(report)}")
+
+
+def left_out_note(report):
+    """The summary's tail naming the scene's meshes that were left out of the bake, and why."""
+    left = report.get("left_out") or {}
+    return f"; left out: {'; '.join(left.values())}" if left else ""
 
 
 class ADVGFX_OT_bake_radiosity(bpy.types.Operator):

@@ -197,3 +197,35 @@ def test_cli_bakes_linked_duplicates_once(blender, tmp_path):
     assert a.data == b.data and a.data.users == 2
     world, normal = _world(a)
     np.testing.assert_allclose(_radiance(a)[:, 0], _exact(world, normal), rtol=5e-4)  # A's bake, by name
+
+
+def _nan_vertex(mesh, index=3):
+    co = scene.positions(mesh)
+    co[index] = np.nan
+    mesh.vertices.foreach_set("co", co.astype(np.float32).ravel())
+
+
+def test_a_mesh_with_nan_vertices_is_refused_by_name_untouched(blender):
+    """A receiver with a NaN vertex: refused with what is wrong and where (not "has no faces"),
+    nothing written; the same mesh elsewhere in the scene is left out of the bake, and the
+    report and its summary say so."""
+    import bpy
+
+    from advanced_graphics_toolkit.operators.radiosity import summary
+
+    plane = _grey_plane(bpy)
+    _nan_vertex(plane.data)
+    _lamp(bpy)
+    scene.only(bpy, plane)
+    with pytest.raises(RuntimeError, match=r"mesh 'Plane': 1 vertices have NaN or infinite coordinates "
+                                           r"\(first: vertex 3\)"):
+        _bake(bpy)
+    assert "radiosity" not in plane.data.color_attributes and _report(plane) is None
+    good = _grey_plane(bpy, "Good")
+    good.location = (0, 0, -0.5)
+    scene.only(bpy, good)
+    _bake(bpy, others="REFLECTORS")
+    report = _report(good)
+    assert list(report["left_out"]) == ["Plane"] and "NaN" in report["left_out"]["Plane"]
+    assert "left out: the evaluated mesh 'Plane': 1 vertices have NaN" in summary(report)
+    assert "radiosity" not in plane.data.color_attributes
