@@ -36,12 +36,13 @@ def poll_selected_meshes(cls, context):
     return True
 
 
-def check_editable(obj, writes=True):
+def check_editable(obj, writes=True, data=True):
     """Raise ValueError if ``obj`` or its data comes from a library file (and so cannot be
-    changed here); reading is fine unless ``writes``."""
+    changed here); reading is fine unless ``writes``; ``data=False`` checks the object only (a
+    family that changes the object's settings or modifiers, not its data)."""
     if not writes:
         return
-    for what, block in (("object", obj), ("data", obj.data)):
+    for what, block in (("object", obj), ("data", obj.data if data else None)):
         if block is not None and (block.library is not None or not block.is_editable):
             source = block.library.filepath if block.library is not None else "a library override"
             raise ValueError(f"{obj.name}: its {what} '{block.name}' is linked from {source} and cannot "

@@ -76,9 +76,7 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
         arrays.attributes["implicit_normal"] = Attribute("POINT", "FLOAT_VECTOR", result.normals)
         if topo is None:
             topo = Topology(arrays.n_verts, arrays.offsets, arrays.corners)
-        out = bridge.new_object(arrays, name=arrays.name,
-                                collection=collection or (obj.users_collection[0]
-                                                          if obj.users_collection else None),
+        out = bridge.new_object(arrays, name=arrays.name, collection=collection or _output_collection(obj),
                                 like=obj, corner_edge=arrays.corner_edge)
     report = reports.base_report(OP, obj.name, (arrays.n_verts, topo.n_edges, arrays.n_faces),
                                  elapsed())
@@ -106,6 +104,12 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
     reports.store(obj, report)
     reports.store(out, report)
     return report
+
+
+def _output_collection(obj):
+    """Where the polygonized mesh goes: the source's first collection this file can change (a
+    collection linked from a library can't take an object), else the scene's (None)."""
+    return next((c for c in obj.users_collection if c.library is None and c.is_editable), None)
 
 
 def summary(report):

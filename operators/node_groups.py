@@ -114,16 +114,19 @@ def add_node_group_report(group_key, objects, context, attribute="gaussian_curva
     Raises
     ------
     ValueError
-        No object of the group's types, shards outside a collection, or a heat map on a mesh
-        linked from a library; nothing is changed then.
+        No object of the group's types, shards outside a collection, an object linked from a
+        library (it can't take a modifier), or a heat map on a mesh linked from a library;
+        nothing is changed then.
     """
     text, _, types, _ = GROUPS[group_key]
     targets = [o for o in objects if o.type in types]
     if not targets:
         raise ValueError(f"{text} goes on {' / '.join(t.lower() for t in types)} objects: select one")
-    if group_key == "HEAT_MAP":  # it gives the mesh its colour attribute: library meshes can't take one
+    if group_key != "SHATTER":  # (shatter reads the shards: its modifier goes on a new object)
         for obj in targets:
-            check_editable(obj)
+            # a modifier changes the object: a linked one can't take it. The heat map also gives
+            # the mesh its colour attribute: library meshes can't take one
+            check_editable(obj, data=group_key == "HEAT_MAP")
     with reports.stopwatch() as elapsed:
         if group_key == "SHATTER":
             collection = _shards_collection(targets)

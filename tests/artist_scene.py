@@ -149,3 +149,18 @@ def library_object(bpy, tmp_path, name="LibCube"):
     bpy.context.scene.collection.objects.link(obj)
     only(bpy, obj)
     return obj
+
+
+def linked_object(bpy, tmp_path, data, name="LibObject"):
+    """An object linked (itself, with its ``data``) from another .blend into this scene, selected."""
+    object_mode(bpy)
+    path = str(tmp_path / "objects.blend")
+    obj = bpy.data.objects.new(name, data)
+    bpy.data.libraries.write(path, {obj})
+    bpy.data.objects.remove(obj)
+    with bpy.data.libraries.load(path, link=True) as (src, dst):
+        dst.objects = [name]
+    obj = dst.objects[0]
+    bpy.context.scene.collection.objects.link(obj)
+    only(bpy, obj)
+    return obj

@@ -220,3 +220,97 @@ def test_polygonize_a_linked_metaball_duplicate_with_its_family(blender):
     near_b = np.linalg.norm(P - np.array(b.location), axis=1) < 1.0
     assert 0 < near_b.sum() < len(P)  # both balls, each where its object stands
     assert a.data == b.data and len(a.data.elements) == 1
+
+
+def _library_blob(bpy, tmp_path, how):
+    """A metaball of one ball of radius 1 at (2, 0, 0) from a library, selected: its ``data``
+    on this file's object, the ``object`` itself linked, or the object in a linked
+    ``collection`` (which can't take new objects)."""
+    mb = bpy.data.metaballs.new("LibBlob")
+    ball = mb.elements.new()
+    ball.radius, ball.co = 1.0, (2.0, 0.0, 0.0)
+    if how == "object":
+        return scene.linked_object(bpy, tmp_path, mb, name="LibBlob")
+    path = str(tmp_path / "blob.blend")
+    if how == "collection":
+        obj = bpy.data.objects.new("LibBlob", mb)
+        props = bpy.data.collections.new("Props")
+        props.objects.link(obj)
+        bpy.data.libraries.write(path, {props})
+        bpy.data.collections.remove(props)
+        bpy.data.objects.remove(obj)
+    else:
+        bpy.data.libraries.write(path, {mb})
+    bpy.data.metaballs.remove(mb)
+    kind, name = ("collections", "Props") if how == "collection" else ("metaballs", "LibBlob")
+    with bpy.data.libraries.load(path, link=True) as (src, dst):
+        setattr(dst, kind, [name])
+    if how == "collection":
+        bpy.context.scene.collection.children.link(dst.collections[0])
+        obj = bpy.data.objects["LibBlob"]
+    else:
+        obj = bpy.data.objects.new("LibBlob", dst.metaballs[0])
+        bpy.context.scene.collection.objects.link(obj)
+    scene.only(bpy, obj)
+    return obj
+
+
+@pytest.mark.parametrize("how", ["data", "object", "collection"])
+def test_polygonize_reads_a_library_metaball_into_a_new_local_object(blender, tmp_path, how):
+    """Polygonize only reads its source: a metaball from a library (its data, the object too,
+    or in a linked collection, which made new_object fail with a traceback) gives a new mesh
+    object of this file around the ball, the library's ball as it was."""
+    import bpy
+
+    obj = _library_blob(bpy, tmp_path, how)
+    assert (obj.library is not None) == (how != "data") and obj.data.library is not None
+    assert bpy.ops.advgfx.polygonize(resolution=0.2) == {"FINISHED"}
+    out = bpy.data.objects[_report(obj, "polygonize")["output_object"]]
+    assert out.library is None and out.data.library is None and out.name in bpy.context.scene.objects
+    co = scene.positions(out.data)
+    np.testing.assert_allclose(co.mean(0), (2.0, 0.0, 0.0), atol=0.02)
+    # Blender's field s (1 - r^2/R^2)^3 (stiffness s = 2) at its threshold 0.6: r = R sqrt(1 - 0.3^(1/3))
+    radius = np.linalg.norm(co - (2.0, 0.0, 0.0), axis=1)
+    np.testing.assert_allclose(radius, np.sqrt(1 - 0.3 ** (1 / 3)), atol=0.01)
+    (ball,) = obj.data.elements
+    assert tuple(ball.co) == (2.0, 0.0, 0.0) and ball.radius == 1.0
+
+
+@pytest.mark.parametrize("group", ["BLOBS", "HEAT_MAP"])
+def test_node_group_on_a_linked_object_is_refused_untouched(blender, tmp_path, group):
+    """An object linked from a library can't take a modifier (it was added, then its inputs
+    failed with a traceback): refused by name before anything changes, with a local object in
+    the same selection left as it was too."""
+    import bpy
+
+    mesh = bpy.data.meshes.new("LibMesh")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
+    obj = scene.linked_object(bpy, tmp_path, mesh, name="LibTri")
+    local = scene.cube(bpy)
+    scene.only(bpy, local, obj)
+    with pytest.raises(RuntimeError, match=r"LibTri: its object 'LibTri' is linked from .*objects.blend"):
+        bpy.ops.advgfx.add_node_group(group=group)
+    assert not obj.modifiers and not local.modifiers
+    assert "gaussian_curvature" not in obj.data.attributes
+
+
+def test_chaikin_node_group_on_a_library_curve_refines_this_files_object(blender, tmp_path):
+    """The live Chaikin group on a local object whose curve data is a library's: the modifier is
+    the object's, so the library curve stays as it was and the evaluated curve is cut."""
+    import bpy
+
+    made, P = scene.poly_curve(bpy)
+    curve = made.data
+    bpy.data.objects.remove(made)
+    path = str(tmp_path / "curve.blend")
+    bpy.data.libraries.write(path, {curve})
+    bpy.data.curves.remove(curve)
+    with bpy.data.libraries.load(path, link=True) as (src, dst):
+        dst.curves = ["Zig"]
+    obj = bpy.data.objects.new("Zig", dst.curves[0])
+    bpy.context.scene.collection.objects.link(obj)
+    scene.only(bpy, obj)
+    assert bpy.ops.advgfx.add_node_group(group="CHAIKIN") == {"FINISHED"}
+    assert len(obj.modifiers) == 1 and obj.data.library is not None
+    np.testing.assert_array_equal(scene.read(obj.data.splines[0].points, "co", 4)[:, :3], P.astype(np.float32))
+    assert _report(obj, "add_node_group")["V"] > 2 * len(P) - 2   # the evaluated curve is cut
