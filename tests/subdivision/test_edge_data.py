@@ -193,3 +193,49 @@ def test_like_blender_subsurf_on_a_scan_with_seams(blender):
     names = ["uv_seam"] + (["sharp_edge"] if "sharp_edge" in m.attributes else [])
     r, custom = _compare_with_subsurf(obj, 1, names)
     assert set(r["dropped_attributes"]) <= {"custom_normal"} and not custom
+
+
+# One triangle, vertex values 0, 3, 10 and True, False, False, its edge 0-1 sharp. By the rule
+# (old vertices keep theirs; a new point the mean of the two points of the edge it splits, the
+# levels kept unrounded and rounded once at the end, halves away from zero; a boolean: any):
+# level 1 splits 0-1, 1-2, 2-0 at 1.5, 6.5, 5 -> 2, 7, 5; level 2 splits the nine edges of the
+# four triangles: 0-(1.5), (1.5)-3, 3-(6.5), (6.5)-10, 10-(5), (5)-0 on the sides and
+# (1.5)-(6.5), (6.5)-(5), (5)-(1.5) inside, at 0.75, 2.25, 4.75, 8.25, 7.5, 2.5, 4, 5.75, 3.25
+# -> 1, 2, 5, 8, 8, 3, 4, 6, 3. Booleans: level 1 T, F, T; level 2 T, T, F, F, T, T, T, T, T.
+TRIANGLE_VALUES = {1: ([2, 5, 7], [False, True, True]),
+                   2: ([1, 2, 3, 3, 4, 5, 6, 8, 8], [False] * 2 + [True] * 7)}
+
+
+@pytest.mark.bpy
+@pytest.mark.parametrize("scheme", ["LOOP", "BUTTERFLY"])
+@pytest.mark.parametrize("levels", [1, 2])
+@pytest.mark.parametrize("selected_only", [False, True])
+def test_loop_and_butterfly_carry_integer_points_by_the_stated_rule(blender, scheme, levels, selected_only):
+    """Blender has no Loop or Butterfly to compare with: a triangle whose answer is worked out
+    by hand from the documented rule (above), through the operator, whole mesh or its one
+    face selected. The sharp edge 0-1 becomes a chain of 2**levels edges from vertex 0 to 1."""
+    import bpy
+
+    mesh = bpy.data.meshes.new("Tri")
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (0, 1, 0)], [], [(0, 1, 2)])
+    mesh.attributes.new("vert_id", "INT", "POINT").data.foreach_set("value", [0, 3, 10])
+    mesh.attributes.new("vert_flag", "BOOLEAN", "POINT").data.foreach_set("value", [True, False, False])
+    sharp = [tuple(sorted(e.vertices)) == (0, 1) for e in mesh.edges]
+    mesh.attributes.new("sharp_edge", "BOOLEAN", "EDGE").data.foreach_set("value", sharp)
+    mesh.polygons[0].select = True
+    obj = bpy.data.objects.new("Tri", mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    bpy.context.view_layer.objects.active = obj
+    obj.select_set(True)
+    assert bpy.ops.advgfx.subdivide(scheme=scheme, levels=levels, selected_only=selected_only) == {"FINISHED"}
+    P, E, A, _ = _read(obj.data)
+    assert len(P) == (6 if levels == 1 else 15)
+    assert A["vert_id"][:3].tolist() == [0, 3, 10] and A["vert_flag"][:3].tolist() == [True, False, False]
+    ids, flags = TRIANGLE_VALUES[levels]
+    new = slice(3, 6) if levels == 1 else slice(6, 15)
+    assert sorted(A["vert_id"][new].tolist()) == ids and sorted(A["vert_flag"][new].tolist()) == flags
+    if levels == 2:
+        assert sorted(A["vert_id"][3:6].tolist()) == TRIANGLE_VALUES[1][0]
+    chain = E[A["sharp_edge"]]
+    degree = np.bincount(chain.ravel(), minlength=len(P))
+    assert len(chain) == 2 ** levels and degree[0] == degree[1] == 1 and set(degree[2:]) <= {0, 2}
