@@ -14,7 +14,7 @@ import bpy
 
 from ..addon import reports
 from ..addon.shaders import batches, draw, library, render, scene_sdf
-from ._common import poll_selected_meshes, selected_meshes
+from ._common import check_editable, poll_selected_meshes, selected_meshes
 
 OP = "render"
 SHADER_ITEMS = tuple((name, spec.label, spec.description) for name, spec in library.SHADERS.items())
@@ -277,6 +277,12 @@ class ADVGFX_OT_assign_shader(bpy.types.Operator):
             if missing:
                 self.report({"ERROR"}, f"no attribute '{self.attribute}' on {', '.join(missing)}")
                 return {"CANCELLED"}
+        try:
+            for obj in objects:  # a setting of the object: a linked one can't keep it
+                check_editable(obj, data=False)
+        except ValueError as err:
+            self.report({"ERROR"}, str(err))
+            return {"CANCELLED"}
         for obj in objects:
             obj.advgfx_shader.shader = self.shader
             if self.attribute:

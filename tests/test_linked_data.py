@@ -276,11 +276,14 @@ def test_polygonize_reads_a_library_metaball_into_a_new_local_object(blender, tm
     assert tuple(ball.co) == (2.0, 0.0, 0.0) and ball.radius == 1.0
 
 
-@pytest.mark.parametrize("group", ["BLOBS", "HEAT_MAP"])
-def test_node_group_on_a_linked_object_is_refused_untouched(blender, tmp_path, group):
-    """An object linked from a library can't take a modifier (it was added, then its inputs
-    failed with a traceback): refused by name before anything changes, with a local object in
-    the same selection left as it was too."""
+@pytest.mark.parametrize("op,kwargs", [("add_node_group", {"group": "BLOBS"}),
+                                       ("add_node_group", {"group": "HEAT_MAP"}),
+                                       ("assign_shader", {"shader": "GOOCH"})])
+def test_object_settings_on_a_linked_object_are_refused_untouched(blender, tmp_path, op, kwargs):
+    """An object linked from a library can't keep a modifier or a setting (the node group was
+    added, then its inputs failed with a traceback; the shader was set, to be lost on saving):
+    refused by name before anything changes, a local object in the same selection left as it
+    was too."""
     import bpy
 
     mesh = bpy.data.meshes.new("LibMesh")
@@ -288,10 +291,12 @@ def test_node_group_on_a_linked_object_is_refused_untouched(blender, tmp_path, g
     obj = scene.linked_object(bpy, tmp_path, mesh, name="LibTri")
     local = scene.cube(bpy)
     scene.only(bpy, local, obj)
+    names = sorted(a.name for a in obj.data.attributes)
     with pytest.raises(RuntimeError, match=r"LibTri: its object 'LibTri' is linked from .*objects.blend"):
-        bpy.ops.advgfx.add_node_group(group=group)
+        getattr(bpy.ops.advgfx, op)(**kwargs)
     assert not obj.modifiers and not local.modifiers
-    assert "gaussian_curvature" not in obj.data.attributes
+    assert obj.advgfx_shader.shader == local.advgfx_shader.shader == "NONE"
+    assert sorted(a.name for a in obj.data.attributes) == names
 
 
 def test_chaikin_node_group_on_a_library_curve_refines_this_files_object(blender, tmp_path):
