@@ -11,7 +11,7 @@ from .bridge_attributes import _LAYOUT, _get, _read_attribute, _set, _store
 from .geometry.mesh.arrays import Attribute
 
 __all__ = ["read_splines", "write_splines", "read_curves", "write_curves", "point_attributes_left_out",
-           "read_point_selection", "write_point_selection"]
+           "read_selection", "write_selection"]
 
 _SPLINE_POINT_FLOATS = ("radius", "tilt", "weight_softbody")
 # Edit Mode flags of a point: record key -> its property on poly/NURBS points, on Bezier points
@@ -107,24 +107,26 @@ def point_attributes_left_out(curves, attributes):
             and a.domain == "POINT" and a.name not in attributes]
 
 
-def read_point_selection(curves):
-    """Edit Mode's point selection of a ``bpy.types.Curves``: ``{name: (P,) bool or float64}`` for
-    each selection attribute on the point domain (``.selection`` and the Bezier handles'; a float
-    one is a soft selection). Absent ones (everything selected) are left out."""
-    P = len(curves.points)
+def read_selection(curves):
+    """Edit Mode's selection of a ``bpy.types.Curves``: ``{name: Attribute}`` for each selection
+    attribute (``.selection`` and the Bezier handles'; POINT or CURVE domain as the selection
+    mode has it; BOOLEAN, or FLOAT for a soft selection). Absent ones (everything selected) are
+    left out."""
+    sizes = {"POINT": len(curves.points), "CURVE": len(curves.curves)}
     out = {}
     for name in _CURVES_SELECTION:
         attr = curves.attributes.get(name)
-        if attr is not None and attr.domain == "POINT" and attr.data_type in ("BOOLEAN", "FLOAT"):
-            out[name] = _read_attribute(attr, P).astype(bool if attr.data_type == "BOOLEAN" else np.float64)
+        if attr is not None and attr.domain in sizes and attr.data_type in ("BOOLEAN", "FLOAT"):
+            values = _read_attribute(attr, sizes[attr.domain])
+            out[name] = Attribute(attr.domain, attr.data_type,
+                                  values.astype(bool if attr.data_type == "BOOLEAN" else np.float64))
     return out
 
 
-def write_point_selection(curves, selection):
-    """Write :func:`read_point_selection`'s dict (values for the current points) back."""
-    for name, values in selection.items():
-        kind = "BOOLEAN" if values.dtype == bool else "FLOAT"
-        _store(curves, name, Attribute("POINT", kind, values))
+def write_selection(curves, selection):
+    """Write :func:`read_selection`'s dict (values for the current points and curves) back."""
+    for name, attr in selection.items():
+        _store(curves, name, attr)
 
 
 def write_curves(curves, positions, offsets, attributes, owner=None):

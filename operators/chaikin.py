@@ -8,6 +8,7 @@ import bpy
 import numpy as np
 
 from ..addon import bridge, bridge_curves, reports
+from ..addon.geometry.mesh.arrays import Attribute
 from ..addon.geometry.subdivision.polylines import (chaikin_limit_error, chaikin_polylines_operator,
                                                     refine_loose_chains, refine_point_flags)
 from ._common import dropped_note, refuse_dropped, run_on_selected
@@ -101,11 +102,15 @@ def chaikin_report(obj, settings=ChaikinSettings()):
                     attr.values = (S @ attr.values.reshape(len(positions), -1)).reshape((-1,) + attr.values.shape[1:])
             keep = {n: a for n, a in attributes.items() if a.data_type in ("FLOAT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR")}
             refuse_dropped(obj, bridge_curves.point_attributes_left_out(obj.data, keep), settings.drop_attributes)
-            # Edit Mode's point selection (Blender would only pad it with unselected points)
-            selection = {name: refine_point_flags(S, values) if values.dtype == bool else S @ values
-                         for name, values in bridge_curves.read_point_selection(obj.data).items()}
+            # Edit Mode's selection: Blender would only pad the points' with unselected points
+            # (and Blender 4.2's new data has none)
+            selection = bridge_curves.read_selection(obj.data)
+            for name, attr in selection.items():
+                if attr.domain == "POINT":
+                    values = refine_point_flags(S, attr.values) if attr.data_type == "BOOLEAN" else S @ attr.values
+                    selection[name] = Attribute("POINT", attr.data_type, values)
             dropped = bridge.write_curves(obj.data, points, offsets, keep, owner=obj)
-            bridge_curves.write_point_selection(obj.data, selection)
+            bridge_curves.write_selection(obj.data, selection)
             counts = (len(points), int(np.sum(np.diff(offsets) - ~cyclic)), 0)
         else:
             arrays = bridge.read_object(obj).validate()

@@ -283,6 +283,28 @@ def test_chaikin_on_curves_keeps_the_point_selection(blender):
     assert np.flatnonzero(scene.read(selection.data, "value", 1, bool)).tolist() == [3, 4]
 
 
+def test_chaikin_on_curves_keeps_a_curve_selection(blender):
+    """Curve selection mode, the second of two curves selected: still the second one after the
+    cut (Blender 4.2 gives the object new data, which had no selection)."""
+    import bpy
+
+    curves = bpy.data.hair_curves.new("Two")
+    curves.add_curves([3, 4])
+    curves.position_data.foreach_set("vector", np.random.default_rng(0).normal(size=21).astype(np.float32))
+    obj = bpy.data.objects.new("Two", curves)
+    bpy.context.scene.collection.objects.link(obj)
+    scene.only(bpy, obj)
+    bpy.ops.object.mode_set(mode="EDIT")
+    bpy.ops.curves.set_selection_domain(domain="CURVE")
+    bpy.ops.curves.select_all(action="DESELECT")
+    obj.data.attributes[".selection"].data.foreach_set("value", [False, True])
+    assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
+    bpy.ops.object.mode_set(mode="OBJECT")
+    selection = obj.data.attributes[".selection"]
+    assert len(obj.data.points) == 6 + 8 and selection.domain == "CURVE"
+    assert scene.read(selection.data, "value", 1, bool).tolist() == [False, True]
+
+
 def test_chaikin_on_curves_in_edit_mode(blender):
     import bpy
 
