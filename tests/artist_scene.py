@@ -103,6 +103,17 @@ def poly_curve(bpy, name="Zig", n=5):
     return obj, P
 
 
+def loose_chain(bpy, name="Chain"):
+    """A mesh object of one loose edge chain of 4 points (no faces); returns it and the (4, 3)
+    points."""
+    P = np.array([[0, 0, 0], [1, 0, 1], [2, 0, 0], [3, 0, 1]], float)
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(P.tolist(), [(0, 1), (1, 2), (2, 3)], [])
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj, P
+
+
 def hair(bpy, name="Hair", seed=3):
     """A Curves object of one 4-point curve at random points; returns it and the (4, 3) points."""
     curves = bpy.data.hair_curves.new(name)

@@ -202,12 +202,8 @@ def test_chaikin_on_loose_mesh_edges_in_edit_mode(blender):
 
     from addon.geometry.subdivision.chaikin import chaikin
 
-    P = np.array([[0, 0, 0], [1, 0, 1], [2, 0, 0], [3, 0, 1]], float)
-    mesh = bpy.data.meshes.new("Chain")
-    mesh.from_pydata(P.tolist(), [(0, 1), (1, 2), (2, 3)], [])
-    mesh.attributes.new("bevel_weight_edge", "FLOAT", "EDGE")
-    obj = bpy.data.objects.new("Chain", mesh)
-    bpy.context.scene.collection.objects.link(obj)
+    obj, P = scene.loose_chain(bpy)
+    obj.data.attributes.new("bevel_weight_edge", "FLOAT", "EDGE")
     scene.only(bpy, obj)
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.mesh.select_all(action="SELECT")
@@ -216,7 +212,9 @@ def test_chaikin_on_loose_mesh_edges_in_edit_mode(blender):
         bpy.ops.advgfx.chaikin(iterations=1)
     assert obj.mode == "EDIT"
     assert bpy.ops.advgfx.chaikin(iterations=1, drop_attributes=True) == {"FINISHED"}
-    assert obj.mode == "EDIT" and _report(obj, "chaikin")["dropped_attributes"] == ["bevel_weight_edge"]
+    report = _report(obj, "chaikin")
+    assert obj.mode == "EDIT" and report["dropped_attributes"] == ["bevel_weight_edge"]
+    assert report["scope"] == "the whole mesh"
     bpy.ops.object.mode_set(mode="OBJECT")
     co = scene.positions(obj.data)
     expected = chaikin(P + MOVE, 1, False)

@@ -76,10 +76,7 @@ def test_chaikin_refines_shared_loose_edges_once(blender):
     16), still one mesh for both, and each report names the other."""
     import bpy
 
-    mesh = bpy.data.meshes.new("Chain")
-    mesh.from_pydata([(0, 0, 0), (1, 0, 1), (2, 0, 0), (3, 0, 1)], [(0, 1), (1, 2), (2, 3)], [])
-    a = bpy.data.objects.new("Chain", mesh)
-    bpy.context.scene.collection.objects.link(a)
+    a, _ = scene.loose_chain(bpy)
     b = scene.linked_duplicate(bpy, a)
     assert bpy.ops.advgfx.chaikin(iterations=1) == {"FINISHED"}
     assert a.data == b.data and a.data.users == 2 and len(a.data.vertices) == 8 and len(a.data.edges) == 7

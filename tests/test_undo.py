@@ -90,6 +90,7 @@ CASES = {
     "subdivide_butterfly": (scene.cube, "subdivide", {"scheme": "BUTTERFLY", "triangulate": True}),
     "chaikin_curve": (lambda bpy: scene.poly_curve(bpy)[0], "chaikin", {}),
     "chaikin_curves": (lambda bpy: scene.hair(bpy)[0], "chaikin", {}),
+    "chaikin_loose_edges": (lambda bpy: scene.loose_chain(bpy)[0], "chaikin", {}),
     "curvature": (scene.cube, "curvature", {}),
     "ao_vertex": (scene.cube, "bake_ao", {"samples": 4, "occluders": "SELF"}),
     "ao_image": (scene.cube, "bake_ao", {"samples": 4, "occluders": "SELF", "target": "IMAGE",
@@ -151,19 +152,22 @@ def test_undo_in_edit_mode_restores_the_edited_mesh(blender, op, kwargs):
     assert scene.flags(obj.data)["select_face"].tolist() == [True] + [False] * 5
 
 
-def test_chaikin_undo_in_curve_edit_mode(blender):
+@pytest.mark.parametrize("kind", ["curve", "loose_edges"])
+def test_chaikin_undo_in_edit_mode(blender, kind):
     import bpy
 
-    obj, P = scene.poly_curve(bpy)
+    obj, P = scene.poly_curve(bpy) if kind == "curve" else scene.loose_chain(bpy)
+    name = obj.name
     scene.only(bpy, obj)
     bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.ed.undo_push(message="before")
     assert bpy.ops.advgfx.chaikin("EXEC_DEFAULT", True, iterations=2) == {"FINISHED"}
     bpy.ops.ed.undo()
-    obj = bpy.data.objects["Zig"]
+    obj = bpy.data.objects[name]
     assert obj.mode == "EDIT"
     bpy.ops.object.mode_set(mode="OBJECT")
-    np.testing.assert_allclose(scene.read(obj.data.splines[0].points, "co", 4)[:, :3], P)
+    co = scene.read(obj.data.splines[0].points, "co", 4)[:, :3] if kind == "curve" else scene.positions(obj.data)
+    np.testing.assert_allclose(co, P)
 
 
 @pytest.mark.parametrize("op", ["check_invariants", "render_shader_image"])
