@@ -43,12 +43,13 @@ def _surface(obj, role, depsgraph, evaluated):
     reason (a str naming the object) why it cannot take part: no faces (a receiver; another
     faceless mesh is None, it takes part in nothing), or what :meth:`MeshArrays.validate` refuses
     (NaN or infinite coordinates...)."""
+    arrays = bridge.read_object(obj, evaluated=evaluated, depsgraph=depsgraph)
+    if arrays.n_faces == 0:
+        return f"mesh '{obj.name}' has no faces: radiosity needs surfaces" if role == "RECEIVER" else None
     try:
-        arrays = bridge.read_object(obj, evaluated=evaluated, depsgraph=depsgraph).validate()
+        arrays.validate()
     except ValueError as err:
         return f"{'the evaluated ' if evaluated else ''}{err}"
-    if arrays.n_faces == 0:
-        return (f"mesh '{obj.name}' has no faces: radiosity needs surfaces" if role == "RECEIVER" else None)
     M = np.array(obj.matrix_world, dtype=np.float64)
     if abs(np.linalg.det(M[:3, :3])) < 1e-300:
         raise ValueError(f"'{obj.name}': its transform is degenerate (zero scale on some axis)")

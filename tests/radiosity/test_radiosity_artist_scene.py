@@ -206,9 +206,10 @@ def _nan_vertex(mesh, index=3):
 
 
 def test_a_mesh_with_nan_vertices_is_refused_by_name_untouched(blender):
-    """A receiver with a NaN vertex: refused with what is wrong and where (not "has no faces"),
-    nothing written; the same mesh elsewhere in the scene is left out of the bake, and the
-    report and its summary say so."""
+    """A receiver with a NaN vertex: refused with what is wrong and where, nothing written; the
+    same mesh as another mesh of the scene is left out of the bake (it failed the bake of the
+    selected one, under that one's name), and the report and its summary say so; an empty mesh
+    takes part in nothing, unnamed (it failed the bake too)."""
     import bpy
 
     from advanced_graphics_toolkit.operators.radiosity import summary
@@ -223,6 +224,8 @@ def test_a_mesh_with_nan_vertices_is_refused_by_name_untouched(blender):
     assert "radiosity" not in plane.data.color_attributes and _report(plane) is None
     good = _grey_plane(bpy, "Good")
     good.location = (0, 0, -0.5)
+    empty = bpy.data.objects.new("Empty", bpy.data.meshes.new("Empty"))  # reflects nothing: not named
+    bpy.context.scene.collection.objects.link(empty)
     scene.only(bpy, good)
     _bake(bpy, others="REFLECTORS")
     report = _report(good)
