@@ -271,21 +271,14 @@ def keep_rest_attributes(arrays, refined, ref, names):
     if not wanted:
         return []
     # the input edge (in arrays.edges order) each refined edge is a piece of, or -1
-    topo_in = Topology(n, arrays.offsets, arrays.corners, extra_edges=arrays.edges)
-    given = np.full(topo_in.n_edges, -1, dtype=np.int64)
-    given[topo_in.edge_index(arrays.edges[:, 0], arrays.edges[:, 1])] = np.arange(len(arrays.edges))
     out = refined.edges
-    topo_out = Topology(refined.n_verts, refined.offsets, refined.corners, extra_edges=out)
     parent = np.full(len(out), -1, dtype=np.int64)
     old = (out[:, 0] < n) & (out[:, 1] < n)      # patch edges all reach a new vertex
-    idx = topo_in.edge_index(out[old, 0], out[old, 1])
-    parent[np.flatnonzero(old)[idx >= 0]] = given[idx[idx >= 0]]
+    parent[old] = _edge_rows(n, arrays.edges, out[old, 0], out[old, 1])
     if info.chains.shape[1] > 2:
-        border = given[topo_in.edge_index(info.border[:, 0], info.border[:, 1])]
-        pieces = topo_out.edge_index(info.chains[:, :-1].ravel(), info.chains[:, 1:].ravel())
-        at = np.full(topo_out.n_edges, -1, dtype=np.int64)
-        at[topo_out.edge_index(out[:, 0], out[:, 1])] = np.arange(len(out))
-        parent[at[pieces]] = np.repeat(border, info.chains.shape[1] - 1)
+        border = _edge_rows(n, arrays.edges, info.border[:, 0], info.border[:, 1])
+        pieces = _edge_rows(refined.n_verts, out, info.chains[:, :-1].ravel(), info.chains[:, 1:].ravel())
+        parent[pieces] = np.repeat(border, info.chains.shape[1] - 1)
     kept_vertex = np.ones(n, dtype=bool)       # outside the patch, or on an unselected face
     kept_vertex[info.vertices_in] = False
     rest = np.ones(arrays.n_faces, dtype=bool)
@@ -305,14 +298,16 @@ def keep_rest_attributes(arrays, refined, ref, names):
     return carried
 
 
-def _edge_rows(n_verts, offsets, corners, edges, a, b):
-    """Row in ``edges`` (a mesh's own edge order) of every edge ``(a[i], b[i])`` of the mesh, -1
-    for a pair that is not an edge."""
-    topo = Topology(n_verts, offsets, corners, extra_edges=edges)
-    row = np.full(topo.n_edges, -1, dtype=np.int64)
-    row[topo.edge_index(edges[:, 0], edges[:, 1])] = np.arange(len(edges))
-    idx = topo.edge_index(a, b)
-    return np.where(idx >= 0, row[np.maximum(idx, 0)], -1)
+def _edge_rows(n_verts, edges, a, b):
+    """Row in ``edges`` (E, 2) of every vertex pair ``(a[i], b[i])`` (either order), -1 for a
+    pair that is not one of them."""
+    keys = _pair_keys(edges[:, 0], edges[:, 1], n_verts)
+    order = np.argsort(keys)
+    want = _pair_keys(np.asarray(a), np.asarray(b), n_verts)
+    if not keys.size:
+        return np.full(want.shape, -1, dtype=np.int64)
+    row = order[np.minimum(np.searchsorted(keys[order], want), keys.size - 1)]
+    return np.where(keys[row] == want, row, -1)
 
 
 def carry_patch_discrete(arrays, refined, ref, names):
@@ -343,16 +338,16 @@ def carry_patch_discrete(arrays, refined, ref, names):
         return []
     vin, vout = info.vertices_in, info.vertices_out
     before = MeshArrays(arrays.positions[vin], info.offsets, info.corners)
-    rows_in = _edge_rows(arrays.n_verts, arrays.offsets, arrays.corners, arrays.edges,
-                         vin[before.edges[:, 0]], vin[before.edges[:, 1]])
+    rows_in = _edge_rows(arrays.n_verts, arrays.edges, vin[before.edges[:, 0]], vin[before.edges[:, 1]])
     for name in names:
         attr = arrays.attributes[name]
         values = attr.values[vin] if attr.domain == "POINT" else attr.values[rows_in]
         before.attributes[name] = Attribute(attr.domain, attr.data_type, values)
-    after = MeshArrays(refined.positions[vout], p.offsets, p.corners)
+    topo = p.extra.get("topology")   # the patch's last level's, when the refinement kept it
+    last = topo is not None and topo.n_corners == len(p.corners) and topo.n_verts == len(vout)
+    after = MeshArrays(refined.positions[vout], p.offsets, p.corners, edges=topo.edges if last else None)
     left = carry_discrete(before, after, p, names)
-    rows_out = _edge_rows(refined.n_verts, refined.offsets, refined.corners, refined.edges,
-                          vout[after.edges[:, 0]], vout[after.edges[:, 1]])
+    rows_out = _edge_rows(refined.n_verts, refined.edges, vout[after.edges[:, 0]], vout[after.edges[:, 1]])
     for name in names:
         if name in left:
             continue
