@@ -103,6 +103,17 @@ def poly_curve(bpy, name="Zig", n=5):
     return obj, P
 
 
+def loose_chain(bpy, name="Chain"):
+    """A mesh object of one loose edge chain of 4 points (no faces); returns it and the (4, 3)
+    points."""
+    P = np.array([[0, 0, 0], [1, 0, 1], [2, 0, 0], [3, 0, 1]], float)
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata(P.tolist(), [(0, 1), (1, 2), (2, 3)], [])
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj, P
+
+
 def hair(bpy, name="Hair", seed=3):
     """A Curves object of one 4-point curve at random points; returns it and the (4, 3) points."""
     curves = bpy.data.hair_curves.new(name)
@@ -146,6 +157,21 @@ def library_object(bpy, tmp_path, name="LibCube"):
     with bpy.data.libraries.load(path, link=True) as (src, dst):
         dst.meshes = [name]
     obj = bpy.data.objects.new(name, dst.meshes[0])
+    bpy.context.scene.collection.objects.link(obj)
+    only(bpy, obj)
+    return obj
+
+
+def linked_object(bpy, tmp_path, data, name="LibObject"):
+    """An object linked (itself, with its ``data``) from another .blend into this scene, selected."""
+    object_mode(bpy)
+    path = str(tmp_path / "objects.blend")
+    obj = bpy.data.objects.new(name, data)
+    bpy.data.libraries.write(path, {obj})
+    bpy.data.objects.remove(obj)
+    with bpy.data.libraries.load(path, link=True) as (src, dst):
+        dst.objects = [name]
+    obj = dst.objects[0]
     bpy.context.scene.collection.objects.link(obj)
     only(bpy, obj)
     return obj
