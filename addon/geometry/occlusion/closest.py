@@ -29,8 +29,10 @@ from .raycast import _EMBREE_C
 
 __all__ = ["closest_hit"]
 
+SPLIT = 1 << 12  # rays per thread from which ``closest_hit(split=True)`` uses the engine's threads
 
-def closest_hit(engine, origins, directions, tfar=np.inf):
+
+def closest_hit(engine, origins, directions, tfar=np.inf, split=False):
     """The first triangle each ray ``origins + t directions``, ``0 < t <= tfar``, meets.
 
     Parameters
@@ -39,6 +41,10 @@ def closest_hit(engine, origins, directions, tfar=np.inf):
     origins, directions : (k, 3) float
         Directions of unit length.
     tfar : float or (k,) float
+    split : bool
+        Split the rays across the engine's tracing threads (native packets only, at least
+        ``SPLIT`` rays a thread): for a caller that traces one batch on one thread (a small
+        scene's round); callers already running batches on several threads leave it off.
 
     Returns
     -------
@@ -62,7 +68,7 @@ def closest_hit(engine, origins, directions, tfar=np.inf):
     tf = np.broadcast_to(np.asarray(tfar, dtype=np.float64), (k,))
     kind = engine.name
     if kind == "embree":
-        return _embree(engine, origins, directions, tf)
+        return _embree(engine, origins, directions, tf, split)
     if kind == "bvhtree":
         return _bvhtree(engine, origins, directions, tf)
     if kind == "numpy":
@@ -79,15 +85,26 @@ def _intersect8(engine):
     return ctypes.cast(lib.rtcIntersect8, ctypes.c_void_p).value, packets[1]
 
 
-def _embree(engine, o, d, tf):
+def _embree(engine, o, d, tf, split=False):
     o = np.ascontiguousarray(o, dtype=np.float32)
     d = np.ascontiguousarray(d, dtype=np.float32)
     t = np.ascontiguousarray(np.minimum(tf, 3.0e38), dtype=np.float32)
     fast = _intersect8(engine) if engine._scene is not None else None
     if fast is not None:
         # 8 rays a packet in one C call (radiosity's rays of a point are consecutive): the same
-        # hits as embreex's rtcIntersect1 per ray without its per-ray output arrays
-        prim, tfar = native.intersect8(*fast, o, d, t)
+        # hits as embreex's rtcIntersect1 per ray without its per-ray output arrays; ctypes
+        # lets go of the GIL during the call, so parts of one batch run on the engine's threads
+        k = len(o)
+        parts = min(engine.threads, k // SPLIT) if split else 1
+        if parts < 2:
+            prim, tfar = native.intersect8(*fast, o, d, t)
+        else:
+            cuts = np.arange(parts + 1) * (k // 8) // parts * 8  # whole packets in every part
+            cuts[-1] = k
+            pool = engine.thread_pool()
+            jobs = [pool.submit(native.intersect8, *fast, o[a:b], d[a:b], t[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
+            got = [job.result() for job in jobs]
+            prim, tfar = np.concatenate([g[0] for g in got]), np.concatenate([g[1] for g in got])
         met = prim >= 0
         return prim, np.where(met, tfar.astype(np.float64), np.inf)
     out = engine._scene.run(o, d, dists=t, query="INTERSECT", output=1)

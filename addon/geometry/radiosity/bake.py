@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import math
 import time
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -235,6 +236,15 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
                          threads=settings.threads)
     # origins off their patch by 1e-4 of its size (at least 1e-7 of the scene box)
     offset = np.maximum(1e-4 * np.sqrt(patches.area), 1e-7)
+    # the emitters sampled once (a back side is the same surface, and the sampling is two-sided)
+    sampler = EmitterSampler(patches, p_emit) if EmitterSampler.worth_it(patches, p_emit) else None
+    gathered = points is not None and settings.gather
+    if points is not None:
+        P, N, rho_p, emit_p = (np.asarray(x, dtype=np.float64) for x in points)
+        N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+        Pu = (P - centre) * scale
+    relight = settings.near > 0 and (sampler is not None or len(lights) > 0)
+    ahead = _GatherAhead(engine, Pu, N, sampler, settings, relight) if gathered else None
     phases["patches"] = time.perf_counter() - t0
     yield 0.02
 
@@ -247,7 +257,6 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     # back sides: the reflecting patches whose backs the rays met get a back side of their own
     # (a patch facing the other way, the same reflectance and emission), which casts its rays
     # too; a ray meeting their back then sees it (Cycles shades both sides of every face)
-    front_patches, front_emit = patches, p_emit
     back_of = None
     if settings.two_sided and len(links.back_dst):
         seen = np.unique(links.back_dst)
@@ -277,9 +286,6 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     area_w = patches.area / scale**2
     direct = np.zeros((p, 3))
     direct_var = np.zeros((p, 3))
-    # the emitters sampled once (a back side is the same surface, and the sampling is two-sided)
-    sampler = EmitterSampler(front_patches, front_emit) if EmitterSampler.worth_it(front_patches, front_emit) \
-        else None
     rng = np.random.default_rng([settings.seed, 3])
     if sampler is not None:
         on_patch = patch_points(rng, patches.corners, 1)[:, 0]
@@ -332,17 +338,15 @@ def radiosity_steps(V, T, rho, emission, settings=None, reflects=None, lights=()
     m = int(settings.samples)
     radiance = stderr = np.zeros((0, 3))
     if points is not None:
-        P, N, rho_p, emit_p = (np.asarray(x, dtype=np.float64) for x in points)
-        N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
         if settings.gather:
-            Pu = (P - centre) * scale
             near = _NearHits(np.sqrt(patches.area), p_rho, flat_direct, solution.incident, direct_at, settings.near,
                              back_of=back_of, normal=patches.normal)
             radiance, stderr, g_rays = yield from _gather(engine, Pu, N, rho_p, emit_p, B - p_emit + seen_emit,
-                                                          seen_emit, m, settings.seed, 0.75, 0.97, near, back_of)
+                                                          seen_emit, m, settings.seed, 0.75, 0.97, near, back_of,
+                                                          first=ahead.rays)
             rays += g_rays
             if sampler is not None:
-                d, dv = sampler.incident(engine, Pu + N * 1e-5, N, m, np.random.default_rng([settings.seed, 4]))
+                d, dv = ahead.light()
                 radiance = radiance + rho_p * d
                 stderr = np.sqrt(stderr**2 + rho_p**2 * dv)
                 rays += len(P) * m
@@ -465,7 +469,57 @@ def _seen(met, front, idx, B, p_emit, back_of):
     return np.take(table, row, axis=0)
 
 
-def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None, back_of=None):
+class _GatherAhead:
+    """The final gather's work that does not depend on the solve, started on a thread of its own
+    while the form factors, the patches' light and the solve run: the first round of gather rays
+    (all of them on a small scene: one round) and the emitters' light samples at the output
+    points. Why: at 16-32 rays on the bench's box every phase is one round of ~10k rays, too few
+    to split across the engine's threads with profit, and the call ran on one core while Cycles'
+    bake uses both; the two halves are independent, so they overlap (the GIL is let go in
+    Embree's and the C light sampler's calls and in numpy's loops). The results are the same
+    numbers (each round keeps its own random stream): only the order of the work changes."""
+
+    def __init__(self, engine, P, N, sampler, settings, relight):
+        m, seed = int(settings.samples), settings.seed
+        self._relight = relight
+        per = _gather_round(m)
+        self._jobs = (lambda: _gather_rays(engine, P[:per], N[:per], m, seed, 0, self._relight),
+                      None if sampler is None else
+                      lambda: sampler.incident(engine, P + N * 1e-5, N, m, np.random.default_rng([seed, 4])))
+        self._pool = None
+        if engine.parallel and engine.threads > 1:
+            engine.thread_pool()  # made here: both threads may split large blocks on it
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="advgfx-radiosity-gather")
+            self._futures = [None if job is None else self._pool.submit(job) for job in self._jobs]
+            self._pool.shutdown(wait=False)
+
+    def _get(self, i):
+        if self._pool is None:
+            return self._jobs[i]()
+        return self._futures[i].result()
+
+    def rays(self, relight):
+        """The first round's :func:`_gather_rays` (``relight`` must be what it was made with)."""
+        if relight != self._relight:
+            raise RuntimeError("the gather's first round was cast without the distances it needs")
+        return self._get(0)
+
+    def light(self):
+        """(mean, variance) of the emitters' light samples at the output points."""
+        return self._get(1)
+
+
+def _gather_round(m):
+    """Output points per round of the final gather (``m`` rays each): ~0.5 M rays a round."""
+    return max(1, (1 << 19) // m)
+
+
+def _gather_rays(engine, P, N, m, seed, c, relight):
+    """Round ``c`` of the final gather's rays from the points ``P`` (:func:`.cast_rays`)."""
+    return cast_rays(engine, P, N, m, seed, 1e-5, (2, c), distances=relight)
+
+
+def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None, back_of=None, first=None):
     """Final gather: ``m`` rays per point seeing ``B`` on fronts and ``p_emit`` on backs; returns
     (radiance, stderr, rays).
 
@@ -480,11 +534,12 @@ def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None, 
     k = len(P)
     L = np.zeros((k, 3))
     err = np.zeros((k, 3))
-    per = max(1, (1 << 19) // m)
+    per = _gather_round(m)
     relight = near is not None and near.direct_at is not None and near.factor > 0
     for c, a in enumerate(range(0, k, per)):
         z = min(k, a + per)
-        got = cast_rays(engine, P[a:z], N[a:z], m, seed, 1e-5, (2, c), distances=relight)
+        got = first(relight) if c == 0 and first is not None else _gather_rays(engine, P[a:z], N[a:z], m, seed, c,
+                                                                              relight)
         prim, front = got[0], got[1]
         met = prim >= 0
         idx = np.where(met, prim, 0)

@@ -122,7 +122,7 @@ def cast_rays(engine, points, normals, m, seed, offset, tag=0, distances=False):
         d = _directions(rng, normals[a:z].astype(np.float32), m, "sobol").T.reshape(z - a, m, 3)
         P = points[a:z] if points.ndim == 3 else np.broadcast_to(points[a:z, None], (z - a, m, 3))
         o = P + (off[a:z, None] * normals[a:z])[:, None, :]
-        hit, t = closest_hit(engine, o.reshape(-1, 3), d.reshape(-1, 3))
+        hit, t = closest_hit(engine, o.reshape(-1, 3), d.reshape(-1, 3), split=single)
         hit = hit.reshape(z - a, m)
         if dist is not None:
             dist[a:z] = t.reshape(z - a, m)
@@ -133,6 +133,7 @@ def cast_rays(engine, points, normals, m, seed, offset, tag=0, distances=False):
         front[a:z] = met & (face < 0)
 
     jobs = range((n + per - 1) // per)
+    single = len(jobs) == 1  # one batch on this thread: its hits may use the engine's threads
     if engine.parallel and engine.threads > 1 and len(jobs) > 1:
         with ThreadPoolExecutor(max_workers=engine.threads, thread_name_prefix="advgfx-radiosity") as pool:
             list(pool.map(batch, jobs))
