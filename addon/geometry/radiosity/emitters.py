@@ -79,6 +79,16 @@ def net_variance(x, u, v):
     is the block contrast again), summed over the blocks over ``m²``. Curvature and edges
     (shadows, emitter borders), which the net does not integrate better than jitter, stay.
     Grids with an odd side: :func:`strata_variance`.
+
+    The fit needs coordinates the integrand is near linear in: :class:`EmitterSampler` passes
+    ``u = e + sqrt(u1')`` (``e`` the emitter picked, ``u1'`` the first uniform rescaled inside
+    its share of the CDF: ``sqrt(u1')`` is the radial coordinate on the triangle) and ``v = u2``,
+    not the net's own ``(u1, u2)``: the triangle's square-root map bends the integrand in
+    ``u1`` (its slope is infinite where each emitter's share starts), which a plane does not
+    fit, though the net integrates it well. On a floor under a unit lamp (32 seeds) the mean
+    ratio of reported to actual error went 1.29 / 1.78 / 2.45 -> 1.09 / 1.38 / 1.63 at 16 / 64
+    / 256 samples, the worst vertex 2.1 / 3.6 / 5.0 -> 1.7 / 2.7 / 3.6 (a quadratic over 4 x 4
+    blocks instead fell below the spread at 256: median 0.62).
     """
     n, m = x.shape[:2]
     k1, k2 = _grid(m)
@@ -168,12 +178,14 @@ class EmitterSampler:
         n = len(P)
         kind = _sampler_of("sobol", k)
         u1, u2 = (_square_points(rng, n, k, kind).astype(np.float64) + 1.0) / 2.0
-        where = (u1.copy(), u2) if kind == "sobol" else None  # the net's points, for its variance
         u1 *= self.cdf[-1]
         e = np.minimum(np.searchsorted(self.cdf, u1, side="right"), len(self.cdf) - 1)
         lo = np.where(e > 0, self.cdf[np.maximum(e - 1, 0)], 0.0)
         u1 -= lo
         u1 /= np.maximum(self.cdf[e] - lo, 1e-300)  # reused: uniform in [0, 1) again
+        # the net's points for its variance, in coordinates the integrand is smooth in: the
+        # emitter and the radial coordinate sqrt(u1) on it (see net_variance)
+        where = (e + np.sqrt(np.clip(u1, 0.0, 1.0)), u2) if kind == "sobol" else None
         o = P + N * 1e-5
         packets = getattr(engine, "_packets", None)
         if packets is not None and getattr(engine, "back_faces", False) and native.available():
