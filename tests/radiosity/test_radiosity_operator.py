@@ -37,6 +37,30 @@ def _mod(blender):
     return importlib.import_module(blender.__name__ + ".operators.radiosity")
 
 
+def test_reported_stderr_on_the_cornell_box_against_the_spread_over_seeds(blender):
+    # the bench's box (845 vertices, a lamp of 32 triangles) at 64 rays, 16 seeds through the
+    # operator: the reported error (gather and light samples) against the spread of the runs,
+    # per vertex and channel: mean 1.43x, median 1.47x, 0.60-3.35x measured; with the light
+    # samples' plane fitted in the net's (u1, u2) the walls under the ceiling (lit at grazing
+    # angles) were reported up to 5.4x (mean 1.59x)
+    import bpy
+
+    walls = _box(bpy, 12)
+    runs, reported = [], []
+    for seed in range(16):
+        bpy.ops.object.select_all(action="DESELECT")
+        for w in walls:
+            w.select_set(True)
+        bpy.context.view_layer.objects.active = walls[0]
+        assert bpy.ops.advgfx.bake_radiosity(samples=64, seed=seed) == {"FINISHED"}
+        runs.append(_colours(walls, "radiosity"))
+        reported.append(_colours(walls, "radiosity_stderr"))
+    spread, reported = np.std(runs, axis=0, ddof=1), np.mean(reported, axis=0)
+    ratio = reported / spread
+    assert 0.6 < reported.mean() / spread.mean() < 2.0, (reported.mean(), spread.mean())
+    assert 0.6 < np.median(ratio) < 2.0 and 0.4 < ratio.min() and ratio.max() < 4.0, (ratio.min(), ratio.max())
+
+
 def test_cornell_box_agrees_with_cycles(blender):
     import bpy
 

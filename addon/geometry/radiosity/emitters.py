@@ -81,14 +81,19 @@ def net_variance(x, u, v):
     Grids with an odd side: :func:`strata_variance`.
 
     The fit needs coordinates the integrand is near linear in: :class:`EmitterSampler` passes
-    ``u = e + sqrt(u1')`` (``e`` the emitter picked, ``u1'`` the first uniform rescaled inside
-    its share of the CDF: ``sqrt(u1')`` is the radial coordinate on the triangle) and ``v = u2``,
-    not the net's own ``(u1, u2)``: the triangle's square-root map bends the integrand in
-    ``u1`` (its slope is infinite where each emitter's share starts), which a plane does not
-    fit, though the net integrates it well. On a floor under a unit lamp (32 seeds) the mean
-    ratio of reported to actual error went 1.29 / 1.78 / 2.45 -> 1.09 / 1.38 / 1.63 at 16 / 64
-    / 256 samples, the worst vertex 2.1 / 3.6 / 5.0 -> 1.7 / 2.7 / 3.6 (a quadratic over 4 x 4
-    blocks instead fell below the spread at 256: median 0.62).
+    where each sample fell on the emitters (in their main plane), not the net's own ``(u1,
+    u2)``. In ``u1`` the integrand is bent by the triangle's square-root map (its slope is
+    infinite where each emitter's share of the CDF starts) and jumps from emitter to emitter
+    along their Morton order (a 2 x 2 block spans a quarter of the emitters at 64 samples),
+    none of which the plane fits, though the net integrates it well. Measured against the
+    spread over seeds (reported / actual), mean and worst vertex: a floor under a unit lamp
+    (32 seeds) 1.29 / 1.78 / 2.45 -> 1.00 / 1.33 / 1.59 at 16 / 64 / 256 samples, worst 2.1 /
+    3.6 / 5.0 -> 1.9 / 2.8 / 3.7; the Cornell box's 32-triangle lamp (16 seeds, light and
+    gather) 1.49 / 1.59 -> 1.37 / 1.43 at 16 / 64 rays, worst 4.1 / 5.4 -> 3.1 / 3.4 (the walls
+    under the ceiling, lit at grazing angles). Tried and dropped: ``(e + sqrt(u1'), u2)`` (fixes
+    the bend, not the Morton jumps: the Cornell box unchanged), the direction to the sample in
+    the point's frame (vertices under the lamp at 0.3x), a quadratic over 4 x 4 blocks (0.6x in
+    the median at 256).
     """
     n, m = x.shape[:2]
     k1, k2 = _grid(m)
@@ -153,6 +158,14 @@ class EmitterSampler:
         self._table = np.ascontiguousarray(np.concatenate(
             [C[:, 0].T, (C[:, 1] - C[:, 0]).T, (C[:, 2] - C[:, 0]).T, self.normal.T, w[None], self.emission.T]))
 
+        # every emitter's corner A and edges AB, AC in the two main axes of the emitters'
+        # corners (the lamp's plane when they lie in one): where a sample falls, for the
+        # variance's fit (net_variance)
+        X = C.reshape(-1, 3)
+        axes = np.linalg.svd(X - X.mean(axis=0), full_matrices=False)[2][:2] if len(X) else np.eye(3)[:2]
+        self._plane = np.concatenate([(C[:, 0] @ axes.T).T, ((C[:, 1] - C[:, 0]) @ axes.T).T,
+                                      ((C[:, 2] - C[:, 0]) @ axes.T).T])  # (6, ne)
+
     def __len__(self):
         return len(self.index)
 
@@ -183,9 +196,9 @@ class EmitterSampler:
         lo = np.where(e > 0, self.cdf[np.maximum(e - 1, 0)], 0.0)
         u1 -= lo
         u1 /= np.maximum(self.cdf[e] - lo, 1e-300)  # reused: uniform in [0, 1) again
-        # the net's points for its variance, in coordinates the integrand is smooth in: the
-        # emitter and the radial coordinate sqrt(u1) on it (see net_variance)
-        where = (e + np.sqrt(np.clip(u1, 0.0, 1.0)), u2) if kind == "sobol" else None
+        # the samples' places for the net's variance, where the integrand is smooth: on the
+        # emitters (their main plane), not in the net's (u1, u2) (see net_variance)
+        where = self._on_plane(e, u1, u2) if kind == "sobol" else None
         o = P + N * 1e-5
         packets = getattr(engine, "_packets", None)
         if packets is not None and getattr(engine, "back_faces", False) and native.available():
@@ -195,6 +208,14 @@ class EmitterSampler:
         else:
             x = self._numpy_samples(engine, o, N, e, u1, u2)
         return x.mean(axis=1), strata_variance(x) if where is None else net_variance(x, *where)
+
+    def _on_plane(self, e, u1, u2):
+        """(x, y) (n, k) each: the samples' points on their emitters, in the emitters' main axes."""
+        s = np.sqrt(np.clip(u1, 0.0, 1.0))
+        b2 = s * u2
+        b1 = s - b2
+        F = self._plane
+        return tuple(np.take(F[i], e) + b1 * np.take(F[2 + i], e) + b2 * np.take(F[4 + i], e) for i in range(2))
 
     def _numpy_samples(self, engine, o, N, e, u1, u2):
         """(n, k, 3): the samples' ``f`` times emission, 0 where blocked (numpy form)."""
