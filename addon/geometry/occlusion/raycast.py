@@ -56,6 +56,23 @@ _cache = OrderedDict()
 _cache_lock = threading.Lock()
 
 
+_pools = {}
+_pools_lock = threading.Lock()
+
+
+def tracing_pool(threads):
+    """The process's pool of ``threads`` tracing threads, made on first use and kept: starting a
+    thread costs 0.1-0.7 ms here, a share of a small bake that makes a new engine every call
+    (the radiosity bake at 16 rays: three thread starts a call, ~2 ms of ~40 on the loaded
+    machine). Its jobs must not wait on jobs of the same pool (every caller submits leaf
+    queries only), else they could hold every worker."""
+    with _pools_lock:
+        pool = _pools.get(threads)
+        if pool is None:
+            pool = _pools[threads] = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="advgfx-embree")
+        return pool
+
+
 def default_threads():
     """The cores this process may use (its CPU affinity), at most 16."""
     try:
@@ -383,9 +400,7 @@ class _EmbreeEngine(_Engine):
         self._scene.run(one, one + np.float32(1), dists=np.zeros(1, np.float32), query="OCCLUDED")
 
     def close(self):
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        self._pool = None  # the tracing threads are the process's (tracing_pool), kept
 
     def __del__(self):
         self.close()
@@ -406,10 +421,11 @@ class _EmbreeEngine(_Engine):
         return np.concatenate([job.result() for job in jobs])
 
     def thread_pool(self):
-        """The engine's tracing threads (``threads`` of them, made on first use, released by
-        :meth:`close`): for callers that split a large batch of queries the same way."""
+        """The engine's tracing threads (``threads`` of them: :func:`tracing_pool`, shared by
+        the engines of the process): for callers that split a large batch of queries the same
+        way (leaf queries only: see :func:`tracing_pool`)."""
         if self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=self.threads, thread_name_prefix="advgfx-embree")
+            self._pool = tracing_pool(self.threads)
         return self._pool
 
     def trace(self, o, d, t):

@@ -22,6 +22,11 @@ show progress and stop it), returning a :class:`Radiosity`:
 Back sides (``two_sided``): the reflecting patches whose backs the form-factor rays met get a
 patch of their own facing the other way, which casts its own rays and is solved with the rest.
 
+Threads: the gather's first round of rays and its emitter light samples do not depend on the
+solve, so with a parallel engine they run on a thread of their own from the end of phase 1
+(:class:`_GatherAhead`) while phases 2-4 run; the phases' times then overlap (``gather`` is
+what is left of it after the solve).
+
 Everything runs on the scene mapped to the unit box (as the AO bake), in float64 except the
 rays (float32, the engines').
 """
@@ -29,6 +34,7 @@ rays (float32, the engines').
 from __future__ import annotations
 
 import math
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
@@ -486,15 +492,15 @@ class _GatherAhead:
         self._jobs = (lambda: _gather_rays(engine, P[:per], N[:per], m, seed, 0, self._relight),
                       None if sampler is None else
                       lambda: sampler.incident(engine, P + N * 1e-5, N, m, np.random.default_rng([seed, 4])))
-        self._pool = None
+        self._futures = None
         if engine.parallel and engine.threads > 1:
-            engine.thread_pool()  # made here: both threads may split large blocks on it
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="advgfx-radiosity-gather")
-            self._futures = [None if job is None else self._pool.submit(job) for job in self._jobs]
-            self._pool.shutdown(wait=False)
+            # its own thread, not the engine's tracing pool: these jobs wait on the leaf
+            # queries they split onto that pool (tracing_pool); kept for the next bake
+            pool = _ahead_pool()
+            self._futures = [None if job is None else pool.submit(job) for job in self._jobs]
 
     def _get(self, i):
-        if self._pool is None:
+        if self._futures is None:
             return self._jobs[i]()
         return self._futures[i].result()
 
@@ -507,6 +513,19 @@ class _GatherAhead:
     def light(self):
         """(mean, variance) of the emitters' light samples at the output points."""
         return self._get(1)
+
+
+_AHEAD = []
+_AHEAD_LOCK = threading.Lock()
+
+
+def _ahead_pool():
+    """The one thread that runs :class:`_GatherAhead`'s jobs, made on first use and kept
+    (starting a thread costs 0.1-0.7 ms here, a share of a 16-ray bake)."""
+    with _AHEAD_LOCK:
+        if not _AHEAD:
+            _AHEAD.append(ThreadPoolExecutor(max_workers=1, thread_name_prefix="advgfx-radiosity-gather"))
+        return _AHEAD[0]
 
 
 def _gather_round(m):
