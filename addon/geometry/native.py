@@ -21,7 +21,7 @@ __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing",
            "intersect8", "rad_light8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance",
            "mb_closed_topology", "sm_smooth", "ls_ring_sums"]
 
-VERSION = 7  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
+VERSION = 8  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
 
 # every entry point and its C signature: a library that lacks one is refused whole
@@ -48,7 +48,7 @@ _SIGNATURES = {
     "advgfx_mb_closed_topology": [_I64, _I64] + [_PTR] * 4,
     # the AO image target's texel fit (#21, ABI 7)
     "advgfx_sm_smooth": [_I64, _I64, _I64] + [_PTR] * 6 + [ctypes.c_double] + [_PTR] * 3,
-    # the subdivision operator's limit error (#17)
+    # the subdivision operator's limit error (#17, ABI 8)
     "advgfx_ls_ring_sums": [_I64] * 4 + [_PTR] * 2 + [ctypes.c_double] * 2 + [_PTR],
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p}

@@ -11,7 +11,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#define ADVGFX_NATIVE_VERSION 7
+#define ADVGFX_NATIVE_VERSION 8
 
 int advgfx_native_version(void) { return ADVGFX_NATIVE_VERSION; }
 
