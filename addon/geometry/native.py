@@ -44,7 +44,7 @@ _SIGNATURES = {
     "advgfx_mb_take": [_PTR] * 4,
     "advgfx_mb_project": [_PTR] * 5 + [_I64, _PTR, ctypes.c_double, ctypes.c_double,
                                         ctypes.c_double, _I64, _PTR, _PTR],
-    "advgfx_mb_mesh_distance": [_PTR] * 6 + [_I64, _PTR, _I64, _PTR, _PTR, _I64, _I64, _PTR, _PTR],
+    "advgfx_mb_mesh_distance_n": [_PTR] * 7 + [_I64, _PTR, _I64, _PTR, _PTR, _I64, _I64, _PTR, _PTR],
     "advgfx_mb_closed_topology": [_I64, _I64] + [_PTR] * 4,
     # the AO image target's texel fit (#21, ABI 7)
     "advgfx_sm_smooth": [_I64, _I64, _I64] + [_PTR] * 6 + [ctypes.c_double] + [_PTR] * 3,
@@ -315,25 +315,32 @@ def mb_project(packed, P, T, reach, rtol, iters):
     return dist, int(stats[0]), int(stats[1])
 
 
-def mb_mesh_distance(packed, V, tri, edges, T, reach, delta, rtol, iters, on_surface):
+def mb_mesh_distance(packed, V, tri, edges, T, reach, delta, rtol, iters, on_surface, normals=None):
     """``implicit.distance.mesh_distance``'s default samples (centroids of ``tri`` (m, 3), midpoints
     of ``edges`` (k, 2) int64, or None: of the ``a < b`` half-edges of ``tri``) measured in one
-    pass. Returns (max upper bound, sum of estimates, samples, unbracketed, evaluations,
-    first-order estimates accepted)."""
+    pass; ``normals`` (n, 3) the vertices' unit normals (or None) for the second-order estimates
+    of the samples that cannot raise the maximum. Returns (max upper bound, sum of estimates,
+    samples, unbracketed, evaluations, first-order estimates accepted, second-order estimates
+    taken)."""
     V = np.ascontiguousarray(V, dtype=np.float64).reshape(-1, 3)
     tri = np.ascontiguousarray(tri, dtype=np.int64).reshape(-1, 3)
     if edges is not None:
         edges = np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2)
+    if normals is not None:
+        normals = np.ascontiguousarray(normals, dtype=np.float64).reshape(-1, 3)
+        if len(normals) != len(V):
+            raise ValueError(f"{len(normals)} normals for {len(V)} vertices")
     par = np.array([T, reach, delta, rtol], dtype=np.float64)
     out = np.zeros(2)
-    stats = np.zeros(4, dtype=np.int64)
-    _load().advgfx_mb_mesh_distance(*_field_args(packed), V.ctypes.data, len(tri), tri.ctypes.data,
-                                    0 if edges is None else len(edges),
-                                    None if edges is None else edges.ctypes.data, par.ctypes.data,
-                                    int(iters), int(bool(on_surface)), out.ctypes.data,
-                                    stats.ctypes.data)
+    stats = np.zeros(5, dtype=np.int64)
+    _load().advgfx_mb_mesh_distance_n(*_field_args(packed), V.ctypes.data,
+                                      None if normals is None else normals.ctypes.data, len(tri),
+                                      tri.ctypes.data, 0 if edges is None else len(edges),
+                                      None if edges is None else edges.ctypes.data, par.ctypes.data,
+                                      int(iters), int(bool(on_surface)), out.ctypes.data,
+                                      stats.ctypes.data)
     if out[0] < 0:
-        raise MemoryError("advgfx_mb_mesh_distance: out of memory")
+        raise MemoryError("advgfx_mb_mesh_distance_n: out of memory")
     return float(out[0]), float(out[1]), *(int(x) for x in stats)
 
 

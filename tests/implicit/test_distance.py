@@ -154,4 +154,5 @@ def test_benchmark_scene_has_no_sample_without_a_root():
     p = polygonize(f, 0.2)
     assert p.error["unbracketed"] == 0
     assert p.error["max_abs"] < 0.75 * 0.2
-    assert p.error["first_order"] > 0.98 * p.error["samples"]  # one evaluation more, mostly
+    # one evaluation more, mostly, or none (the normals' second-order estimate, C only)
+    assert p.error["first_order"] + p.error["second_order"] > 0.98 * p.error["samples"]

@@ -79,8 +79,11 @@ def test_marching_cubes_in_c_is_the_numpy_mesh(force):
     _same_mesh(a, b, 0.15)
     inv = invariants(a.positions, a.offsets, a.corners)
     assert inv.manifold and inv.oriented and inv.boundary_loops == 0
-    for key in ("max_abs", "mean_abs"):
-        assert a.error[key] == pytest.approx(b.error[key], rel=1e-6)
+    # the maximum is the same; the mean differs where C takes the normals' second-order
+    # estimate for a sample that cannot raise the maximum (numpy measures every sample)
+    assert a.error["max_abs"] == pytest.approx(b.error["max_abs"], rel=1e-6)
+    assert a.error["mean_abs"] == pytest.approx(b.error["mean_abs"], rel=0.02)
+    assert a.error["second_order"] > 0.5 * a.error["samples"]
     assert a.vertex_error["max_abs"] < 1e-12 and b.vertex_error["max_abs"] < 1e-12
 
 

@@ -1205,36 +1205,98 @@ static int mb_face_sample(const double *V, int64_t nt, const int64_t *tri, const
     return 1;
 }
 
+/* The second-order estimates of the samples' distances from the surface, from the unit normals
+ * N at the vertices (on the surface), into e2[4 i + k] (triangle i's centroid, k = 0, and its
+ * a < b edges' midpoints, k = 1..3) and e2[4 nt + j] (edge j's midpoint). Along a chord u-w,
+ * (w - u).(Nw - Nu) ~ e'He for the surface's second fundamental form H (a circle of radius R:
+ * L^2 / R), and a quadratic patch interpolated linearly is off by sum_{i<j} l_i l_j e_ij'H e_ij
+ * / 2 at barycentric l: a midpoint by e'He / 8, a centroid by |sum over its edges| / 18. -1
+ * where the normals of two of the sample's vertices are more than ~26 degrees apart (cos < 0.9):
+ * there the quadratic model is not trusted. Returns the largest estimate. */
+static double mb_normal_estimates(const double *V, const double *N, int64_t nt, const int64_t *tri,
+                                  int64_t ne, const int64_t *edges, double *e2)
+{
+    double top = 0.0;
+    for (int64_t i = 0; i < nt + ne; ++i) {
+        const int is_edge = i >= nt;
+        const int64_t *ids = is_edge ? edges + 2 * (i - nt) : tri + 3 * i;
+        const int m = is_edge ? 1 : 3;
+        double bulge[3], sum = 0.0;
+        int agree = 1;
+        for (int k = 0; k < m; ++k) {
+            const int64_t u = ids[k], w = ids[is_edge ? 1 : (k + 1) % 3];
+            double b = 0.0, c = 0.0;
+            for (int a = 0; a < 3; ++a) {
+                b += (V[3 * w + a] - V[3 * u + a]) * (N[3 * w + a] - N[3 * u + a]);
+                c += N[3 * u + a] * N[3 * w + a];
+            }
+            bulge[k] = c >= 0.9 ? fabs(b) / 8.0 : -1.0;
+            agree &= c >= 0.9;
+            sum += b;
+        }
+        double *out = is_edge ? e2 + 4 * nt + (i - nt) : e2 + 4 * i;
+        if (is_edge) { out[0] = bulge[0]; if (bulge[0] > top) top = bulge[0]; continue; }
+        out[0] = agree ? fabs(sum) / 18.0 : -1.0;
+        for (int k = 0; k < 3; ++k) out[k + 1] = bulge[k];
+        for (int k = 0; k < 4; ++k) if (out[k] > top) top = out[k];
+    }
+    return top;
+}
+
+#define MB_E2_MARGIN 2.0  /* a normal estimate this far below the maximum leaves it unmeasured */
+
 /* distance.mesh_distance's default samples in one pass: each triangle's centroid, and each
  * edge's midpoint (edges (ne, 2), or NULL: the a < b half-edges of the triangles, a closed
  * consistently oriented mesh's edges), measured by mb_sample. on_surface: the vertices lie on F = T (to
  * rounding), so the distance to the nearest vertex of the face also bounds a sample's (a
  * centroid's: to its nearest corner, a midpoint's: half its edge). out = {max of the upper
- * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order}.
+ * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order,
+ * second-order}; out[0] = -1: out of memory.
  *
  * With on_surface and delta > 0, a sample whose vertex bound is at most the running maximum M
- * of the upper bounds (it cannot raise the maximum: its own upper bound is at most that bound)
- * and whose first-order distance t1 is within the first-order range (reach / 10) takes t1
- * (capped by the vertex bound) for the mean without mb_sample's check; every other sample gets
- * the full bracketed search, which starts from the evaluation already made. The maximum is the
- * same as with the full search everywhere; a skipped sample costs 1 evaluation. */
-void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const double *el,
-                             const int64_t *start, const int64_t *items, const double *V,
-                             int64_t nt, const int64_t *tri, int64_t ne, const int64_t *edges,
-                             const double *par, int64_t iters, int64_t on_surface, double *out,
-                             int64_t *stats)
+ * of the upper bounds cannot raise the maximum (its own upper bound is at most that bound): it
+ * takes its first-order distance t1 for the mean when t1 is within the first-order range
+ * (reach / 10), capped by the bound, without mb_sample's check (1 evaluation). With the
+ * vertices' unit normals N (nv, 3; NULL: none), a sample whose normals agree
+ * (mb_normal_estimates) and whose second-order estimate e2 is at most M / MB_E2_MARGIN, or
+ * whose vertex bound is at most M, adds e2 (capped by the bound) to the mean without evaluating
+ * the field. Those samples are the ones the quadratic model holds for, where e2 is within a few
+ * per cent of the measured distance (the largest errors: where the normals turn, which are
+ * always measured); to make M its final value early, the samples whose normals disagree or
+ * whose e2 is at least half the largest are measured first. Every other sample gets the full
+ * bracketed search, which starts from the evaluation already made. */
+void advgfx_mb_mesh_distance_n(const int64_t *ipar, const double *fpar, const double *el,
+                               const int64_t *start, const int64_t *items, const double *V,
+                               const double *N, int64_t nt, const int64_t *tri, int64_t ne,
+                               const int64_t *edges, const double *par, int64_t iters,
+                               int64_t on_surface, double *out, int64_t *stats)
 {
     const mb_field fd = mb_make(ipar, fpar, el, start, items);
     const double T = par[0], reach = par[1], delta = par[2], rtol = par[3];
     mb_local all = {-1, NULL};  /* each point's own bucket: a list per face measured no faster */
-    double mx = 0.0, sum = 0.0;
+    double mx = 0.0, sum = 0.0, top = 0.0, *e2 = NULL;
     const int skip = on_surface && delta > 0.0;
-    for (int a = 0; a < 4; ++a) stats[a] = 0;
-    for (int64_t i = 0; i < nt + (edges ? ne : 0); ++i)
+    if (!edges) ne = 0;
+    for (int a = 0; a < 5; ++a) stats[a] = 0;
+    if (skip && N) {
+        e2 = malloc((size_t)(4 * nt + ne) * sizeof(double));
+        if (!e2) { out[0] = -1.0; return; }
+        top = mb_normal_estimates(V, N, nt, tri, ne, edges, e2);
+    }
+    for (int pass = e2 ? 0 : 1; pass < 2; ++pass)
+    for (int64_t i = 0; i < nt + ne; ++i)
         for (int k = i >= nt ? 1 : 0; k < (i >= nt ? 2 : (edges ? 1 : 4)); ++k) {
+            const double e = e2 ? e2[i < nt ? 4 * i + k : 4 * nt + (i - nt)] : -1.0;
+            const int first = e2 && (e < 0.0 || e >= 0.5 * top);
+            if (pass == 0 ? !first : first) continue;  /* each sample in one pass */
             double p[3], bound, est, up, rG[4];
             if (!mb_face_sample(V, nt, tri, edges, i, k, p, &bound)) continue;
             ++stats[0];
+            if (skip && e >= 0.0 && (bound <= mx || MB_E2_MARGIN * e <= mx)) {
+                sum += e < bound ? e : bound;  /* the quadratic model: no evaluation */
+                ++stats[4];
+                continue;
+            }
             if (skip && bound <= mx) {
                 rG[0] = mb_eval(&fd, p, rG + 1, NULL) - T;
                 ++stats[2];
@@ -1258,6 +1320,7 @@ void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const doub
             if (up > mx) mx = up;
             sum += est;
         }
+    free(e2);
     out[0] = mx; out[1] = sum;
 }
 
@@ -1280,10 +1343,14 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
     if (n <= 0 || nt <= 0 || C % 2) return;
     int64_t *off = calloc((size_t)(n + 1), sizeof(int64_t)), *out = malloc((size_t)C * sizeof(int64_t));
     int64_t *twin = malloc((size_t)C * sizeof(int64_t)), *parent = malloc((size_t)n * sizeof(int64_t));
-    if (!off || !out || !twin || !parent) { stats[0] = -1; goto done; }
-#define MB_HEAD(c) tri[(c) - (c) % 3 + ((c) % 3 + 1) % 3]
+    int64_t *head = malloc((size_t)C * sizeof(int64_t)), *outh = malloc((size_t)C * sizeof(int64_t));
+    if (!off || !out || !twin || !parent || !head || !outh) { stats[0] = -1; goto done; }
+    /* head[c]: the vertex half-edge c points to; outh beside out (v's outgoing half-edges and
+     * their heads in one contiguous run: the twin search reads no triangle) */
+#define MB_NEXT(c) ((c) % 3 == 2 ? (c) - 2 : (c) + 1)
     for (int64_t c = 0; c < C; ++c) {
-        if (tri[c] < 0 || tri[c] >= n || tri[c] == MB_HEAD(c)) goto done;
+        head[c] = tri[MB_NEXT(c)];
+        if (tri[c] < 0 || tri[c] >= n || tri[c] == head[c]) goto done;
         ++off[tri[c] + 1];
     }
     for (int64_t v = 0; v < n; ++v) {
@@ -1291,12 +1358,15 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
         off[v + 1] += off[v];
     }
     for (int64_t v = 0; v < n; ++v) parent[v] = off[v];  /* fill cursor, reset below */
-    for (int64_t c = 0; c < C; ++c) out[parent[tri[c]]++] = c;
+    for (int64_t c = 0; c < C; ++c) {
+        const int64_t j = parent[tri[c]]++;
+        out[j] = c; outh[j] = head[c];
+    }
     for (int64_t c = 0; c < C; ++c) {  /* twin: the one half-edge b -> a */
-        const int64_t a = tri[c], b = MB_HEAD(c);
+        const int64_t a = tri[c], b = head[c];
         int64_t found = -1;
         for (int64_t j = off[b]; j < off[b + 1]; ++j)
-            if (MB_HEAD(out[j]) == a) {
+            if (outh[j] == a) {
                 if (found >= 0) goto done;  /* b -> a twice: more than two faces or misoriented */
                 found = out[j];
             }
@@ -1309,13 +1379,13 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
     for (int64_t v = 0; v < n; ++v) {
         /* the edges (v, b > v) in order of b: insertion sort of v's few outgoing half-edges */
         for (int64_t j = off[v] + 1; j < off[v + 1]; ++j) {
-            const int64_t c = out[j];
+            const int64_t c = out[j], hc = outh[j];
             int64_t i = j - 1;
-            while (i >= off[v] && MB_HEAD(out[i]) > MB_HEAD(c)) { out[i + 1] = out[i]; --i; }
-            out[i + 1] = c;
+            while (i >= off[v] && outh[i] > hc) { out[i + 1] = out[i]; outh[i + 1] = outh[i]; --i; }
+            out[i + 1] = c; outh[i + 1] = hc;
         }
         for (int64_t j = off[v]; j < off[v + 1]; ++j) {
-            const int64_t c = out[j], b = MB_HEAD(c);
+            const int64_t c = out[j], b = outh[j];
             if (b < v) continue;
             edges[2 * e] = v; edges[2 * e + 1] = b;
             corner_edge[c] = corner_edge[twin[c]] = e;
@@ -1324,8 +1394,7 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
         /* one fan: the rotation next(twin(c)) visits all of v's corners from one of them */
         int64_t steps = 0, c = out[off[v]];
         do {
-            const int64_t t = twin[c];
-            c = t - t % 3 + (t % 3 + 1) % 3;
+            c = MB_NEXT(twin[c]);
             ++steps;
         } while (c != out[off[v]] && steps <= off[v + 1] - off[v]);
         if (steps != off[v + 1] - off[v]) goto done;
@@ -1338,9 +1407,9 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
         if (ra != rb) { parent[ra < rb ? rb : ra] = ra < rb ? ra : rb; --k; }
     }
     stats[0] = 1; stats[1] = k;
-#undef MB_HEAD
+#undef MB_NEXT
 done:
-    free(off); free(out); free(twin); free(parent);
+    free(off); free(out); free(twin); free(parent); free(head); free(outh);
 }
 
 /* ======================================================================================== *

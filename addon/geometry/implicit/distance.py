@@ -53,7 +53,7 @@ _FIRST_ORDER_REACH = 0.1  # farther off, the surface may be nearer in another di
 
 
 def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner=False,
-                  closed=False, on_surface=False, delta=DELTA):
+                  closed=False, on_surface=False, delta=DELTA, normals=None):
     """Distance of the triangles ``V[triangles]`` from ``field = field.threshold``.
 
     Parameters
@@ -83,6 +83,11 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
         edge roots): a default sample's distance is then also bounded by its nearest vertex's.
     delta : float
         Margin of the first-order shortcut (0: off, every sample searched in full).
+    normals : (n, 3) float64, optional
+        Unit surface normals at the vertices (with ``on_surface``): in the C pass, a sample that
+        cannot raise the maximum and whose vertices' normals agree within ~26 degrees adds the
+        second-order estimate from them to the mean, without evaluating the field (see the
+        module docstring). The maximum does not depend on them.
 
     Returns
     -------
@@ -90,7 +95,8 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
         ``max``, ``mean`` (relative to ``diagonal``), ``max_abs``, ``mean_abs`` (scene units),
         ``diagonal``, ``samples`` (points measured), ``unbracketed`` (samples without a root
         within ``reach``), ``evaluations`` (field evaluations spent), ``first_order`` (samples
-        whose first-order estimate the bracket accepted).
+        whose first-order estimate the bracket accepted), ``second_order`` (samples whose mean
+        figure is the normals' estimate).
 
     Examples
     --------
@@ -117,10 +123,11 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
         if not closed and not _half_edges_are_edges(tri, len(V)):
             e = _unique_edges(tri, len(V))
             edges = np.column_stack([e // len(V), e % len(V)])
-        got = fast(V, tri, edges, float(reach), float(delta), _RTOL, _ITER, on_surface)
+        got = fast(V, tri, edges, float(reach), float(delta), _RTOL, _ITER, on_surface,
+                   normals if on_surface else None)
         if got is not None:
-            mx, total, n, unbracketed, spent, first = got
-            return _figures(mx, total / n, diagonal, n, unbracketed, spent, first)
+            mx, total, n, unbracketed, spent, first, second = got
+            return _figures(mx, total / n, diagonal, n, unbracketed, spent, first, second)
     bound = None
     if samples is None:
         P, bound = _default_samples(V, tri, inner, closed)
@@ -136,10 +143,10 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
                     first)
 
 
-def _figures(mx, mean, diagonal, n, unbracketed, spent, first):
+def _figures(mx, mean, diagonal, n, unbracketed, spent, first, second=0):
     return {"max": mx / diagonal, "mean": mean / diagonal, "max_abs": mx, "mean_abs": mean,
             "diagonal": float(diagonal), "samples": int(n), "unbracketed": int(unbracketed),
-            "evaluations": int(spent), "first_order": int(first)}
+            "evaluations": int(spent), "first_order": int(first), "second_order": int(second)}
 
 
 def _half_edges_are_edges(tri, n):

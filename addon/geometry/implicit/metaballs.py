@@ -277,15 +277,16 @@ class MetaballField:
             return None
         return native.mb_project(packed, P, self.threshold, reach, rtol, iters)
 
-    def face_distance(self, V, triangles, edges, reach, delta, rtol, iters, on_surface):
+    def face_distance(self, V, triangles, edges, reach, delta, rtol, iters, on_surface,
+                      normals=None):
         """:func:`~.distance.mesh_distance` with its default samples in C, or None without the
         library: (max upper bound, sum of estimates, samples, unbracketed, evaluations,
-        first-order estimates accepted)."""
+        first-order estimates accepted, second-order estimates from ``normals``)."""
         packed = self.native_arrays()
         if packed is None:
             return None
         return native.mb_mesh_distance(packed, V, triangles, edges, self.threshold, reach, delta,
-                                       rtol, iters, on_surface)
+                                       rtol, iters, on_surface, normals)
 
     def _evaluate(self, P, grad):
         P = np.asarray(P, dtype=np.float64).reshape(-1, 3)

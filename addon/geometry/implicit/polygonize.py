@@ -335,7 +335,7 @@ def _result(field, V, faces, F, G, h, measure, start, closed=False, **counts):
         # vertices at the edge roots (residual at rounding) bound their faces' samples too
         on_surface = vertex_err["max_abs"] <= 1e-12 * max(vertex_err["diagonal"], 1e-300)
         err = mesh_distance(field, V, faces, h, diagonal=vertex_err["diagonal"], closed=closed,
-                            on_surface=on_surface)
+                            on_surface=on_surface, normals=normals)
     return Polygonization(
         positions=V, offsets=np.arange(0, 3 * nf + 1, 3, dtype=np.int64), corners=faces.ravel(),
         normals=normals, cell_size=float(h), error=err, time_s=elapsed, vertex_error=vertex_err,
