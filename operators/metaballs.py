@@ -9,7 +9,7 @@ from ..addon import bridge, bridge_meta, reports
 from ..addon.geometry.implicit.closed_mesh import closed_topology
 from ..addon.geometry.implicit.forces import FORCES
 from ..addon.geometry.implicit.metaballs import metaball_field
-from ..addon.geometry.mesh.arrays import Attribute, MeshArrays
+from ..addon.geometry.mesh.arrays import MeshArrays
 from ..addon.geometry.implicit.polygonize import polygonize
 from ..addon.geometry.mesh.topology import Topology
 from ._common import run_on_objects
@@ -73,7 +73,6 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
                             name=f"{obj.name}_polygonized",
                             edges=None if topo is None else topo.edges,
                             corner_edge=None if topo is None else topo.corner_edge)
-        arrays.attributes["implicit_normal"] = Attribute("POINT", "FLOAT_VECTOR", result.normals)
         if topo is None:
             topo = Topology(arrays.n_verts, arrays.offsets, arrays.corners)
         out = bridge.new_object(arrays, name=arrays.name,

@@ -330,9 +330,11 @@ def test_edge_roots_reach_rounding_for_every_force_and_element_kind(force):
     p = polygonize(f, 0.12, newton_steps=1)
     _check(p)
     assert np.abs(f.values(p.positions) - f.threshold).max() <= _residual_tolerance(f)
-    # each vertex stays on the edge it came from: the same mesh as linear interpolation
-    lin = polygonize(f, 0.12, newton_steps=0)
-    np.testing.assert_array_equal(p.corners, lin.corners)
+    # each vertex stays on the edge it came from: the same table mesh as linear interpolation
+    # (the crease flips depend on where the vertices are)
+    lin = polygonize(f, 0.12, newton_steps=0, flip=False)
+    np.testing.assert_array_equal(polygonize(f, 0.12, newton_steps=1, flip=False).corners,
+                                  lin.corners)
     assert np.abs(p.positions - lin.positions).max() <= 0.12 * math.sqrt(3)
 
 

@@ -42,10 +42,12 @@ from dataclasses import dataclass, field as dc_field
 import numpy as np
 
 from .. import native
+from ..mesh.bounds import row_norms
 from .cubes import extract_cubes, whole_table
 from .tetrahedra import extract_tetrahedra
 from .distance import mesh_distance
 from .error import surface_error
+from .flips import flip_creased_edges
 
 __all__ = ["polygonize", "Polygonization"]
 
@@ -82,6 +84,8 @@ class Polygonization:
         roots), the same keys.
     measure_time_s : float
         Time the distance measurement took (not in ``time_s``).
+    flips : int
+        Creased edges flipped to the other diagonal of their quad (:mod:`.flips`).
     """
 
     positions: np.ndarray
@@ -97,10 +101,11 @@ class Polygonization:
     vertex_error: dict = dc_field(default_factory=dict)
     measure_time_s: float = 0.0
     method: str = "cubes"
+    flips: int = 0
 
 
 def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newton_steps=1,
-               edge_steps=None, max_cells=20_000_000, method="cubes", measure=True):
+               edge_steps=None, max_cells=20_000_000, method="cubes", measure=True, flip=True):
     """Polygonize ``field.values(x) = field.threshold`` into a closed, oriented triangle mesh.
 
     Parameters
@@ -134,6 +139,10 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
     measure : bool
         Measure the distance of the faces from the surface (``error``; always with
         ``target_error``).
+    flip : bool
+        Flip the edges that cut across a crease of the surface to the other diagonal of their
+        quad where that brings the mesh nearer the surface (:mod:`.flips`; same vertices and
+        topology).
 
     Returns
     -------
@@ -167,7 +176,7 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         raise ValueError("edge_steps must be >= 0")
     if method not in ("cubes", "tetrahedra"):
         raise ValueError(f"method must be 'cubes' or 'tetrahedra' (got {method!r})")
-    opts = (adaptive, newton_steps, edge_steps, max_cells, method, measure or target_error)
+    opts = (adaptive, newton_steps, edge_steps, max_cells, method, measure or target_error, flip)
     if cell_size is None:
         cell_size = min(field.feature_size() / 8.0, extent / 256.0) if field.feature_size() > 0 \
             else extent / 256.0
@@ -219,7 +228,8 @@ def _search(field, lo, hi, h, target, opts, start):
     return result
 
 
-def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method, measure, start):
+def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method, measure, flip,
+         start):
     T = field.threshold
     n = np.ceil((hi - lo) / h).astype(np.int64) + 2  # cells per axis, one of margin each side
     if n.max() > _MAX_AXIS:
@@ -231,7 +241,7 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
     packed = field.native_arrays() if method == "cubes" and hasattr(field, "native_arrays") else None
     if packed is not None:
         return _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells, measure,
-                           start)
+                           flip, start)
 
     def pid(ijk):
         return ijk[..., 0] + dims[0] * (ijk[..., 1] + dims[1] * ijk[..., 2])
@@ -317,16 +327,19 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
     if newton_steps:
         V, F, G, spent = _newton(field, T, V, F, G, newton_steps, h, on_edges=bool(edge_steps))
         evaluations += spent
-    return _result(field, V, faces, F, G, h, measure, start, cells=int(n_leaf),
+    return _result(field, V, faces, F, G, h, measure, start, flip=flip, cells=int(n_leaf),
                    octree_cells=int(tested), field_evaluations=int(evaluations), method=method)
 
 
-def _result(field, V, faces, F, G, h, measure, start, closed=False, **counts):
-    """The Polygonization of vertices ``V`` with ``F``, ``G`` there: normals, vertex residual,
-    the time so far, then the distance measurement (timed apart; ``closed``: the native
-    marcher's mesh, closed by construction, its edges taken without a sort)."""
-    gn = np.linalg.norm(G, axis=1, keepdims=True)
+def _result(field, V, faces, F, G, h, measure, start, closed=False, flip=True, **counts):
+    """The Polygonization of vertices ``V`` with ``F``, ``G`` there: normals, the creased edges
+    flipped (``flip``, :mod:`.flips`), vertex residual, the time so far, then the distance
+    measurement (timed apart; ``closed``: the native marcher's mesh, closed by construction,
+    its edges taken without a sort)."""
+    gn = row_norms(G)[:, None]
     normals = -G / np.where(gn > 0, gn, 1.0)
+    faces, flips, spent = flip_creased_edges(field, V, faces, normals) if flip else (faces, 0, 0)
+    counts["field_evaluations"] = counts.get("field_evaluations", 0) + spent
     vertex_err = surface_error(_Known(field.threshold, F, G), V)
     nf = len(faces)
     elapsed = time.perf_counter() - start
@@ -339,7 +352,7 @@ def _result(field, V, faces, F, G, h, measure, start, closed=False, **counts):
     return Polygonization(
         positions=V, offsets=np.arange(0, 3 * nf + 1, 3, dtype=np.int64), corners=faces.ravel(),
         normals=normals, cell_size=float(h), error=err, time_s=elapsed, vertex_error=vertex_err,
-        measure_time_s=time.perf_counter() - measured, **counts)
+        measure_time_s=time.perf_counter() - measured, flips=flips, **counts)
 
 
 _EMPTY = ("the surface is empty at this resolution: the field never crosses the threshold on the "
@@ -347,7 +360,8 @@ _EMPTY = ("the surface is empty at this resolution: the field never crosses the 
           "features are smaller than a cell)")
 
 
-def _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells, measure, start):
+def _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells, measure, flip,
+                start):
     """:func:`_run` for metaball fields in C (``native.mb_polygonize``): the same marching cubes,
     face samples and edge roots, slab by slab, the field evaluated only in blocks of 4^3 cells
     whose interval bound holds ``T`` (the octree's last level; ``adaptive=False``: one block).
@@ -362,7 +376,7 @@ def _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells,
                                                  amb, table, count)
     if not len(faces):
         raise ValueError(_EMPTY)
-    return _result(field, V, faces, F, G, h, measure, start, closed=True,
+    return _result(field, V, faces, F, G, h, measure, start, closed=True, flip=flip,
                    cells=int(min(stats[6] * block ** 3, np.prod(n))), octree_cells=int(stats[5]),
                    field_evaluations=int(stats[2] + stats[3] + stats[4]), method="cubes")
 

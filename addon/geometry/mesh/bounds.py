@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["bounds", "bounding_box_diagonal", "largest_row_norm"]
+__all__ = ["bounds", "bounding_box_diagonal", "largest_row_norm", "row_norms"]
 
 
 def bounds(V):
@@ -38,6 +38,17 @@ def bounding_box_diagonal(V):
         return 0.0
     lo, hi = bounds(V)
     return float(np.linalg.norm(hi - lo))
+
+
+def row_norms(D):
+    """The (n,) Euclidean lengths of the rows of the (n, k) array ``D``, as
+    ``np.linalg.norm(D, axis=1)``."""
+    D = np.asarray(D, dtype=np.float64)
+    squares = np.zeros(len(D))
+    for k in range(D.shape[1]):
+        column = D[:, k]
+        squares += column * column
+    return np.sqrt(squares)
 
 
 def largest_row_norm(D):
