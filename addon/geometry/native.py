@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance",
-           "mb_closed_topology", "sm_smooth"]
+           "mb_closed_topology", "mb_flip_creases", "sm_smooth"]
 
 VERSION = 7  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -46,6 +46,7 @@ _SIGNATURES = {
                                         ctypes.c_double, _I64, _PTR, _PTR],
     "advgfx_mb_mesh_distance_n": [_PTR] * 7 + [_I64, _PTR, _I64, _PTR, _PTR, _I64, _I64, _PTR, _PTR],
     "advgfx_mb_closed_topology": [_I64, _I64] + [_PTR] * 4,
+    "advgfx_mb_flip_creases": [_PTR] * 7 + [_I64, _I64, _PTR, _PTR, _I64, _PTR],
     # the AO image target's texel fit (#21, ABI 7)
     "advgfx_sm_smooth": [_I64, _I64, _I64] + [_PTR] * 6 + [ctypes.c_double] + [_PTR] * 3,
 }
@@ -357,6 +358,22 @@ def mb_closed_topology(n, tri):
     if stats[0] < 0:
         raise MemoryError("advgfx_mb_closed_topology: out of memory")
     return (edges, corner_edge, int(stats[1])) if stats[0] == 1 else None
+
+
+def mb_flip_creases(packed, V, tri, normals, T, min_dot, gain, rounds):
+    """``implicit.flips.flip_creased_edges`` in C: (the flipped triangles (F, 3) int64, a new
+    array; flips; evaluations)."""
+    V = np.ascontiguousarray(V, dtype=np.float64).reshape(-1, 3)
+    N = np.ascontiguousarray(normals, dtype=np.float64).reshape(-1, 3)
+    out = np.array(tri, dtype=np.int64, order="C").reshape(-1, 3)  # a copy, flipped in place
+    par = np.array([T, min_dot, gain], dtype=np.float64)
+    stats = np.zeros(3, dtype=np.int64)
+    _load().advgfx_mb_flip_creases(*_field_args(packed), V.ctypes.data, N.ctypes.data, len(V),
+                                   len(out), out.ctypes.data, par.ctypes.data, int(rounds),
+                                   stats.ctypes.data)
+    if stats[2] < 0:
+        raise MemoryError("advgfx_mb_flip_creases: out of memory")
+    return out, int(stats[0]), int(stats[1])
 
 
 # --- the AO image target's texel fit (issue #21, ABI 7) ------------------------------------------

@@ -145,3 +145,16 @@ def test_closed_mesh_edges_are_the_unique_edges():
     assert fast["samples"] == full["samples"] == len(tri) + 3 * len(tri) // 2
     assert fast["mean_abs"] == pytest.approx(full["mean_abs"], rel=1e-12)
     assert fast["max_abs"] == full["max_abs"]
+
+
+def test_crease_flips_in_c_are_the_numpy_flips():
+    from addon.geometry.implicit.flips import flip_creased_edges
+
+    rng = np.random.default_rng(1)
+    f = metaball_field(rng.uniform(0, 5, (14, 3)), radius=1.5, stiffness=2.0, threshold=0.6,
+                       negative=[True, True] + [False] * 12)
+    p = polygonize(f, 0.2, measure=False, flip=False)
+    fast, slow = _both(lambda: flip_creased_edges(f, p.positions, p.corners.reshape(-1, 3),
+                                                  p.normals))
+    assert fast[1] == slow[1] > 0 and fast[2] == slow[2]
+    np.testing.assert_array_equal(fast[0], slow[0])

@@ -1324,6 +1324,209 @@ void advgfx_mb_mesh_distance_n(const int64_t *ipar, const double *fpar, const do
     out[0] = mx; out[1] = sum;
 }
 
+/* ---- implicit/flips.flip_creased_edges in C, step by step the same rounds ---- */
+
+/* open-addressing map of int64 keys (>= 0) to int64 values; cap a power of two */
+typedef struct { int64_t cap, *key, *val; } mb_map;
+
+static int mb_map_init(mb_map *m, int64_t count)
+{
+    m->cap = 16;
+    while (m->cap < 2 * count) m->cap <<= 1;
+    m->key = malloc((size_t)m->cap * sizeof(int64_t));
+    m->val = malloc((size_t)m->cap * sizeof(int64_t));
+    if (!m->key || !m->val) return 0;
+    for (int64_t i = 0; i < m->cap; ++i) m->key[i] = -1;
+    return 1;
+}
+
+static void mb_map_free(mb_map *m) { free(m->key); free(m->val); m->key = m->val = NULL; }
+
+static int64_t mb_map_slot(const mb_map *m, int64_t key)
+{
+    int64_t i = (int64_t)(((uint64_t)key * 0x9E3779B97F4A7C15ull) >> 11) & (m->cap - 1);
+    while (m->key[i] >= 0 && m->key[i] != key) i = (i + 1) & (m->cap - 1);
+    return i;
+}
+
+/* insert key -> val unless present (the first value stays); returns 0 when it was present */
+static int mb_map_put(mb_map *m, int64_t key, int64_t val)
+{
+    const int64_t i = mb_map_slot(m, key);
+    if (m->key[i] >= 0) return 0;
+    m->key[i] = key; m->val[i] = val;
+    return 1;
+}
+
+static int64_t mb_map_get(const mb_map *m, int64_t key)
+{
+    const int64_t i = mb_map_slot(m, key);
+    return m->key[i] >= 0 ? m->val[i] : -1;
+}
+
+static double mb_ndot(const double *N, int64_t i, int64_t j)
+{
+    return N[3 * i] * N[3 * j] + N[3 * i + 1] * N[3 * j + 1] + N[3 * i + 2] * N[3 * j + 2];
+}
+
+/* flips._cross_dot for one triangle: dot(cross(B - A, C - A), Nsum) into *d, |cross| into *s */
+static void mb_cross_dot(const double *A, const double *B, const double *C, const double *Ns,
+                         double *d, double *s)
+{
+    const double u[3] = {B[0] - A[0], B[1] - A[1], B[2] - A[2]};
+    const double v[3] = {C[0] - A[0], C[1] - A[1], C[2] - A[2]};
+    const double c[3] = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+    *d = c[0] * Ns[0] + c[1] * Ns[1] + c[2] * Ns[2];
+    *s = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+}
+
+static double mb_first_order(const mb_field *fd, const double *p, double T)
+{
+    double G[3];
+    const double r = fabs(mb_eval(fd, p, G, NULL) - T);
+    const double g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
+    return r == 0.0 ? 0.0 : r / g;
+}
+
+typedef struct { double gain; int64_t index; } mb_rank_item;
+
+static int mb_rank_cmp(const void *pa, const void *pb)
+{
+    const mb_rank_item *a = pa, *b = pb;
+    if (a->gain != b->gain) return a->gain > b->gain ? -1 : 1;  /* larger improvement first */
+    return (a->index > b->index) - (a->index < b->index);
+}
+
+/* flips.flip_creased_edges on the triangles tri (nt, 3) in place, vertices V and unit normals
+ * N (nv, 3); par = {T, min_dot, gain}; stats = {flips, evaluations, -1: out of memory}. */
+void advgfx_mb_flip_creases(const int64_t *ipar, const double *fpar, const double *el,
+                            const int64_t *start, const int64_t *items, const double *V,
+                            const double *N, int64_t nv, int64_t nt, int64_t *tri,
+                            const double *par, int64_t rounds, int64_t *stats)
+{
+    const mb_field fd = mb_make(ipar, fpar, el, start, items);
+    const double T = par[0], min_dot = par[1], gain = par[2];
+    stats[0] = stats[1] = stats[2] = 0;
+    for (int64_t round = 0; round < rounds; ++round) {
+        int64_t *ct = NULL, *cj = NULL, *ctw = NULL, *best = NULL, *q = NULL;
+        double *imp = NULL;
+        mb_rank_item *order = NULL;
+        unsigned char *mark = NULL;
+        mb_map he = {0, NULL, NULL}, ex = {0, NULL, NULL}, nw = {0, NULL, NULL};
+        int64_t nct = 0, nc = 0, done = 0;
+        ct = malloc((size_t)(nt > 0 ? nt : 1) * sizeof(int64_t));
+        if (!ct) goto oom;
+        for (int64_t t = 0; t < nt; ++t) {
+            const int64_t *f = tri + 3 * t;
+            if (mb_ndot(N, f[0], f[1]) < min_dot || mb_ndot(N, f[1], f[2]) < min_dot ||
+                mb_ndot(N, f[2], f[0]) < min_dot) ct[nct++] = t;
+        }
+        if (!nct) { free(ct); break; }
+        /* the candidate triangles' half-edges: local j = 3 * (index in ct) + k */
+        if (!mb_map_init(&he, 3 * nct)) goto oom;
+#define MB_A(j) tri[3 * ct[(j) / 3] + (j) % 3]
+#define MB_B(j) tri[3 * ct[(j) / 3] + ((j) % 3 + 1) % 3]
+#define MB_O(j) tri[3 * ct[(j) / 3] + ((j) % 3 + 2) % 3]
+        for (int64_t j = 0; j < 3 * nct; ++j) mb_map_put(&he, MB_A(j) * nv + MB_B(j), j);
+        cj = malloc((size_t)(3 * nct) * sizeof(int64_t));
+        ctw = malloc((size_t)(3 * nct) * sizeof(int64_t));
+        mark = calloc((size_t)nv, 1);
+        if (!cj || !ctw || !mark) goto oom;
+        for (int64_t j = 0; j < 3 * nct; ++j) {
+            const int64_t a = MB_A(j), b = MB_B(j);
+            if (!(a < b) || !(mb_ndot(N, a, b) < min_dot)) continue;
+            const int64_t j2 = mb_map_get(&he, b * nv + a);
+            if (j2 < 0) continue;
+            cj[nc] = j; ctw[nc] = j2; ++nc;
+            mark[MB_O(j)] = 1;
+        }
+        /* the half-edges leaving a candidate's x: whether x - y is an edge already */
+        int64_t nmark = 0;
+        for (int64_t c = 0; c < 3 * nt; ++c) nmark += mark[tri[c]];
+        if (!mb_map_init(&ex, nmark)) goto oom;
+        for (int64_t c = 0; c < 3 * nt; ++c)
+            if (mark[tri[c]]) mb_map_put(&ex, tri[c] * nv + tri[c - c % 3 + (c % 3 + 1) % 3], c);
+        imp = malloc((size_t)(nc > 0 ? nc : 1) * sizeof(double));
+        q = malloc((size_t)(nc > 0 ? nc : 1) * 6 * sizeof(int64_t));
+        if (!imp || !q) goto oom;
+        int64_t m = 0;  /* the candidates that pass, in order: u, w, x, y, t1, t2 */
+        for (int64_t i = 0; i < nc; ++i) {
+            const int64_t j = cj[i], j2 = ctw[i];
+            const int64_t u = MB_A(j), w = MB_B(j), x = MB_O(j), y = MB_O(j2);
+            if (x == y || mb_map_get(&ex, x * nv + y) >= 0) continue;
+            const double *Vu = V + 3 * u, *Vw = V + 3 * w, *Vx = V + 3 * x, *Vy = V + 3 * y;
+            double Ns[3], d1, s1, d2, s2, e[3];
+            for (int a = 0; a < 3; ++a) Ns[a] = N[3 * u + a] + N[3 * y + a] + N[3 * x + a];
+            mb_cross_dot(Vu, Vy, Vx, Ns, &d1, &s1);
+            for (int a = 0; a < 3; ++a) Ns[a] = N[3 * y + a] + N[3 * w + a] + N[3 * x + a];
+            mb_cross_dot(Vy, Vw, Vx, Ns, &d2, &s2);
+            for (int a = 0; a < 3; ++a) e[a] = Vu[a] - Vw[a];
+            const double len = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]), scale = len * len;
+            if (!(d1 > 0 && d2 > 0 && s1 > 1e-6 * scale && s2 > 1e-6 * scale)) continue;
+            double P[6][3], d[6];
+            for (int a = 0; a < 3; ++a) {
+                P[0][a] = 0.5 * (Vu[a] + Vw[a]);
+                P[1][a] = (Vu[a] + Vw[a] + Vx[a]) / 3;
+                P[2][a] = (Vw[a] + Vu[a] + Vy[a]) / 3;
+                P[3][a] = 0.5 * (Vx[a] + Vy[a]);
+                P[4][a] = (Vu[a] + Vy[a] + Vx[a]) / 3;
+                P[5][a] = (Vy[a] + Vw[a] + Vx[a]) / 3;
+            }
+            for (int r = 0; r < 6; ++r) d[r] = mb_first_order(&fd, P[r], T);
+            stats[1] += 6;
+            const double old = fmax(fmax(d[0], d[1]), d[2]), nwd = fmax(fmax(d[3], d[4]), d[5]);
+            if (!(nwd < gain * old)) continue;
+            imp[m] = old - nwd;
+            int64_t *r6 = q + 6 * m;
+            r6[0] = u; r6[1] = w; r6[2] = x; r6[3] = y; r6[4] = ct[j / 3]; r6[5] = ct[j2 / 3];
+            ++m;
+        }
+#undef MB_A
+#undef MB_B
+#undef MB_O
+        if (!m) { done = 1; goto next; }
+        /* one flip per triangle, the largest improvement first (ties: the first candidate) */
+        order = malloc((size_t)m * sizeof(mb_rank_item));
+        best = malloc((size_t)nt * sizeof(int64_t));
+        if (!order || !best || !mb_map_init(&nw, m)) goto oom;
+        for (int64_t i = 0; i < m; ++i) { order[i].gain = imp[i]; order[i].index = i; }
+        qsort(order, (size_t)m, sizeof(mb_rank_item), mb_rank_cmp);
+        for (int64_t i = 0; i < m; ++i) best[q[6 * i + 4]] = best[q[6 * i + 5]] = m;
+        for (int64_t r = 0; r < m; ++r) {  /* rank r: order[r].index */
+            const int64_t *r6 = q + 6 * order[r].index;
+            if (best[r6[4]] > r) best[r6[4]] = r;
+            if (best[r6[5]] > r) best[r6[5]] = r;
+        }
+        int64_t flips = 0;
+        for (int64_t r = 0; r < m; ++r) {  /* winners by rank; a new edge taken once */
+            int64_t *r6 = q + 6 * order[r].index;
+            if (best[r6[4]] != r || best[r6[5]] != r) continue;
+            const int64_t lo = r6[2] < r6[3] ? r6[2] : r6[3], hi = r6[2] < r6[3] ? r6[3] : r6[2];
+            if (!mb_map_put(&nw, lo * nv + hi, r)) continue;
+            r6[4] = -1 - r6[4];  /* a winner: applied below */
+            ++flips;
+        }
+        for (int64_t i = 0; i < m; ++i) {
+            const int64_t *r6 = q + 6 * i;
+            if (r6[4] >= 0) continue;
+            int64_t *t1 = tri + 3 * (-1 - r6[4]), *t2 = tri + 3 * r6[5];
+            t1[0] = r6[0]; t1[1] = r6[3]; t1[2] = r6[2];
+            t2[0] = r6[3]; t2[1] = r6[1]; t2[2] = r6[2];
+        }
+        stats[0] += flips;
+    next:
+        free(ct); free(cj); free(ctw); free(mark); free(imp); free(q); free(order); free(best);
+        mb_map_free(&he); mb_map_free(&ex); mb_map_free(&nw);
+        if (done) break;
+        continue;
+    oom:
+        free(ct); free(cj); free(ctw); free(mark); free(imp); free(q); free(order); free(best);
+        mb_map_free(&he); mb_map_free(&ex); mb_map_free(&nw);
+        stats[2] = -1;
+        return;
+    }
+}
+
 /* implicit/closed_mesh.closed_topology in C: the edges (E = 3 nt / 2, sorted by (min, max)) and
  * corner edges of a closed, consistently oriented, edge- and vertex-manifold triangle mesh with
  * every vertex on a face, and its number of components (stats = {1: verified, components};

@@ -15,13 +15,16 @@ triangles' centroids is, at its largest, below ``gain`` times the same figure of
 and triangles; when neither new triangle folds over (its normal agrees with its vertices'
 normals) or degenerates; and when the new edge is not an edge already. Flips that would share a
 triangle are resolved by the larger improvement; a second round takes the rest (Dyn, Levin and
-Rippa's data-dependent triangulation, 1990, with the field as the data).
+Rippa's data-dependent triangulation, 1990, with the field as the data). With the
+``advgfx_native`` library a metaball field runs the same rounds in C
+(``advgfx_mb_flip_creases``).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from .. import native
 from ..mesh.bounds import row_norms
 
 __all__ = ["flip_creased_edges"]
@@ -85,6 +88,10 @@ def flip_creased_edges(field, V, faces, normals, min_dot=0.5, gain=0.8, rounds=3
     """
     faces = np.asarray(faces, dtype=np.int64)
     n = len(V)
+    packed = field.native_arrays() if hasattr(field, "native_arrays") else None
+    if packed is not None:  # the same rounds in C
+        return native.mb_flip_creases(packed, V, faces, normals, field.threshold, min_dot, gain,
+                                      rounds)
     Nc = [np.ascontiguousarray(normals[:, k]) for k in range(3)]  # 1-D gathers: fast
 
     def dot(i, j):
