@@ -32,7 +32,15 @@ With the ``advgfx_native`` library a metaball field does all of this in one C pa
 vertex bound is at most the running maximum cannot raise the maximum, so it skips step 1's
 check (one evaluation instead of two; the mean takes its ``t1``, capped by the bound, when
 ``t1`` is in step 1's range): the maximum is the same, the mean that of step 1 wherever its
-check would have passed.
+check would have passed. Given the vertices' unit ``normals`` (the polygonizer has them), a
+sample whose vertices' normals agree within ~26 degrees gets the second-order estimate of a
+flat triangle's distance from a quadratic surface through its corners (a midpoint:
+``|(w - u).(Nw - Nu)| / 8``, a centroid: ``|sum over the edges| / 18``), and when that is at
+most half the running maximum (or its vertex bound is at most the maximum) it is the sample's
+figure for the mean, with no evaluation; the samples where the normals turn (the largest
+distances) and those with the largest estimates are measured first, so the maximum is the
+measured one (on both benchmark scenes the same as with every sample measured, the mean within
+0.3 %; 30k evaluations instead of 250k at cell 0.2).
 """
 
 from __future__ import annotations

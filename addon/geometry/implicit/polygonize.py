@@ -21,6 +21,11 @@ the blocks that survive are evaluated on their lattice, and when they cover half
 more the plain grid is evaluated instead (same output, cheaper), so adaptive is never much
 slower than uniform.
 
+Creases: where the surface turns sharply inside a cube, the table's diagonal of a quad can
+cut across the crease; such edges are flipped to the quad's other diagonal where the field
+says the new edge and triangles are nearer the surface (:mod:`.flips`): the same vertices and
+topology, the largest distance a third lower on the benchmarks.
+
 Vertices: the lecture's linear interpolation ``t = (T - F(P1)) / (F(P2) - F(P1))`` on each
 sign-change edge (``newton_steps=0``), else the root of ``F - T`` on that edge by safeguarded
 Newton (Newton steps along the edge, bisection of the bracket where a step would leave it or
