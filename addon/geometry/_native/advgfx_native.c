@@ -857,8 +857,16 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
     uint8_t *need = malloc((size_t)P), *ins = malloc((size_t)(2 * P));
     mb_local local;
     local.e = malloc((size_t)(fd.k > 0 ? fd.k : 1) * sizeof(double *));
+    /* the elements each kept block's interval test gathered (over the box around its bounding
+     * sphere, so every element that reaches a point of the block): the edge roots of its cells
+     * evaluate these, gathered once per block instead of once per vertex. One block for the
+     * whole grid (no culling) would list every element: there each vertex gathers its own. */
+    const int pooled = B <= 8;
+    const double **pool = NULL;
+    int64_t pool_n = 0, pool_cap = 0;
+    int64_t *blk_start = malloc((size_t)(bx * by * bz + 1) * sizeof(int64_t));
     for (int a = 0; a < 8; ++a) stats[a] = 0;
-    if (!m || !flag || !stamp || !val || !ids || !need || !ins || !local.e) goto fail;
+    if (!m || !flag || !stamp || !val || !ids || !need || !ins || !local.e || !blk_start) goto fail;
     for (int64_t i = 0; i < fd.k; ++i) stamp[i] = -1;
     /* blocks the surface may cross */
     for (int64_t z = 0; z < bz; ++z)
@@ -872,6 +880,12 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                 mb_interval(&fd, C, 0.5 * (double)B * h, stamp, b, &local, &lo, &hi);
                 flag[b] = lo <= T && hi >= T;
                 stats[6] += flag[b];
+                blk_start[b] = pool_n;
+                if (pooled && flag[b]) {
+                    if (!mb_grow((void **)&pool, &pool_cap, pool_n + local.n, sizeof(double *))) goto fail;
+                    memcpy(pool + pool_n, local.e, (size_t)local.n * sizeof(double *));
+                    pool_n += local.n;
+                }
             }
     stats[5] = bx * by * bz;
     double *lay[2] = {val, val + P};
@@ -963,8 +977,17 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                                     elo[q] = pa[q] + (e[q] < 0.0 ? e[q] : 0.0);
                                     ehi[q] = pa[q] + (e[q] > 0.0 ? e[q] : 0.0);
                                 }
-                                mb_gather(&fd, elo, ehi, stamp, bx * by * bz + m->nv, &local);
-                                stats[4] += mb_edge_root(&fd, &local, pa, e, f[a] > T, T,
+                                mb_local edge_local = local;
+                                if (pooled) {
+                                    const int64_t b = ci / B + bx * (cj / B + by * (cz / B));
+                                    const int64_t end = b + 1 < bx * by * bz ? blk_start[b + 1] : pool_n;
+                                    edge_local.n = end - blk_start[b];
+                                    edge_local.e = pool + blk_start[b];
+                                } else {
+                                    mb_gather(&fd, elo, ehi, stamp, bx * by * bz + m->nv, &local);
+                                    edge_local = local;
+                                }
+                                stats[4] += mb_edge_root(&fd, &edge_local, pa, e, f[a] > T, T,
                                                          t0 < 0.0 ? 0.0 : (t0 > 1.0 ? 1.0 : t0),
                                                          steps, V, G, &Fv);
                             } else {
@@ -984,10 +1007,12 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
     }
     stats[0] = m->nv; stats[1] = m->nt;
     free(flag); free(stamp); free(val); free(ids); free(need); free(ins); free(local.e);
+    free(pool); free(blk_start);
     return m;
 fail:
     if (m) { free(m->V); free(m->N); free(m->tri); free(m); }
     free(flag); free(stamp); free(val); free(ids); free(need); free(ins); free(local.e);
+    free(pool); free(blk_start);
     return NULL;
 }
 
