@@ -1200,7 +1200,7 @@ void advgfx_mb_project(const int64_t *ipar, const double *fpar, const double *el
     }
 }
 
-/* sample j of advgfx_mb_mesh_distance's enumeration (triangle i's centroid, k = 0, and its
+/* sample j of advgfx_mb_mesh_distance_n's enumeration (triangle i's centroid, k = 0, and its
  * a < b edges' midpoints, k = 1..3; or edge i - nt's midpoint) into p and the distance to the
  * face's nearest vertex into *bound; 0 when it is no sample (an edge with a > b) */
 static int mb_face_sample(const double *V, int64_t nt, const int64_t *tri, const int64_t *edges,
