@@ -9,7 +9,7 @@ from ..addon import bridge, bridge_meta, reports
 from ..addon.geometry.implicit.closed_mesh import closed_topology
 from ..addon.geometry.implicit.forces import FORCES
 from ..addon.geometry.implicit.metaballs import metaball_field
-from ..addon.geometry.mesh.arrays import Attribute, MeshArrays
+from ..addon.geometry.mesh.arrays import MeshArrays
 from ..addon.geometry.implicit.polygonize import polygonize
 from ..addon.geometry.mesh.topology import Topology
 from ._common import run_on_objects
@@ -73,7 +73,6 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
                             name=f"{obj.name}_polygonized",
                             edges=None if topo is None else topo.edges,
                             corner_edge=None if topo is None else topo.corner_edge)
-        arrays.attributes["implicit_normal"] = Attribute("POINT", "FLOAT_VECTOR", result.normals)
         if topo is None:
             topo = Topology(arrays.n_verts, arrays.offsets, arrays.corners)
         out = bridge.new_object(arrays, name=arrays.name, collection=collection or _output_collection(obj),
@@ -96,7 +95,7 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
         vertex_error_max=result.vertex_error["max"],
         vertex_error_max_abs=result.vertex_error["max_abs"],
         target_error=float(target_error) if target_error else None,
-        measure_time_s=round(result.measure_time_s, 6), cells=result.cells,
+        measure_time_s=round(result.measure_time_s, 6), cells=result.cells, flips=result.flips,
         components=int(topo.n_components), manifold=bool(topo.is_manifold),
         oriented=bool(topo.is_oriented),
         closed=bool(getattr(topo, "is_closed", False) or not topo.boundary_edge_mask.any()),

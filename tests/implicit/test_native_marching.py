@@ -79,8 +79,11 @@ def test_marching_cubes_in_c_is_the_numpy_mesh(force):
     _same_mesh(a, b, 0.15)
     inv = invariants(a.positions, a.offsets, a.corners)
     assert inv.manifold and inv.oriented and inv.boundary_loops == 0
-    for key in ("max_abs", "mean_abs"):
-        assert a.error[key] == pytest.approx(b.error[key], rel=1e-6)
+    # the maximum is the same; the mean differs where C takes the normals' second-order
+    # estimate for a sample that cannot raise the maximum (numpy measures every sample)
+    assert a.error["max_abs"] == pytest.approx(b.error["max_abs"], rel=1e-6)
+    assert a.error["mean_abs"] == pytest.approx(b.error["mean_abs"], rel=0.02)
+    assert a.error["second_order"] > 0.5 * a.error["samples"]
     assert a.vertex_error["max_abs"] < 1e-12 and b.vertex_error["max_abs"] < 1e-12
 
 
@@ -142,3 +145,16 @@ def test_closed_mesh_edges_are_the_unique_edges():
     assert fast["samples"] == full["samples"] == len(tri) + 3 * len(tri) // 2
     assert fast["mean_abs"] == pytest.approx(full["mean_abs"], rel=1e-12)
     assert fast["max_abs"] == full["max_abs"]
+
+
+def test_crease_flips_in_c_are_the_numpy_flips():
+    from addon.geometry.implicit.flips import flip_creased_edges
+
+    rng = np.random.default_rng(1)
+    f = metaball_field(rng.uniform(0, 5, (14, 3)), radius=1.5, stiffness=2.0, threshold=0.6,
+                       negative=[True, True] + [False] * 12)
+    p = polygonize(f, 0.2, measure=False, flip=False)
+    fast, slow = _both(lambda: flip_creased_edges(f, p.positions, p.corners.reshape(-1, 3),
+                                                  p.normals))
+    assert fast[1] == slow[1] > 0 and fast[2] == slow[2]
+    np.testing.assert_array_equal(fast[0], slow[0])

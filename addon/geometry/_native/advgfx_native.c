@@ -857,8 +857,16 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
     uint8_t *need = malloc((size_t)P), *ins = malloc((size_t)(2 * P));
     mb_local local;
     local.e = malloc((size_t)(fd.k > 0 ? fd.k : 1) * sizeof(double *));
+    /* the elements each kept block's interval test gathered (over the box around its bounding
+     * sphere, so every element that reaches a point of the block): the edge roots of its cells
+     * evaluate these, gathered once per block instead of once per vertex. One block for the
+     * whole grid (no culling) would list every element: there each vertex gathers its own. */
+    const int pooled = B <= 8;
+    const double **pool = NULL;
+    int64_t pool_n = 0, pool_cap = 0;
+    int64_t *blk_start = malloc((size_t)(bx * by * bz + 1) * sizeof(int64_t));
     for (int a = 0; a < 8; ++a) stats[a] = 0;
-    if (!m || !flag || !stamp || !val || !ids || !need || !ins || !local.e) goto fail;
+    if (!m || !flag || !stamp || !val || !ids || !need || !ins || !local.e || !blk_start) goto fail;
     for (int64_t i = 0; i < fd.k; ++i) stamp[i] = -1;
     /* blocks the surface may cross */
     for (int64_t z = 0; z < bz; ++z)
@@ -872,6 +880,12 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                 mb_interval(&fd, C, 0.5 * (double)B * h, stamp, b, &local, &lo, &hi);
                 flag[b] = lo <= T && hi >= T;
                 stats[6] += flag[b];
+                blk_start[b] = pool_n;
+                if (pooled && flag[b]) {
+                    if (!mb_grow((void **)&pool, &pool_cap, pool_n + local.n, sizeof(double *))) goto fail;
+                    memcpy(pool + pool_n, local.e, (size_t)local.n * sizeof(double *));
+                    pool_n += local.n;
+                }
             }
     stats[5] = bx * by * bz;
     double *lay[2] = {val, val + P};
@@ -963,8 +977,17 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                                     elo[q] = pa[q] + (e[q] < 0.0 ? e[q] : 0.0);
                                     ehi[q] = pa[q] + (e[q] > 0.0 ? e[q] : 0.0);
                                 }
-                                mb_gather(&fd, elo, ehi, stamp, bx * by * bz + m->nv, &local);
-                                stats[4] += mb_edge_root(&fd, &local, pa, e, f[a] > T, T,
+                                mb_local edge_local = local;
+                                if (pooled) {
+                                    const int64_t b = ci / B + bx * (cj / B + by * (cz / B));
+                                    const int64_t end = b + 1 < bx * by * bz ? blk_start[b + 1] : pool_n;
+                                    edge_local.n = end - blk_start[b];
+                                    edge_local.e = pool + blk_start[b];
+                                } else {
+                                    mb_gather(&fd, elo, ehi, stamp, bx * by * bz + m->nv, &local);
+                                    edge_local = local;
+                                }
+                                stats[4] += mb_edge_root(&fd, &edge_local, pa, e, f[a] > T, T,
                                                          t0 < 0.0 ? 0.0 : (t0 > 1.0 ? 1.0 : t0),
                                                          steps, V, G, &Fv);
                             } else {
@@ -984,10 +1007,12 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
     }
     stats[0] = m->nv; stats[1] = m->nt;
     free(flag); free(stamp); free(val); free(ids); free(need); free(ins); free(local.e);
+    free(pool); free(blk_start);
     return m;
 fail:
     if (m) { free(m->V); free(m->N); free(m->tri); free(m); }
     free(flag); free(stamp); free(val); free(ids); free(need); free(ins); free(local.e);
+    free(pool); free(blk_start);
     return NULL;
 }
 
@@ -1175,7 +1200,7 @@ void advgfx_mb_project(const int64_t *ipar, const double *fpar, const double *el
     }
 }
 
-/* sample j of advgfx_mb_mesh_distance's enumeration (triangle i's centroid, k = 0, and its
+/* sample j of advgfx_mb_mesh_distance_n's enumeration (triangle i's centroid, k = 0, and its
  * a < b edges' midpoints, k = 1..3; or edge i - nt's midpoint) into p and the distance to the
  * face's nearest vertex into *bound; 0 when it is no sample (an edge with a > b) */
 static int mb_face_sample(const double *V, int64_t nt, const int64_t *tri, const int64_t *edges,
@@ -1205,36 +1230,98 @@ static int mb_face_sample(const double *V, int64_t nt, const int64_t *tri, const
     return 1;
 }
 
+/* The second-order estimates of the samples' distances from the surface, from the unit normals
+ * N at the vertices (on the surface), into e2[4 i + k] (triangle i's centroid, k = 0, and its
+ * a < b edges' midpoints, k = 1..3) and e2[4 nt + j] (edge j's midpoint). Along a chord u-w,
+ * (w - u).(Nw - Nu) ~ e'He for the surface's second fundamental form H (a circle of radius R:
+ * L^2 / R), and a quadratic patch interpolated linearly is off by sum_{i<j} l_i l_j e_ij'H e_ij
+ * / 2 at barycentric l: a midpoint by e'He / 8, a centroid by |sum over its edges| / 18. -1
+ * where the normals of two of the sample's vertices are more than ~26 degrees apart (cos < 0.9):
+ * there the quadratic model is not trusted. Returns the largest estimate. */
+static double mb_normal_estimates(const double *V, const double *N, int64_t nt, const int64_t *tri,
+                                  int64_t ne, const int64_t *edges, double *e2)
+{
+    double top = 0.0;
+    for (int64_t i = 0; i < nt + ne; ++i) {
+        const int is_edge = i >= nt;
+        const int64_t *ids = is_edge ? edges + 2 * (i - nt) : tri + 3 * i;
+        const int m = is_edge ? 1 : 3;
+        double bulge[3], sum = 0.0;
+        int agree = 1;
+        for (int k = 0; k < m; ++k) {
+            const int64_t u = ids[k], w = ids[is_edge ? 1 : (k + 1) % 3];
+            double b = 0.0, c = 0.0;
+            for (int a = 0; a < 3; ++a) {
+                b += (V[3 * w + a] - V[3 * u + a]) * (N[3 * w + a] - N[3 * u + a]);
+                c += N[3 * u + a] * N[3 * w + a];
+            }
+            bulge[k] = c >= 0.9 ? fabs(b) / 8.0 : -1.0;
+            agree &= c >= 0.9;
+            sum += b;
+        }
+        double *out = is_edge ? e2 + 4 * nt + (i - nt) : e2 + 4 * i;
+        if (is_edge) { out[0] = bulge[0]; if (bulge[0] > top) top = bulge[0]; continue; }
+        out[0] = agree ? fabs(sum) / 18.0 : -1.0;
+        for (int k = 0; k < 3; ++k) out[k + 1] = bulge[k];
+        for (int k = 0; k < 4; ++k) if (out[k] > top) top = out[k];
+    }
+    return top;
+}
+
+#define MB_E2_MARGIN 2.0  /* a normal estimate this far below the maximum leaves it unmeasured */
+
 /* distance.mesh_distance's default samples in one pass: each triangle's centroid, and each
  * edge's midpoint (edges (ne, 2), or NULL: the a < b half-edges of the triangles, a closed
  * consistently oriented mesh's edges), measured by mb_sample. on_surface: the vertices lie on F = T (to
  * rounding), so the distance to the nearest vertex of the face also bounds a sample's (a
  * centroid's: to its nearest corner, a midpoint's: half its edge). out = {max of the upper
- * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order}.
+ * bounds, sum of the estimates}; stats = {samples, unbracketed, evaluations, first-order,
+ * second-order}; out[0] = -1: out of memory.
  *
  * With on_surface and delta > 0, a sample whose vertex bound is at most the running maximum M
- * of the upper bounds (it cannot raise the maximum: its own upper bound is at most that bound)
- * and whose first-order distance t1 is within the first-order range (reach / 10) takes t1
- * (capped by the vertex bound) for the mean without mb_sample's check; every other sample gets
- * the full bracketed search, which starts from the evaluation already made. The maximum is the
- * same as with the full search everywhere; a skipped sample costs 1 evaluation. */
-void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const double *el,
-                             const int64_t *start, const int64_t *items, const double *V,
-                             int64_t nt, const int64_t *tri, int64_t ne, const int64_t *edges,
-                             const double *par, int64_t iters, int64_t on_surface, double *out,
-                             int64_t *stats)
+ * of the upper bounds cannot raise the maximum (its own upper bound is at most that bound): it
+ * takes its first-order distance t1 for the mean when t1 is within the first-order range
+ * (reach / 10), capped by the bound, without mb_sample's check (1 evaluation). With the
+ * vertices' unit normals N (nv, 3; NULL: none), a sample whose normals agree
+ * (mb_normal_estimates) and whose second-order estimate e2 is at most M / MB_E2_MARGIN, or
+ * whose vertex bound is at most M, adds e2 (capped by the bound) to the mean without evaluating
+ * the field. Those samples are the ones the quadratic model holds for, where e2 is within a few
+ * per cent of the measured distance (the largest errors: where the normals turn, which are
+ * always measured); to make M its final value early, the samples whose normals disagree or
+ * whose e2 is at least half the largest are measured first. Every other sample gets the full
+ * bracketed search, which starts from the evaluation already made. */
+void advgfx_mb_mesh_distance_n(const int64_t *ipar, const double *fpar, const double *el,
+                               const int64_t *start, const int64_t *items, const double *V,
+                               const double *N, int64_t nt, const int64_t *tri, int64_t ne,
+                               const int64_t *edges, const double *par, int64_t iters,
+                               int64_t on_surface, double *out, int64_t *stats)
 {
     const mb_field fd = mb_make(ipar, fpar, el, start, items);
     const double T = par[0], reach = par[1], delta = par[2], rtol = par[3];
     mb_local all = {-1, NULL};  /* each point's own bucket: a list per face measured no faster */
-    double mx = 0.0, sum = 0.0;
+    double mx = 0.0, sum = 0.0, top = 0.0, *e2 = NULL;
     const int skip = on_surface && delta > 0.0;
-    for (int a = 0; a < 4; ++a) stats[a] = 0;
-    for (int64_t i = 0; i < nt + (edges ? ne : 0); ++i)
+    if (!edges) ne = 0;
+    for (int a = 0; a < 5; ++a) stats[a] = 0;
+    if (skip && N) {
+        e2 = malloc((size_t)(4 * nt + ne) * sizeof(double));
+        if (!e2) { out[0] = -1.0; return; }
+        top = mb_normal_estimates(V, N, nt, tri, ne, edges, e2);
+    }
+    for (int pass = e2 ? 0 : 1; pass < 2; ++pass)
+    for (int64_t i = 0; i < nt + ne; ++i)
         for (int k = i >= nt ? 1 : 0; k < (i >= nt ? 2 : (edges ? 1 : 4)); ++k) {
+            const double e = e2 ? e2[i < nt ? 4 * i + k : 4 * nt + (i - nt)] : -1.0;
+            const int first = e2 && (e < 0.0 || e >= 0.5 * top);
+            if (pass == 0 ? !first : first) continue;  /* each sample in one pass */
             double p[3], bound, est, up, rG[4];
             if (!mb_face_sample(V, nt, tri, edges, i, k, p, &bound)) continue;
             ++stats[0];
+            if (skip && e >= 0.0 && (bound <= mx || MB_E2_MARGIN * e <= mx)) {
+                sum += e < bound ? e : bound;  /* the quadratic model: no evaluation */
+                ++stats[4];
+                continue;
+            }
             if (skip && bound <= mx) {
                 rG[0] = mb_eval(&fd, p, rG + 1, NULL) - T;
                 ++stats[2];
@@ -1258,7 +1345,211 @@ void advgfx_mb_mesh_distance(const int64_t *ipar, const double *fpar, const doub
             if (up > mx) mx = up;
             sum += est;
         }
+    free(e2);
     out[0] = mx; out[1] = sum;
+}
+
+/* ---- implicit/flips.flip_creased_edges in C, step by step the same rounds ---- */
+
+/* open-addressing map of int64 keys (>= 0) to int64 values; cap a power of two */
+typedef struct { int64_t cap, *key, *val; } mb_map;
+
+static int mb_map_init(mb_map *m, int64_t count)
+{
+    m->cap = 16;
+    while (m->cap < 2 * count) m->cap <<= 1;
+    m->key = malloc((size_t)m->cap * sizeof(int64_t));
+    m->val = malloc((size_t)m->cap * sizeof(int64_t));
+    if (!m->key || !m->val) return 0;
+    for (int64_t i = 0; i < m->cap; ++i) m->key[i] = -1;
+    return 1;
+}
+
+static void mb_map_free(mb_map *m) { free(m->key); free(m->val); m->key = m->val = NULL; }
+
+static int64_t mb_map_slot(const mb_map *m, int64_t key)
+{
+    int64_t i = (int64_t)(((uint64_t)key * 0x9E3779B97F4A7C15ull) >> 11) & (m->cap - 1);
+    while (m->key[i] >= 0 && m->key[i] != key) i = (i + 1) & (m->cap - 1);
+    return i;
+}
+
+/* insert key -> val unless present (the first value stays); returns 0 when it was present */
+static int mb_map_put(mb_map *m, int64_t key, int64_t val)
+{
+    const int64_t i = mb_map_slot(m, key);
+    if (m->key[i] >= 0) return 0;
+    m->key[i] = key; m->val[i] = val;
+    return 1;
+}
+
+static int64_t mb_map_get(const mb_map *m, int64_t key)
+{
+    const int64_t i = mb_map_slot(m, key);
+    return m->key[i] >= 0 ? m->val[i] : -1;
+}
+
+static double mb_ndot(const double *N, int64_t i, int64_t j)
+{
+    return N[3 * i] * N[3 * j] + N[3 * i + 1] * N[3 * j + 1] + N[3 * i + 2] * N[3 * j + 2];
+}
+
+/* flips._cross_dot for one triangle: dot(cross(B - A, C - A), Nsum) into *d, |cross| into *s */
+static void mb_cross_dot(const double *A, const double *B, const double *C, const double *Ns,
+                         double *d, double *s)
+{
+    const double u[3] = {B[0] - A[0], B[1] - A[1], B[2] - A[2]};
+    const double v[3] = {C[0] - A[0], C[1] - A[1], C[2] - A[2]};
+    const double c[3] = {u[1] * v[2] - u[2] * v[1], u[2] * v[0] - u[0] * v[2], u[0] * v[1] - u[1] * v[0]};
+    *d = c[0] * Ns[0] + c[1] * Ns[1] + c[2] * Ns[2];
+    *s = sqrt(c[0] * c[0] + c[1] * c[1] + c[2] * c[2]);
+}
+
+static double mb_first_order(const mb_field *fd, const double *p, double T)
+{
+    double G[3];
+    const double r = fabs(mb_eval(fd, p, G, NULL) - T);
+    const double g = sqrt(G[0] * G[0] + G[1] * G[1] + G[2] * G[2]);
+    return r == 0.0 ? 0.0 : r / g;
+}
+
+typedef struct { double gain; int64_t index; } mb_rank_item;
+
+static int mb_rank_cmp(const void *pa, const void *pb)
+{
+    const mb_rank_item *a = pa, *b = pb;
+    if (a->gain != b->gain) return a->gain > b->gain ? -1 : 1;  /* larger improvement first */
+    return (a->index > b->index) - (a->index < b->index);
+}
+
+/* flips.flip_creased_edges on the triangles tri (nt, 3) in place, vertices V and unit normals
+ * N (nv, 3); par = {T, min_dot, gain}; stats = {flips, evaluations, -1: out of memory}. */
+void advgfx_mb_flip_creases(const int64_t *ipar, const double *fpar, const double *el,
+                            const int64_t *start, const int64_t *items, const double *V,
+                            const double *N, int64_t nv, int64_t nt, int64_t *tri,
+                            const double *par, int64_t rounds, int64_t *stats)
+{
+    const mb_field fd = mb_make(ipar, fpar, el, start, items);
+    const double T = par[0], min_dot = par[1], gain = par[2];
+    stats[0] = stats[1] = stats[2] = 0;
+    for (int64_t round = 0; round < rounds; ++round) {
+        int64_t *ct = NULL, *cj = NULL, *ctw = NULL, *best = NULL, *q = NULL;
+        double *imp = NULL;
+        mb_rank_item *order = NULL;
+        unsigned char *mark = NULL;
+        mb_map he = {0, NULL, NULL}, ex = {0, NULL, NULL}, nw = {0, NULL, NULL};
+        int64_t nct = 0, nc = 0, done = 0;
+        ct = malloc((size_t)(nt > 0 ? nt : 1) * sizeof(int64_t));
+        if (!ct) goto oom;
+        for (int64_t t = 0; t < nt; ++t) {
+            const int64_t *f = tri + 3 * t;
+            if (mb_ndot(N, f[0], f[1]) < min_dot || mb_ndot(N, f[1], f[2]) < min_dot ||
+                mb_ndot(N, f[2], f[0]) < min_dot) ct[nct++] = t;
+        }
+        if (!nct) { free(ct); break; }
+        /* the candidate triangles' half-edges: local j = 3 * (index in ct) + k */
+        if (!mb_map_init(&he, 3 * nct)) goto oom;
+#define MB_A(j) tri[3 * ct[(j) / 3] + (j) % 3]
+#define MB_B(j) tri[3 * ct[(j) / 3] + ((j) % 3 + 1) % 3]
+#define MB_O(j) tri[3 * ct[(j) / 3] + ((j) % 3 + 2) % 3]
+        for (int64_t j = 0; j < 3 * nct; ++j) mb_map_put(&he, MB_A(j) * nv + MB_B(j), j);
+        cj = malloc((size_t)(3 * nct) * sizeof(int64_t));
+        ctw = malloc((size_t)(3 * nct) * sizeof(int64_t));
+        mark = calloc((size_t)nv, 1);
+        if (!cj || !ctw || !mark) goto oom;
+        for (int64_t j = 0; j < 3 * nct; ++j) {
+            const int64_t a = MB_A(j), b = MB_B(j);
+            if (!(a < b) || !(mb_ndot(N, a, b) < min_dot)) continue;
+            const int64_t j2 = mb_map_get(&he, b * nv + a);
+            if (j2 < 0) continue;
+            cj[nc] = j; ctw[nc] = j2; ++nc;
+            mark[MB_O(j)] = 1;
+        }
+        /* the half-edges leaving a candidate's x: whether x - y is an edge already */
+        int64_t nmark = 0;
+        for (int64_t c = 0; c < 3 * nt; ++c) nmark += mark[tri[c]];
+        if (!mb_map_init(&ex, nmark)) goto oom;
+        for (int64_t c = 0; c < 3 * nt; ++c)
+            if (mark[tri[c]]) mb_map_put(&ex, tri[c] * nv + tri[c - c % 3 + (c % 3 + 1) % 3], c);
+        imp = malloc((size_t)(nc > 0 ? nc : 1) * sizeof(double));
+        q = malloc((size_t)(nc > 0 ? nc : 1) * 6 * sizeof(int64_t));
+        if (!imp || !q) goto oom;
+        int64_t m = 0;  /* the candidates that pass, in order: u, w, x, y, t1, t2 */
+        for (int64_t i = 0; i < nc; ++i) {
+            const int64_t j = cj[i], j2 = ctw[i];
+            const int64_t u = MB_A(j), w = MB_B(j), x = MB_O(j), y = MB_O(j2);
+            if (x == y || mb_map_get(&ex, x * nv + y) >= 0) continue;
+            const double *Vu = V + 3 * u, *Vw = V + 3 * w, *Vx = V + 3 * x, *Vy = V + 3 * y;
+            double Ns[3], d1, s1, d2, s2, e[3];
+            for (int a = 0; a < 3; ++a) Ns[a] = N[3 * u + a] + N[3 * y + a] + N[3 * x + a];
+            mb_cross_dot(Vu, Vy, Vx, Ns, &d1, &s1);
+            for (int a = 0; a < 3; ++a) Ns[a] = N[3 * y + a] + N[3 * w + a] + N[3 * x + a];
+            mb_cross_dot(Vy, Vw, Vx, Ns, &d2, &s2);
+            for (int a = 0; a < 3; ++a) e[a] = Vu[a] - Vw[a];
+            const double len = sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2]), scale = len * len;
+            if (!(d1 > 0 && d2 > 0 && s1 > 1e-6 * scale && s2 > 1e-6 * scale)) continue;
+            double P[6][3], d[6];
+            for (int a = 0; a < 3; ++a) {
+                P[0][a] = 0.5 * (Vu[a] + Vw[a]);
+                P[1][a] = (Vu[a] + Vw[a] + Vx[a]) / 3;
+                P[2][a] = (Vw[a] + Vu[a] + Vy[a]) / 3;
+                P[3][a] = 0.5 * (Vx[a] + Vy[a]);
+                P[4][a] = (Vu[a] + Vy[a] + Vx[a]) / 3;
+                P[5][a] = (Vy[a] + Vw[a] + Vx[a]) / 3;
+            }
+            for (int r = 0; r < 6; ++r) d[r] = mb_first_order(&fd, P[r], T);
+            stats[1] += 6;
+            const double old = fmax(fmax(d[0], d[1]), d[2]), nwd = fmax(fmax(d[3], d[4]), d[5]);
+            if (!(nwd < gain * old)) continue;
+            imp[m] = old - nwd;
+            int64_t *r6 = q + 6 * m;
+            r6[0] = u; r6[1] = w; r6[2] = x; r6[3] = y; r6[4] = ct[j / 3]; r6[5] = ct[j2 / 3];
+            ++m;
+        }
+#undef MB_A
+#undef MB_B
+#undef MB_O
+        if (!m) { done = 1; goto next; }
+        /* one flip per triangle, the largest improvement first (ties: the first candidate) */
+        order = malloc((size_t)m * sizeof(mb_rank_item));
+        best = malloc((size_t)nt * sizeof(int64_t));
+        if (!order || !best || !mb_map_init(&nw, m)) goto oom;
+        for (int64_t i = 0; i < m; ++i) { order[i].gain = imp[i]; order[i].index = i; }
+        qsort(order, (size_t)m, sizeof(mb_rank_item), mb_rank_cmp);
+        for (int64_t i = 0; i < m; ++i) best[q[6 * i + 4]] = best[q[6 * i + 5]] = m;
+        for (int64_t r = 0; r < m; ++r) {  /* rank r: order[r].index */
+            const int64_t *r6 = q + 6 * order[r].index;
+            if (best[r6[4]] > r) best[r6[4]] = r;
+            if (best[r6[5]] > r) best[r6[5]] = r;
+        }
+        int64_t flips = 0;
+        for (int64_t r = 0; r < m; ++r) {  /* winners by rank; a new edge taken once */
+            int64_t *r6 = q + 6 * order[r].index;
+            if (best[r6[4]] != r || best[r6[5]] != r) continue;
+            const int64_t lo = r6[2] < r6[3] ? r6[2] : r6[3], hi = r6[2] < r6[3] ? r6[3] : r6[2];
+            if (!mb_map_put(&nw, lo * nv + hi, r)) continue;
+            r6[4] = -1 - r6[4];  /* a winner: applied below */
+            ++flips;
+        }
+        for (int64_t i = 0; i < m; ++i) {
+            const int64_t *r6 = q + 6 * i;
+            if (r6[4] >= 0) continue;
+            int64_t *t1 = tri + 3 * (-1 - r6[4]), *t2 = tri + 3 * r6[5];
+            t1[0] = r6[0]; t1[1] = r6[3]; t1[2] = r6[2];
+            t2[0] = r6[3]; t2[1] = r6[1]; t2[2] = r6[2];
+        }
+        stats[0] += flips;
+    next:
+        free(ct); free(cj); free(ctw); free(mark); free(imp); free(q); free(order); free(best);
+        mb_map_free(&he); mb_map_free(&ex); mb_map_free(&nw);
+        if (done) break;
+        continue;
+    oom:
+        free(ct); free(cj); free(ctw); free(mark); free(imp); free(q); free(order); free(best);
+        mb_map_free(&he); mb_map_free(&ex); mb_map_free(&nw);
+        stats[2] = -1;
+        return;
+    }
 }
 
 /* implicit/closed_mesh.closed_topology in C: the edges (E = 3 nt / 2, sorted by (min, max)) and
@@ -1280,10 +1571,14 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
     if (n <= 0 || nt <= 0 || C % 2) return;
     int64_t *off = calloc((size_t)(n + 1), sizeof(int64_t)), *out = malloc((size_t)C * sizeof(int64_t));
     int64_t *twin = malloc((size_t)C * sizeof(int64_t)), *parent = malloc((size_t)n * sizeof(int64_t));
-    if (!off || !out || !twin || !parent) { stats[0] = -1; goto done; }
-#define MB_HEAD(c) tri[(c) - (c) % 3 + ((c) % 3 + 1) % 3]
+    int64_t *head = malloc((size_t)C * sizeof(int64_t)), *outh = malloc((size_t)C * sizeof(int64_t));
+    if (!off || !out || !twin || !parent || !head || !outh) { stats[0] = -1; goto done; }
+    /* head[c]: the vertex half-edge c points to; outh beside out (v's outgoing half-edges and
+     * their heads in one contiguous run: the twin search reads no triangle) */
+#define MB_NEXT(c) ((c) % 3 == 2 ? (c) - 2 : (c) + 1)
     for (int64_t c = 0; c < C; ++c) {
-        if (tri[c] < 0 || tri[c] >= n || tri[c] == MB_HEAD(c)) goto done;
+        head[c] = tri[MB_NEXT(c)];
+        if (tri[c] < 0 || tri[c] >= n || tri[c] == head[c]) goto done;
         ++off[tri[c] + 1];
     }
     for (int64_t v = 0; v < n; ++v) {
@@ -1291,12 +1586,15 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
         off[v + 1] += off[v];
     }
     for (int64_t v = 0; v < n; ++v) parent[v] = off[v];  /* fill cursor, reset below */
-    for (int64_t c = 0; c < C; ++c) out[parent[tri[c]]++] = c;
+    for (int64_t c = 0; c < C; ++c) {
+        const int64_t j = parent[tri[c]]++;
+        out[j] = c; outh[j] = head[c];
+    }
     for (int64_t c = 0; c < C; ++c) {  /* twin: the one half-edge b -> a */
-        const int64_t a = tri[c], b = MB_HEAD(c);
+        const int64_t a = tri[c], b = head[c];
         int64_t found = -1;
         for (int64_t j = off[b]; j < off[b + 1]; ++j)
-            if (MB_HEAD(out[j]) == a) {
+            if (outh[j] == a) {
                 if (found >= 0) goto done;  /* b -> a twice: more than two faces or misoriented */
                 found = out[j];
             }
@@ -1309,13 +1607,13 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
     for (int64_t v = 0; v < n; ++v) {
         /* the edges (v, b > v) in order of b: insertion sort of v's few outgoing half-edges */
         for (int64_t j = off[v] + 1; j < off[v + 1]; ++j) {
-            const int64_t c = out[j];
+            const int64_t c = out[j], hc = outh[j];
             int64_t i = j - 1;
-            while (i >= off[v] && MB_HEAD(out[i]) > MB_HEAD(c)) { out[i + 1] = out[i]; --i; }
-            out[i + 1] = c;
+            while (i >= off[v] && outh[i] > hc) { out[i + 1] = out[i]; outh[i + 1] = outh[i]; --i; }
+            out[i + 1] = c; outh[i + 1] = hc;
         }
         for (int64_t j = off[v]; j < off[v + 1]; ++j) {
-            const int64_t c = out[j], b = MB_HEAD(c);
+            const int64_t c = out[j], b = outh[j];
             if (b < v) continue;
             edges[2 * e] = v; edges[2 * e + 1] = b;
             corner_edge[c] = corner_edge[twin[c]] = e;
@@ -1324,8 +1622,7 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
         /* one fan: the rotation next(twin(c)) visits all of v's corners from one of them */
         int64_t steps = 0, c = out[off[v]];
         do {
-            const int64_t t = twin[c];
-            c = t - t % 3 + (t % 3 + 1) % 3;
+            c = MB_NEXT(twin[c]);
             ++steps;
         } while (c != out[off[v]] && steps <= off[v + 1] - off[v]);
         if (steps != off[v + 1] - off[v]) goto done;
@@ -1338,9 +1635,9 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
         if (ra != rb) { parent[ra < rb ? rb : ra] = ra < rb ? ra : rb; --k; }
     }
     stats[0] = 1; stats[1] = k;
-#undef MB_HEAD
+#undef MB_NEXT
 done:
-    free(off); free(out); free(twin); free(parent);
+    free(off); free(out); free(twin); free(parent); free(head); free(outh);
 }
 
 /* ======================================================================================== *

@@ -32,12 +32,22 @@ With the ``advgfx_native`` library a metaball field does all of this in one C pa
 vertex bound is at most the running maximum cannot raise the maximum, so it skips step 1's
 check (one evaluation instead of two; the mean takes its ``t1``, capped by the bound, when
 ``t1`` is in step 1's range): the maximum is the same, the mean that of step 1 wherever its
-check would have passed.
+check would have passed. Given the vertices' unit ``normals`` (the polygonizer has them), a
+sample whose vertices' normals agree within ~26 degrees gets the second-order estimate of a
+flat triangle's distance from a quadratic surface through its corners (a midpoint:
+``|(w - u).(Nw - Nu)| / 8``, a centroid: ``|sum over the edges| / 18``), and when that is at
+most half the running maximum (or its vertex bound is at most the maximum) it is the sample's
+figure for the mean, with no evaluation; the samples where the normals turn (the largest
+distances) and those with the largest estimates are measured first, so the maximum is the
+measured one (on both benchmark scenes the same as with every sample measured, the mean within
+0.3 %; 30k evaluations instead of 250k at cell 0.2).
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from ..mesh.bounds import bounding_box_diagonal
 
 __all__ = ["mesh_distance"]
 
@@ -53,7 +63,7 @@ _FIRST_ORDER_REACH = 0.1  # farther off, the surface may be nearer in another di
 
 
 def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner=False,
-                  closed=False, on_surface=False, delta=DELTA):
+                  closed=False, on_surface=False, delta=DELTA, normals=None):
     """Distance of the triangles ``V[triangles]`` from ``field = field.threshold``.
 
     Parameters
@@ -83,6 +93,11 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
         edge roots): a default sample's distance is then also bounded by its nearest vertex's.
     delta : float
         Margin of the first-order shortcut (0: off, every sample searched in full).
+    normals : (n, 3) float64, optional
+        Unit surface normals at the vertices (with ``on_surface``): in the C pass, a sample that
+        cannot raise the maximum and whose vertices' normals agree within ~26 degrees adds the
+        second-order estimate from them to the mean, without evaluating the field (see the
+        module docstring). The maximum does not depend on them.
 
     Returns
     -------
@@ -90,7 +105,8 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
         ``max``, ``mean`` (relative to ``diagonal``), ``max_abs``, ``mean_abs`` (scene units),
         ``diagonal``, ``samples`` (points measured), ``unbracketed`` (samples without a root
         within ``reach``), ``evaluations`` (field evaluations spent), ``first_order`` (samples
-        whose first-order estimate the bracket accepted).
+        whose first-order estimate the bracket accepted), ``second_order`` (samples whose mean
+        figure is the normals' estimate).
 
     Examples
     --------
@@ -109,7 +125,7 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
     if not (np.isfinite(delta) and delta >= 0):
         raise ValueError(f"delta must be a finite number >= 0 (got {delta})")
     if diagonal is None:
-        diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+        diagonal = bounding_box_diagonal(V)  # column by column: 25x the axis-0 reduction
     diagonal = diagonal if diagonal > 0 else 1.0
     fast = getattr(field, "face_distance", None) if samples is None and not inner else None
     if fast is not None:
@@ -117,10 +133,11 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
         if not closed and not _half_edges_are_edges(tri, len(V)):
             e = _unique_edges(tri, len(V))
             edges = np.column_stack([e // len(V), e % len(V)])
-        got = fast(V, tri, edges, float(reach), float(delta), _RTOL, _ITER, on_surface)
+        got = fast(V, tri, edges, float(reach), float(delta), _RTOL, _ITER, on_surface,
+                   normals if on_surface else None)
         if got is not None:
-            mx, total, n, unbracketed, spent, first = got
-            return _figures(mx, total / n, diagonal, n, unbracketed, spent, first)
+            mx, total, n, unbracketed, spent, first, second = got
+            return _figures(mx, total / n, diagonal, n, unbracketed, spent, first, second)
     bound = None
     if samples is None:
         P, bound = _default_samples(V, tri, inner, closed)
@@ -136,10 +153,10 @@ def mesh_distance(field, V, triangles, reach, diagonal=None, samples=None, inner
                     first)
 
 
-def _figures(mx, mean, diagonal, n, unbracketed, spent, first):
+def _figures(mx, mean, diagonal, n, unbracketed, spent, first, second=0):
     return {"max": mx / diagonal, "mean": mean / diagonal, "max_abs": mx, "mean_abs": mean,
             "diagonal": float(diagonal), "samples": int(n), "unbracketed": int(unbracketed),
-            "evaluations": int(spent), "first_order": int(first)}
+            "evaluations": int(spent), "first_order": int(first), "second_order": int(second)}
 
 
 def _half_edges_are_edges(tri, n):
