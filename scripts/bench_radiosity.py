@@ -8,16 +8,21 @@ walls (Principled BSDF, Specular IOR Level 0: diffuse), the middle third of the 
 reference is Cycles' own bake at high samples (adaptive sampling off, clamps 0, 64 bounces);
 error = mean over vertices and channels of |value - reference|. Cycles is baked at fewer samples
 and ours at several sample counts and patch sizes; the ratio is Cycles' time at our error
-(log-log interpolation) over ours. Ours is timed as the user clicks it
-(``bpy.ops.advgfx.bake_radiosity`` on the selected walls), warm (the session's first call, which
-pays the ray engine's imports, is timed apart), as Cycles' rows are after its reference bake;
-every row under 5 s is the best of ``--rounds`` calls, on both sides.
+(log-log interpolation along Cycles' rows that are monotone: time up and error down with the
+samples; a row that is not is left out and named, a row slowed by the machine is named) over
+ours. Ours is timed as the user clicks it (``bpy.ops.advgfx.bake_radiosity`` on the selected
+walls), warm (the session's first call, which pays the ray engine's imports, is timed apart), as
+Cycles' rows are after its reference bake. Every row is the best of N calls (``calls_for``: N =
+``--rounds``, at least 3, for a row under 2 s, 2 under 10 s, else 1), ours and Cycles alternating
+call by call in each round so that a change of the machine's load hits both; the load average
+at each round's start and the run's total time are printed (~4 min at load ~3).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -140,17 +145,54 @@ def ours(bpy, pkg, objects, samples, patch_size):
             reports.get(objects[0], "bake_radiosity"))
 
 
-def best_of(run, rounds, cheap=5.0):
-    """``run()`` -> (seconds, ...): the fastest of ``rounds`` calls, or of one when a call takes
-    longer than ``cheap`` seconds (the long rows are less sensitive to the shared machine)."""
-    best = run()
-    for _ in range(rounds - 1):
-        if best[0] > cheap:
+def calls_for(seconds, rounds):
+    """How many calls a row gets from the time of its first: ``rounds`` (at least 3) under 2 s
+    (a shared machine's load swings a short bake by 2x), 2 under 10 s, else 1."""
+    return max(rounds, 3) if seconds < 2.0 else 2 if seconds < 10.0 else 1
+
+
+def interleaved(ours_jobs, cycles_jobs, rounds):
+    """Best of N for every row, ours and Cycles alternating within each round (so a change of
+    the machine's load hits both sides): ``*_jobs`` are ``[(key, run)]`` with ``run()`` ->
+    (seconds, ...). Round 0 calls every row once and fixes its N (``calls_for``); the later
+    rounds call the rows that still need calls. Returns ``{key: (best result, all seconds)}``
+    and the load averages (1 min) seen at the start of each round."""
+    got, calls, loads = {}, {}, []
+    for r in range(max(rounds, 3)):
+        a = [(k, f) for k, f in ours_jobs if r == 0 or calls[k] > r]
+        b = [(k, f) for k, f in cycles_jobs if r == 0 or calls[k] > r]
+        if not a and not b:
             break
-        got = run()
-        if got[0] < best[0]:
-            best = got
-    return best
+        loads.append(os.getloadavg()[0])
+        order = [job for pair in zip(a, b) for job in pair] + a[len(b):] + b[len(a):]
+        for key, run in order:
+            res = run()
+            if r == 0:
+                calls[key] = calls_for(res[0], rounds)
+                got[key] = (res, [res[0]])
+            else:
+                best, times = got[key]
+                got[key] = (res if res[0] < best[0] else best, times + [res[0]])
+    return got, loads
+
+
+def monotone_rows(rows):
+    """Cycles' rows fit to interpolate along: sorted by samples, each kept row must take longer
+    and reach a lower error than the last kept one; the others are returned apart (flagged).
+    Also flags (but keeps) a row whose cost per added sample from the row before is over 2x that
+    to the row after: a row slowed by the machine, which bends the interpolation towards it."""
+    kept, dropped, slowed = [], [], []
+    for r in sorted(rows, key=lambda r: r["samples"]):
+        if kept and not (r["time"] > kept[-1]["time"] and r["error"] < kept[-1]["error"]):
+            dropped.append(r)
+        else:
+            kept.append(r)
+    for a, b, c in zip(kept, kept[1:], kept[2:]):
+        before = (b["time"] - a["time"]) / (b["samples"] - a["samples"])
+        after = (c["time"] - b["time"]) / (c["samples"] - b["samples"])
+        if before > 2 * after:
+            slowed.append(b)
+    return kept, dropped, slowed
 
 
 def picture(bpy, objects, attribute, path, size=(480, 480)):
@@ -229,7 +271,7 @@ import _loader
 import bench_radiosity as b
 bpy.ops.wm.read_factory_settings(use_empty=True)
 package = _loader.load_package()
-if hasattr(b, "best_of"):  # a checkout whose ours() calls the operator
+if hasattr(b, "best_of") or hasattr(b, "interleaved"):  # a checkout whose ours() calls the operator
     package.register()
 pkg = package.__name__
 walls = b.cornell_box(bpy, int(sys.argv[2]))
@@ -285,7 +327,7 @@ def main():
     parser.add_argument("--picture", default=str(ROOT / "docs" / "radiosity_cornell.png"))
     parser.add_argument("--baseline", default=None,
                         help="another checkout (e.g. /work/main) whose radiosity is timed too, rows 'before'")
-    parser.add_argument("--rounds", type=int, default=5, help="best of this many calls (rows under 5 s), both sides")
+    parser.add_argument("--rounds", type=int, default=5, help="best of this many calls (at least 3) for rows under 2 s, 2 under 10 s, else 1; both sides, alternating")
     parser.add_argument("--split-study", action="store_true",
                         help="only: would a finer or adaptive patch split pay (a sharp shadow on big faces)")
     parser.add_argument("--scale", type=int, default=0,
@@ -310,6 +352,7 @@ def main():
                   f"{dt:.1f} s (bake {rep['time_s']:.1f} s: {rep['phases_s']}), {rep['rays']:,} rays, "
                   f"{rep['iterations']} iterations, stderr mean {rep['stderr_mean']:.4f}")
         return
+    t_start = time.perf_counter()
     walls = cornell_box(bpy, args.grid)
     _world_black(bpy)
     objects = walls
@@ -325,42 +368,58 @@ def main():
         attr.data.foreach_get("color", buf)
         o.data.color_attributes.new("cycles_reference", "FLOAT_COLOR", "POINT").data.foreach_set("color", buf)
     print(f"reference: Cycles {ref_samples} samples, {t_ref:.1f} s, mean {ref.mean():.4f}", file=sys.stderr)
+    cycles_counts = (16, 64) if args.quick else (16, 32, 64, 128, 256, 1024)
+    ours_rows = [(patch, s) for patch, counts in ((0.0, (16, 32, 64, 256, 1024)), (0.04, (16, 64, 256)))
+                 for s in ((16, 64) if args.quick else counts)]
+    got, loads = interleaved(
+        [(("ours", p, s), lambda p=p, s=s: ours(bpy, pkg, objects, s, p)) for p, s in ours_rows],
+        [(("cycles", None, s), lambda s=s: cycles_bake(bpy, objects, s)) for s in cycles_counts], args.rounds)
+    loads.append(os.getloadavg()[0])
     rows = []
-    for s in ((16, 64) if args.quick else (16, 64, 256, 1024)):
-        dt, values = best_of(lambda: cycles_bake(bpy, objects, s), args.rounds)
+    for s in cycles_counts:
+        (dt, values), times = got[("cycles", None, s)]
         rows.append(dict(method="cycles", samples=s, patch=None, time=dt, error=float(np.abs(values - ref).mean()),
-                         stderr=None))
+                         stderr=None, times=times))
     cycles_rows = list(rows)
-    for patch, counts in ((0.0, (16, 32, 64, 256, 1024)), (0.04, (16, 64, 256))):
-        for s in ((16, 64) if args.quick else counts):
-            dt, values, err, rep = best_of(lambda: ours(bpy, pkg, objects, s, patch), args.rounds)
-            rows.append(dict(method="ours", samples=s, patch=patch, time=dt, error=float(np.abs(values - ref).mean()),
-                             stderr=float(err.mean()), patches=rep["patches"], rays=rep["rays"],
-                             iterations=rep["iterations"], residual=rep["residual"],
-                             energy_balance=rep["energy_balance"], phases=rep["phases_s"]))
-    if args.baseline:
-        rows += baseline_rows(args.baseline, args.grid, (16, 64) if args.quick else (16, 64, 256, 1024), ref)
+    for patch, s in ours_rows:
+        (dt, values, err, rep), times = got[("ours", patch, s)]
+        rows.append(dict(method="ours", samples=s, patch=patch, time=dt, error=float(np.abs(values - ref).mean()),
+                         stderr=float(err.mean()), patches=rep["patches"], rays=rep["rays"],
+                         iterations=rep["iterations"], residual=rep["residual"],
+                         energy_balance=rep["energy_balance"], phases=rep["phases_s"], times=times))
     # pictures: the finest of ours, and the reference, side by side in two files
     ours(bpy, pkg, objects, 1024 if not args.quick else 64, 0.0)
     picture(bpy, objects, "radiosity", args.picture)
     picture(bpy, objects, "cycles_reference", args.picture.replace(".png", "_cycles.png"))
-    print(f"| method | samples | patch size | patches | time (s) | error (mean abs) | reported stderr (mean) |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    print(f"| method | samples | patch size | patches | time (s), best | calls | median (s) | error (mean abs) "
+          f"| reported stderr (mean) |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
+        times = r.get("times", [r["time"]])
         print(f"| {r['method']} | {r['samples']} | {r['patch'] if r['patch'] is not None else '-'} | "
-              f"{r.get('patches', '-')} | {r['time']:.3f} | {r['error']:.4f} | "
-              f"{r['stderr'] if r['stderr'] is not None else float('nan'):.4f} |")
+              f"{r.get('patches', '-')} | {r['time']:.3f} | {len(times)} | {float(np.median(times)):.3f} | "
+              f"{r['error']:.4f} | {r['stderr'] if r['stderr'] is not None else float('nan'):.4f} |")
+    kept, dropped, slowed = monotone_rows(cycles_rows)
+    print(f"\nCycles' rows interpolated along (time up, error down with samples): "
+          f"{', '.join(str(r['samples']) for r in kept)}"
+          + (f"; NOT monotone, left out: {', '.join(str(r['samples']) for r in dropped)}" if dropped else
+             "; every row monotone")
+          + (f"; slowed (cost per sample before it over 2x after it), kept: "
+             f"{', '.join(str(r['samples']) for r in slowed)}" if slowed else ""))
     print("\n| ours | time (s) | error | Cycles time at that error (s) | Cycles / ours |")
     print("|---|---:|---:|---:|---:|")
     for r in rows:
         if r["method"] == "cycles":
             continue
-        tc = at_error(cycles_rows, r["error"], extrapolate=True)
+        tc = at_error(kept, r["error"], extrapolate=True)
         ratio = f"{abs(tc) / r['time']:.1f}x" + (" (extrapolated)" if tc < 0 else "")
         print(f"| {r['method']}: {r['samples']} rays, patch {r['patch']} | {r['time']:.3f} | {r['error']:.4f} | "
               f"{abs(tc):.2f}{' (extrapolated)' if tc < 0 else ''} | {ratio} |")
+    print(f"\nload average (1 min) at each round's start and at the end: {', '.join(f'{x:.1f}' for x in loads)}; "
+          f"whole run {time.perf_counter() - t_start:.0f} s")
     print(f"\nours, first call in the session (16 rays, faces): {cold:.3f} s", file=sys.stderr)
-    print(json.dumps({"reference_time": t_ref, "first_call_time": cold, "reference_samples": ref_samples, "rows": rows}), file=sys.stderr)
+    print(json.dumps({"reference_time": t_ref, "first_call_time": cold, "reference_samples": ref_samples,
+                      "loads": loads, "rows": rows}), file=sys.stderr)
 
 
 if __name__ == "__main__":
