@@ -185,18 +185,53 @@ def test_cli_bake_radiosity(tmp_path, blender):
     bpy.ops.wm.save_as_mainfile(filepath=str(src))
     out = tmp_path / "baked.blend"
     proc = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "16",
-                           "--patch-size", "0.2", "--patch-samples", "8", "-o", str(out)], capture_output=True, text=True, timeout=120)
+                           "--patch-size", "0.2", "--patch-samples", "8", "--tolerance", "0.01", "-o", str(out)],
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     lines = [json.loads(s) for s in proc.stdout.strip().splitlines()]
     assert sorted(r["object"] for r in lines) == ["back", "ceiling", "floor", "left", "right"]
     for key in ("patches", "rays", "iterations", "residual", "energy_balance", "stderr_mean", "time_s"):
         assert key in lines[0]
-    assert lines[0]["patch_size"] == 0.2 and out.is_file()
+    assert lines[0]["patch_size"] == 0.2 and out.is_file() and lines[0]["residual"] <= 0.01
     assert lines[0]["samples"] == 16 and lines[0]["patch_samples"] == 8
     assert lines[0]["rays"] >= lines[0]["patches"] * 8 + sum(r["V"] for r in lines) * 16
     bad = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "0"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "samples" in bad.stderr
+
+
+def test_cli_options_take_effect(tmp_path, blender):
+    # every option the issue names, each seen in the JSON: a plane (UVs squeezed to the middle
+    # half) on the floor of the box, baked alone (--object) to a 16² image with a 2-texel
+    # margin: its texels 4..11 each way covered, 2..13 filled; 3 sweeps at tolerance 0 (the
+    # residual still over 0.01, the tolerance the run above stopped at); --bounces 2 stops at 2
+    import bpy
+
+    _box(bpy, 3)
+    bpy.ops.mesh.primitive_plane_add(size=0.4, location=(0.5, 0.5, 0.01))
+    plane = bpy.context.object
+    uv = plane.data.uv_layers.active.data
+    flat = np.empty(2 * len(uv), np.float32)
+    uv.foreach_get("uv", flat)
+    uv.foreach_set("uv", (0.25 + 0.5 * flat).astype(np.float32))
+    src = tmp_path / "box_plane.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+
+    def run(*options):
+        proc = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--object", plane.name,
+                               "--samples", "8", *options], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        (line,) = [json.loads(s) for s in proc.stdout.strip().splitlines()]
+        return line
+
+    a = run("--target", "image", "--image-size", "16", "--margin", "2", "--tolerance", "0", "--max-iterations", "3",
+            "-o", str(tmp_path / "a.blend"))
+    assert a["object"] == plane.name and a["image_size"] == 16
+    assert a["texels"] == 8 * 8 and a["texels_margin"] == 12 * 12 - 8 * 8, a
+    assert Path(a["radiosity_path"]).is_file() and a["radiosity_path"].endswith(".exr")
+    assert a["iterations"] == 3 and a["residual"] > 0.01 and a["tolerance"] == 0
+    b = run("--bounces", "2", "--tolerance", "0", "-o", str(tmp_path / "b.blend"))
+    assert b["iterations"] == 2 and "texels" not in b
 
 
 def test_lamp_under_the_ceiling_lights_it_from_its_back(blender):

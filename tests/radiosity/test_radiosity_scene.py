@@ -185,7 +185,8 @@ def test_esc_in_the_modal_run_writes_nothing(blender):
     _world_black(bpy)
     mod = _mod(blender)
     op_class = mod.ADVGFX_OT_bake_radiosity
-    context = SimpleNamespace(window_manager=SimpleNamespace(progress_update=lambda value: None))
+    bar = []  # the progress bar's values (window_manager.progress_update: 0..100)
+    context = SimpleNamespace(window_manager=SimpleNamespace(progress_update=bar.append))
 
     def operator():
         op = SimpleNamespace(messages=[], _stop=lambda context: None)
@@ -201,6 +202,8 @@ def test_esc_in_the_modal_run_writes_nothing(blender):
     assert op_class.modal(op, context, esc) == {"CANCELLED"}
     assert all("radiosity" not in w.data.color_attributes for w in walls)
     assert op.messages and "nothing was changed" in op.messages[-1][1]
+    assert len(bar) == 3 and bar == sorted(bar) and 0 <= bar[0], bar
+    bar.clear()
     op = operator()
     for _ in range(1000):
         got = op_class.modal(op, context, timer)
@@ -208,6 +211,7 @@ def test_esc_in_the_modal_run_writes_nothing(blender):
             break
     assert got == {"FINISHED"}
     assert all("radiosity" in w.data.color_attributes for w in walls)
+    assert len(bar) > 3 and bar == sorted(bar) and 0 <= bar[0] and bar[-1] <= 100 and bar[-1] > bar[0], bar
 
 
 def test_patch_size_bias_falls_with_the_patch_size(blender):
@@ -276,6 +280,11 @@ def test_the_other_meshes_reflect_occlude_or_are_left_out(blender):
     more = got["REFLECTORS"] - got["OCCLUDERS"]
     assert more.min() > -1e-6 and more.mean() > 1e-3 * got["OCCLUDERS"].mean(), more.mean()
     assert np.all(got["NONE"] == 0) and reports["NONE"]["emitted"] == 0
+    # the lamp turned to face away from the floor: its back emits as its front (as Cycles')
+    lamp.rotation_euler = (0, 0, 0)
+    mod.bake_radiosity_reports([floor], settings, others="OCCLUDERS")
+    back, err = _colours([floor], "radiosity"), _colours([floor], "radiosity_stderr")
+    assert np.all(np.abs(back[under] - exact[:, None]) < 4 * err[under] + 1e-6), (back[under, 0], exact)
 
 
 def test_lights_cast_shadows(blender):
@@ -298,3 +307,56 @@ def test_lights_cast_shadows(blender):
     outside = np.any(np.abs(crossing - [0.1, 0.05]) > 0.25 + 1e-3, axis=1)
     assert inside.sum() >= 9 and np.all(got[inside] == 0)
     assert np.allclose(got[outside], lit[outside], rtol=5e-4)
+
+
+@pytest.mark.parametrize("rho", [0.5, 0.9])
+def test_furnace_against_cycles(blender, rho):
+    # a closed box (six 3 x 3 grids, normals inwards), reflectance ρ and emitted radiance 1
+    # everywhere: L = 1 / (1 − ρ) at every point; Cycles' own Combined bake (256 bounces,
+    # clamps off) is that too, and ours is it to the residual (tolerance 1e-7)
+    import bpy
+
+    from bench_radiosity import _grid, _material, _world_black, cycles_bake
+
+    _world_black(bpy)
+    mat = _material(bpy, "furnace", (rho, rho, rho), emission=1.0)
+    x, y, z = np.eye(3)
+    walls = [_grid(bpy, name, o, u, v, 3, mat) for name, o, u, v in (
+        ("floor", (0, 0, 0), x, y), ("ceiling", (0, 0, 1), y, x), ("back", (0, 1, 0), x, z),
+        ("front", (0, 0, 0), z, x), ("left", (0, 0, 0), y, z), ("right", (1, 0, 0), z, y))]
+    exact = 1 / (1 - rho)
+    t_ref, ref = cycles_bake(bpy, walls, 128, bounces=256)
+    mod = _mod(blender)
+    report = mod.bake_radiosity_reports(walls, mod.settings_from(samples=16, tolerance=1e-7, max_iterations=2000))[0]
+    got = _colours(walls, "radiosity")
+    assert report["residual"] <= 1e-7 and report["escaped"] == 0
+    assert np.abs(got - exact).max() <= 1e-6 * exact * (1 + exact), np.abs(got - exact).max()
+    # Cycles' paths end by Russian roulette: noisy per vertex, its mean to ~1% (1.996 and 9.94
+    # here at 128 samples; the issue measured 1.999 and 10.05 at 256)
+    assert abs(ref.mean() - exact) < 0.02 * exact, (ref.mean(), ref.std(), t_ref)
+    assert abs(got.mean() - ref.mean()) < 0.02 * exact
+
+
+def test_image_target_dilates_the_islands_by_the_margin(blender):
+    # under a sun every texel of a 0.5 grey plane is ρ S / π; the plane's UVs squeezed to the
+    # middle half of a 32² image cover its texels 8..23 each way (their centres inside
+    # [0.25, 0.75]); a margin of 3 fills 5..26 with the island's value (8-neighbour passes),
+    # and the rest stays 0
+    import bpy
+
+    plane = _grey_plane(bpy, n=4)
+    _light(bpy, "SUN", 2.0, angle=0.0)
+    uv = plane.data.uv_layers.active.data
+    flat = np.empty(2 * len(uv), np.float32)
+    uv.foreach_get("uv", flat)
+    uv.foreach_set("uv", (0.25 + 0.5 * flat).astype(np.float32))
+    mod = _mod(blender)
+    rep = mod.bake_radiosity_reports([plane], mod.settings_from(samples=8), target="IMAGE", image_size=32,
+                                     margin=3)[0]
+    px = np.empty(32 * 32 * 4, np.float32)
+    bpy.data.images[rep["radiosity_image"]].pixels.foreach_get(px)
+    px = px.reshape(32, 32, 4)[..., :3]
+    inside = np.zeros((32, 32), bool)
+    inside[5:27, 5:27] = True
+    assert rep["texels"] == 16 * 16 and rep["texels_margin"] == 22 * 22 - 16 * 16, rep
+    assert np.allclose(px[inside], 0.5 * 2.0 / math.pi, rtol=1e-4) and np.all(px[~inside] == 0)
