@@ -105,6 +105,41 @@ def test_cornell_box_agrees_with_cycles(blender):
     assert abs(bias) < 0.5 * flat, (bias, flat)
 
 
+def test_cornell_box_within_the_reported_error_of_cycles(blender):
+    # the issue's oracle vertex by vertex: ours against Cycles (two 256-sample bakes of its own,
+    # seeds 0 and 1: their mean is the reference, their difference its noise, pooled per wall
+    # and channel), each difference in units of the combined error sqrt(ours² + Cycles'²):
+    # the mean square comes to ~1 for an honest error and no bias (above 1 if ours were biased
+    # or its reported error too small; below if too large). Measured: 0.92 (1% of them over 3
+    # errors); the flat patches' bias left in (near=0) 7.3 on the faces, 2.8 at half their
+    # size; our reported error halved 2.4
+    import bpy
+
+    from bench_radiosity import cycles_bake
+
+    walls = _box(bpy, 6)
+    scene = bpy.context.scene
+    bakes = []
+    for seed in (0, 1):
+        scene.cycles.seed = seed
+        bakes.append(cycles_bake(bpy, walls, 256)[1])
+    ref = (bakes[0] + bakes[1]) / 2
+    noise = (bakes[0] - bakes[1]) ** 2 / 4  # the variance of their mean, one vertex's estimate
+    k = 0
+    for w in walls:  # pooled over each wall, per channel
+        n = len(w.data.vertices)
+        noise[k:k + n] = noise[k:k + n].mean(axis=0)
+        k += n
+    bpy.ops.object.select_all(action="DESELECT")
+    for w in walls:
+        w.select_set(True)
+    bpy.context.view_layer.objects.active = walls[0]
+    assert bpy.ops.advgfx.bake_radiosity(samples=64) == {"FINISHED"}
+    ours, err = _colours(walls, "radiosity"), _colours(walls, "radiosity_stderr")
+    z2 = (ours - ref) ** 2 / (err**2 + noise)
+    assert 0.2 < z2.mean() < 1.5 and np.mean(z2 > 9) < 0.02, (z2.mean(), np.mean(z2 > 9))
+
+
 def test_point_light_over_a_plane(blender):
     import bpy
 

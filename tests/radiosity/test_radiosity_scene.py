@@ -280,6 +280,7 @@ def test_the_other_meshes_reflect_occlude_or_are_left_out(blender):
     more = got["REFLECTORS"] - got["OCCLUDERS"]
     assert more.min() > -1e-6 and more.mean() > 1e-3 * got["OCCLUDERS"].mean(), more.mean()
     assert np.all(got["NONE"] == 0) and reports["NONE"]["emitted"] == 0
+    assert "radiosity" not in lamp.data.color_attributes  # the others are solved, never written
     # the lamp turned to face away from the floor: its back emits as its front (as Cycles')
     lamp.rotation_euler = (0, 0, 0)
     mod.bake_radiosity_reports([floor], settings, others="OCCLUDERS")
@@ -287,25 +288,29 @@ def test_the_other_meshes_reflect_occlude_or_are_left_out(blender):
     assert np.all(np.abs(back[under] - exact[:, None]) < 4 * err[under] + 1e-6), (back[under, 0], exact)
 
 
-def test_lights_cast_shadows(blender):
-    # a point light 1 m over the plane and a 0.5 m square occluder (it absorbs) 0.5 m under
-    # it: the vertices whose line to the light crosses the square get nothing, the others the
-    # point light's closed form ρ I cos θ / (π r²)
+@pytest.mark.parametrize("kind", ["POINT", "SUN"])
+def test_lights_cast_shadows(blender, kind):
+    # a point light 1 m over the plane (or a sun straight down) and a 0.5 m square occluder (it
+    # absorbs) 0.5 m up: the vertices whose line to the light crosses the square get nothing,
+    # the others the light's closed form, ρ I cos θ / (π r²) or ρ S / π
     import bpy
 
     plane = _grey_plane(bpy, n=8)
-    _light(bpy, "POINT", 100.0, shadow_soft_size=0.0)
+    if kind == "POINT":
+        _light(bpy, "POINT", 100.0, shadow_soft_size=0.0)
+    else:
+        _light(bpy, "SUN", 2.0, angle=0.0)
     bpy.ops.mesh.primitive_plane_add(size=0.5, location=(0.1, 0.05, 0.5))
     mod = _mod(blender)
     mod.bake_radiosity_reports([plane], mod.settings_from(samples=8), others="OCCLUDERS")
     got = _colours([plane], "radiosity")[:, 0]
     V = np.array([v.co[:] for v in plane.data.vertices])
     r2 = (V[:, :2] ** 2).sum(axis=1) + 1
-    lit = 0.5 * 100 / (4 * math.pi) / r2**1.5 / math.pi
-    crossing = V[:, :2] * 0.5  # where the line to the light passes z = 0.5
+    lit = 0.5 * 100 / (4 * math.pi) / r2**1.5 / math.pi if kind == "POINT" else np.full(len(V), 0.5 * 2.0 / math.pi)
+    crossing = V[:, :2] * (0.5 if kind == "POINT" else 1.0)  # where the line to the light passes z = 0.5
     inside = np.all(np.abs(crossing - [0.1, 0.05]) < 0.25 - 1e-3, axis=1)
     outside = np.any(np.abs(crossing - [0.1, 0.05]) > 0.25 + 1e-3, axis=1)
-    assert inside.sum() >= 9 and np.all(got[inside] == 0)
+    assert inside.sum() >= 4 and np.all(got[inside] == 0)
     assert np.allclose(got[outside], lit[outside], rtol=5e-4)
 
 
