@@ -31,6 +31,15 @@ def _box(bpy, n=6):
     return walls
 
 
+def _bake_selected(bpy, walls, **options):
+    """What the user clicks: ``advgfx.bake_radiosity`` on the selected walls."""
+    bpy.ops.object.select_all(action="DESELECT")
+    for w in walls:
+        w.select_set(True)
+    bpy.context.view_layer.objects.active = walls[0]
+    assert bpy.ops.advgfx.bake_radiosity(**options) == {"FINISHED"}
+
+
 def _mod(blender):
     import importlib
 
@@ -48,11 +57,7 @@ def test_reported_stderr_on_the_cornell_box_against_the_spread_over_seeds(blende
     walls = _box(bpy, 12)
     runs, reported = [], []
     for seed in range(16):
-        bpy.ops.object.select_all(action="DESELECT")
-        for w in walls:
-            w.select_set(True)
-        bpy.context.view_layer.objects.active = walls[0]
-        assert bpy.ops.advgfx.bake_radiosity(samples=64, seed=seed) == {"FINISHED"}
+        _bake_selected(bpy, walls, samples=64, seed=seed)
         runs.append(_colours(walls, "radiosity"))
         reported.append(_colours(walls, "radiosity_stderr"))
     spread, reported = np.std(runs, axis=0, ddof=1), np.mean(reported, axis=0)
@@ -68,11 +73,7 @@ def test_cornell_box_agrees_with_cycles(blender):
 
     walls = _box(bpy, 6)
     _, ref = cycles_bake(bpy, walls, 64)
-    bpy.ops.object.select_all(action="DESELECT")
-    for w in walls:
-        w.select_set(True)
-    bpy.context.view_layer.objects.active = walls[0]
-    assert bpy.ops.advgfx.bake_radiosity(samples=128) == {"FINISHED"}
+    _bake_selected(bpy, walls, samples=128)
     ours, err = _colours(walls, "radiosity"), _colours(walls, "radiosity_stderr")
     report = blender.addon.reports.get(walls[0], "bake_radiosity")
     for key in ("patches", "rays", "iterations", "residual", "energy_balance", "stderr_mean", "time_s", "phases_s"):
@@ -130,11 +131,7 @@ def test_cornell_box_within_the_reported_error_of_cycles(blender):
         n = len(w.data.vertices)
         noise[k:k + n] = noise[k:k + n].mean(axis=0)
         k += n
-    bpy.ops.object.select_all(action="DESELECT")
-    for w in walls:
-        w.select_set(True)
-    bpy.context.view_layer.objects.active = walls[0]
-    assert bpy.ops.advgfx.bake_radiosity(samples=64) == {"FINISHED"}
+    _bake_selected(bpy, walls, samples=64)
     ours, err = _colours(walls, "radiosity"), _colours(walls, "radiosity_stderr")
     z2 = (ours - ref) ** 2 / (err**2 + noise)
     assert 0.2 < z2.mean() < 1.5 and np.mean(z2 > 9) < 0.02, (z2.mean(), np.mean(z2 > 9))
