@@ -31,6 +31,15 @@ def _box(bpy, n=6):
     return walls
 
 
+def _bake_selected(bpy, walls, **options):
+    """What the user clicks: ``advgfx.bake_radiosity`` on the selected walls."""
+    bpy.ops.object.select_all(action="DESELECT")
+    for w in walls:
+        w.select_set(True)
+    bpy.context.view_layer.objects.active = walls[0]
+    assert bpy.ops.advgfx.bake_radiosity(**options) == {"FINISHED"}
+
+
 def _mod(blender):
     import importlib
 
@@ -48,11 +57,7 @@ def test_reported_stderr_on_the_cornell_box_against_the_spread_over_seeds(blende
     walls = _box(bpy, 12)
     runs, reported = [], []
     for seed in range(16):
-        bpy.ops.object.select_all(action="DESELECT")
-        for w in walls:
-            w.select_set(True)
-        bpy.context.view_layer.objects.active = walls[0]
-        assert bpy.ops.advgfx.bake_radiosity(samples=64, seed=seed) == {"FINISHED"}
+        _bake_selected(bpy, walls, samples=64, seed=seed)
         runs.append(_colours(walls, "radiosity"))
         reported.append(_colours(walls, "radiosity_stderr"))
     spread, reported = np.std(runs, axis=0, ddof=1), np.mean(reported, axis=0)
@@ -68,11 +73,7 @@ def test_cornell_box_agrees_with_cycles(blender):
 
     walls = _box(bpy, 6)
     _, ref = cycles_bake(bpy, walls, 64)
-    bpy.ops.object.select_all(action="DESELECT")
-    for w in walls:
-        w.select_set(True)
-    bpy.context.view_layer.objects.active = walls[0]
-    assert bpy.ops.advgfx.bake_radiosity(samples=128) == {"FINISHED"}
+    _bake_selected(bpy, walls, samples=128)
     ours, err = _colours(walls, "radiosity"), _colours(walls, "radiosity_stderr")
     report = blender.addon.reports.get(walls[0], "bake_radiosity")
     for key in ("patches", "rays", "iterations", "residual", "energy_balance", "stderr_mean", "time_s", "phases_s"):
@@ -103,6 +104,37 @@ def test_cornell_box_agrees_with_cycles(blender):
     _mod(blender).bake_radiosity_reports(walls, settings)
     flat = (_colours(walls, "radiosity") - ref)[crease].mean()
     assert abs(bias) < 0.5 * flat, (bias, flat)
+
+
+def test_cornell_box_within_the_reported_error_of_cycles(blender):
+    # the issue's oracle vertex by vertex: ours against Cycles (two 256-sample bakes of its own,
+    # seeds 0 and 1: their mean is the reference, their difference its noise, pooled per wall
+    # and channel), each difference in units of the combined error sqrt(ours² + Cycles'²):
+    # the mean square comes to ~1 for an honest error and no bias (above 1 if ours were biased
+    # or its reported error too small; below if too large). Measured: 0.92 (1% of them over 3
+    # errors); the flat patches' bias left in (near=0) 7.3 on the faces, 2.8 at half their
+    # size; our reported error halved 2.4
+    import bpy
+
+    from bench_radiosity import cycles_bake
+
+    walls = _box(bpy, 6)
+    scene = bpy.context.scene
+    bakes = []
+    for seed in (0, 1):
+        scene.cycles.seed = seed
+        bakes.append(cycles_bake(bpy, walls, 256)[1])
+    ref = (bakes[0] + bakes[1]) / 2
+    noise = (bakes[0] - bakes[1]) ** 2 / 4  # the variance of their mean, one vertex's estimate
+    k = 0
+    for w in walls:  # pooled over each wall, per channel
+        n = len(w.data.vertices)
+        noise[k:k + n] = noise[k:k + n].mean(axis=0)
+        k += n
+    _bake_selected(bpy, walls, samples=64)
+    ours, err = _colours(walls, "radiosity"), _colours(walls, "radiosity_stderr")
+    z2 = (ours - ref) ** 2 / (err**2 + noise)
+    assert 0.2 < z2.mean() < 1.5 and np.mean(z2 > 9) < 0.02, (z2.mean(), np.mean(z2 > 9))
 
 
 def test_point_light_over_a_plane(blender):
@@ -185,18 +217,53 @@ def test_cli_bake_radiosity(tmp_path, blender):
     bpy.ops.wm.save_as_mainfile(filepath=str(src))
     out = tmp_path / "baked.blend"
     proc = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "16",
-                           "--patch-size", "0.2", "--patch-samples", "8", "-o", str(out)], capture_output=True, text=True, timeout=120)
+                           "--patch-size", "0.2", "--patch-samples", "8", "--tolerance", "0.01", "-o", str(out)],
+                          capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     lines = [json.loads(s) for s in proc.stdout.strip().splitlines()]
     assert sorted(r["object"] for r in lines) == ["back", "ceiling", "floor", "left", "right"]
     for key in ("patches", "rays", "iterations", "residual", "energy_balance", "stderr_mean", "time_s"):
         assert key in lines[0]
-    assert lines[0]["patch_size"] == 0.2 and out.is_file()
+    assert lines[0]["patch_size"] == 0.2 and out.is_file() and lines[0]["residual"] <= 0.01
     assert lines[0]["samples"] == 16 and lines[0]["patch_samples"] == 8
     assert lines[0]["rays"] >= lines[0]["patches"] * 8 + sum(r["V"] for r in lines) * 16
     bad = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "0"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "samples" in bad.stderr
+
+
+def test_cli_options_take_effect(tmp_path, blender):
+    # every option the issue names, each seen in the JSON: a plane (UVs squeezed to the middle
+    # half) on the floor of the box, baked alone (--object) to a 16² image with a 2-texel
+    # margin: its texels 4..11 each way covered, 2..13 filled; 3 sweeps at tolerance 0 (the
+    # residual still over 0.01, the tolerance the run above stopped at); --bounces 2 stops at 2
+    import bpy
+
+    _box(bpy, 3)
+    bpy.ops.mesh.primitive_plane_add(size=0.4, location=(0.5, 0.5, 0.01))
+    plane = bpy.context.object
+    uv = plane.data.uv_layers.active.data
+    flat = np.empty(2 * len(uv), np.float32)
+    uv.foreach_get("uv", flat)
+    uv.foreach_set("uv", (0.25 + 0.5 * flat).astype(np.float32))
+    src = tmp_path / "box_plane.blend"
+    bpy.ops.wm.save_as_mainfile(filepath=str(src))
+
+    def run(*options):
+        proc = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--object", plane.name,
+                               "--samples", "8", *options], capture_output=True, text=True, timeout=120)
+        assert proc.returncode == 0, proc.stderr
+        (line,) = [json.loads(s) for s in proc.stdout.strip().splitlines()]
+        return line
+
+    a = run("--target", "image", "--image-size", "16", "--margin", "2", "--tolerance", "0", "--max-iterations", "3",
+            "-o", str(tmp_path / "a.blend"))
+    assert a["object"] == plane.name and a["image_size"] == 16
+    assert a["texels"] == 8 * 8 and a["texels_margin"] == 12 * 12 - 8 * 8, a
+    assert Path(a["radiosity_path"]).is_file() and a["radiosity_path"].endswith(".exr")
+    assert a["iterations"] == 3 and a["residual"] > 0.01 and a["tolerance"] == 0
+    b = run("--bounces", "2", "--tolerance", "0", "-o", str(tmp_path / "b.blend"))
+    assert b["iterations"] == 2 and "texels" not in b
 
 
 def test_lamp_under_the_ceiling_lights_it_from_its_back(blender):
