@@ -117,3 +117,77 @@ def test_round_stats_equal_the_numpy_variance(m, sampler):
     np.testing.assert_array_equal(hits, f.sum(axis=1))
     expect = ao_sampler._round_variance(f, m, "jitter")
     np.testing.assert_allclose(var, expect, rtol=1e-15, atol=0)
+
+
+# -- the subdivision operator's topology steps (#17): counting sorts and the fan walk ------------
+@pytest.mark.parametrize("n, m", [(1, 0), (1, 5), (7, 1), (50, 2000), (3000, 40000)])
+def test_side_order_is_numpys_stable_argsort(n, m):
+    rng = np.random.default_rng(n + m)
+    a, b = rng.integers(0, n, m), rng.integers(0, n, m)
+    keys = np.minimum(a, b) * n + np.maximum(a, b)
+    assert np.array_equal(native.side_order(n, a, b), np.argsort(keys, kind="stable"))
+    assert np.array_equal(native.side_order(n, a), np.argsort(a, kind="stable"))
+
+
+def _topology_fields(V, offsets, corners, fans=True):
+    from addon.geometry.subdivision.sharpness import _vertex_fans_by_walking
+
+    topo = Topology(len(V), offsets, corners)
+    out = [topo.edges, topo.corner_edge, topo.edge_face_count, *topo.edge_corners]
+    if fans:
+        _vertex_fans_by_walking(topo)
+        out.append(topo.vertex_fans)
+    return out
+
+
+def _uv_charts():
+    """A grid with a seam (its right half's corners on their own value vertices) and two
+    triangles touching at one vertex: chains, cycles and a pinched vertex."""
+    V, offsets, corners = meshes.grid(6)
+    corners = corners.copy()
+    faces = np.repeat(np.arange(len(offsets) - 1), np.diff(offsets))
+    right = faces % 6 >= 3
+    corners[right] += len(V)
+    bow = (np.zeros((5, 3)), np.array([0, 3, 6]), np.array([0, 1, 2, 0, 3, 4]))
+    return [(np.zeros((2 * len(V), 3)), offsets, corners), bow]
+
+
+@pytest.mark.parametrize("case", range(len(cases()) + 2))
+def test_topology_is_the_same_through_the_c_sorts_and_walk(case):
+    V, offsets, corners = (cases() + _uv_charts())[case]
+    native_fields = _topology_fields(V, offsets, corners)
+    old = native.use_native(False)
+    try:
+        numpy_fields = _topology_fields(V, offsets, corners)
+    finally:
+        native.use_native(old)
+    for got, want in zip(native_fields, numpy_fields):
+        assert np.array_equal(got, want)
+
+
+@pytest.mark.parametrize("scheme", ["catmull_clark", "loop"])
+def test_refined_uvs_are_bit_identical_through_the_c_topology(scheme):
+    from addon.geometry.subdivision import catmull_clark, loop
+    from addon.geometry.subdivision.refine import corner_topology
+
+    V, offsets, corners = meshes.icosphere(3) if scheme == "loop" else meshes.grid(8)
+    rng = np.random.default_rng(3)
+    uv = rng.random((corners.size, 2))
+    uv[corners % 3 != 0] = V[corners[corners % 3 != 0], :2]   # welded away from a third of the corners
+    build = catmull_clark.catmull_clark_refinement if scheme == "catmull_clark" else loop.loop_refinement
+
+    def refinements():
+        vertex_values, value_index, _ = corner_topology(offsets, corners, uv)
+        return (build(len(V), offsets, corners, 2, cache=False), vertex_values,
+                build(len(vertex_values), offsets, value_index, 2, boundary="PRESERVE_CORNERS", cache=False))
+
+    got = refinements()
+    old = native.use_native(False)
+    try:
+        want = refinements()   # topology steps in numpy, applied below as the others (in C)
+    finally:
+        native.use_native(old)
+    for ref, values, uv_ref in (got, want):
+        assert np.array_equal(ref.corners, got[0].corners)
+        assert np.array_equal(ref.apply(V), got[0].apply(V))
+        assert np.array_equal(uv_ref.apply(values)[uv_ref.corners], got[2].apply(got[1])[got[2].corners])

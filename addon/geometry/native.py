@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance",
-           "mb_closed_topology", "sm_smooth", "ls_ring_sums"]
+           "mb_closed_topology", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans"]
 
 VERSION = 7  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -50,8 +50,11 @@ _SIGNATURES = {
     "advgfx_sm_smooth": [_I64, _I64, _I64] + [_PTR] * 6 + [ctypes.c_double] + [_PTR] * 3,
     # the subdivision operator's limit error (#17)
     "advgfx_ls_ring_sums": [_I64] * 4 + [_PTR] * 2 + [ctypes.c_double] * 2 + [_PTR],
+    # and its topology steps (#17)
+    "advgfx_ls_side_order": [_I64, _I64] + [_PTR] * 3,
+    "advgfx_ls_vertex_fans": [_I64, _I64] + [_PTR] * 4,
 }
-_RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p}
+_RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int}
 
 
 def _load():
@@ -123,6 +126,33 @@ def ls_ring_sums(n, corners, size, X, w_next, w_opp=0.0):
     _load().advgfx_ls_ring_sums(n, corners.size // size, size, X.shape[1], _ptr(corners, np.int64),
                                 _ptr(X, np.float64), float(w_next), float(w_opp), _ptr(out, np.float64))
     return out
+
+
+def side_order(n, a, b=None):
+    """(m,) int64 stable argsort of the sides ``(a[i], b[i])`` by ``(min, max)``: equal to
+    ``np.argsort(np.minimum(a, b) * n + np.maximum(a, b), kind="stable")`` (two counting sorts,
+    O(m + n)); without ``b`` the stable argsort of ``a``. Every value in ``[0, n)``."""
+    a = np.ascontiguousarray(a, dtype=np.int64)
+    b = None if b is None else np.ascontiguousarray(b, dtype=np.int64)
+    if a.ndim != 1 or (b is not None and a.shape != b.shape):
+        raise ValueError("a and b must be (m,) arrays of one length")
+    order = np.empty(a.size, dtype=np.int64)
+    if _load().advgfx_ls_side_order(int(n), a.size, _ptr(a, np.int64), None if b is None else _ptr(b, np.int64),
+                                    _ptr(order, np.int64)):
+        raise MemoryError("advgfx_ls_side_order: out of memory")
+    return order
+
+
+def vertex_fans(n, corners, succ):
+    """(n,) int64 number of fans around each vertex from ``succ`` (C,), the corner after each
+    corner around its vertex (-1 at a boundary); ``succ`` must be injective (see the C source)."""
+    corners = np.ascontiguousarray(corners, dtype=np.int64)
+    succ = np.ascontiguousarray(succ, dtype=np.int64)
+    fans = np.empty(int(n), dtype=np.int64)
+    visited = np.empty(corners.size, dtype=np.uint8)
+    _load().advgfx_ls_vertex_fans(int(n), corners.size, _ptr(corners, np.int64), _ptr(succ, np.int64),
+                                  _ptr(fans, np.int64), _ptr(visited, np.uint8))
+    return fans
 
 
 def csr_rows(op, rows, X, out):

@@ -1527,3 +1527,76 @@ void advgfx_ls_ring_sums(int64_t n, int64_t F, int64_t size, int64_t k, const in
         }
     }
 }
+
+/* Topology steps of the subdivision operator (#17, h_ops, second round): the sort of the
+ * face sides by edge and the walk around the vertices that the numpy paths
+ * (mesh.topology.Topology, subdivision.triangles.triangle_edges,
+ * subdivision.sharpness._vertex_fans_by_walking) do by argsorts and pointer doubling. */
+
+/* order = the stable argsort of the sides (a[i], b[i]) by their key (min, max), i.e.
+ * np.argsort(min * n + max, kind="stable"): two stable counting sorts (by max, then by min),
+ * O(m + n); with b NULL, the stable argsort of a alone (one counting sort). Every a[i], b[i]
+ * lies in [0, n). Returns 0, or -1 when out of memory. */
+static void ls_counting_pass(int64_t n, int64_t m, const int64_t *a, const int64_t *b, int lower,
+                             const int64_t *in, int64_t *out, int64_t *count)
+{
+#define LS_KEY(i) (b ? ((lower) == (a[i] < b[i]) ? a[i] : b[i]) : a[i])
+    memset(count, 0, (size_t)(n + 1) * sizeof(int64_t));
+    for (int64_t i = 0; i < m; ++i) count[LS_KEY(i) + 1]++;
+    for (int64_t v = 0; v < n; ++v) count[v + 1] += count[v];
+    for (int64_t j = 0; j < m; ++j) {
+        int64_t i = in ? in[j] : j;
+        out[count[LS_KEY(i)]++] = i;
+    }
+#undef LS_KEY
+}
+
+int advgfx_ls_side_order(int64_t n, int64_t m, const int64_t *a, const int64_t *b, int64_t *order)
+{
+    int64_t *count = (int64_t *)malloc((size_t)(n + 1) * sizeof(int64_t));
+    int64_t *tmp = b ? (int64_t *)malloc((size_t)(m > 0 ? m : 1) * sizeof(int64_t)) : NULL;
+    if (!count || (b && !tmp)) {
+        free(count);
+        free(tmp);
+        return -1;
+    }
+    if (b) {
+        ls_counting_pass(n, m, a, b, 0, NULL, tmp, count);     /* by the larger end */
+        ls_counting_pass(n, m, a, b, 1, tmp, order, count);    /* then the smaller, stably */
+    } else {
+        ls_counting_pass(n, m, a, NULL, 1, NULL, order, count);
+    }
+    free(count);
+    free(tmp);
+    return 0;
+}
+
+/* fans[v] = the number of fans of faces around v, from succ (C,): the corner that follows
+ * corner c around its vertex (-1: c's incoming side is a boundary). On the meshes the numpy
+ * walk accepts (edge-manifold, consistently oriented) succ is injective, so the corners of a
+ * vertex form chains and cycles: a chain is counted at its end (succ = -1), a cycle once, by
+ * walking it from its first unvisited corner. fans is (n,), overwritten; visited is (C,)
+ * scratch. */
+void advgfx_ls_vertex_fans(int64_t n, int64_t C, const int64_t *corners, const int64_t *succ,
+                           int64_t *fans, uint8_t *visited)
+{
+    memset(fans, 0, (size_t)n * sizeof(int64_t));
+    memset(visited, 0, (size_t)C);
+    /* chains: walk back is not needed; mark every corner reachable from a chain start */
+    for (int64_t c = 0; c < C; ++c) {
+        if (succ[c] < 0) fans[corners[c]]++;
+    }
+    /* corners on chains: those from which the walk reaches an end; mark them from the ends'
+     * predecessors is costly, so walk forward from every unvisited corner and classify */
+    for (int64_t c = 0; c < C; ++c) {
+        if (visited[c]) continue;
+        int64_t x = c;
+        while (x >= 0 && !visited[x]) {
+            visited[x] = 1;
+            x = succ[x];
+        }
+        /* the walk closed on its own start: a new cycle (a walk that reaches -1 or an already
+         * visited corner of another walk belongs to a chain or cycle counted before) */
+        if (x == c) fans[corners[c]]++;
+    }
+}

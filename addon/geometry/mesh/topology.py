@@ -18,7 +18,28 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["Topology", "connected_components", "faces_from_lists"]
+from .. import native
+
+__all__ = ["Topology", "connected_components", "faces_from_lists", "side_order"]
+
+
+def _native_sort(size, bound):
+    """Whether the C counting sort (:func:`..native.side_order`) should sort ``size`` keys below
+    ``bound``: it is O(size + bound), so only where the bound is not far above the count."""
+    return size >= 2 and bound <= 4 * size + 4096 and native.available()
+
+
+def side_order(n, a, b=None):
+    """``np.argsort(np.minimum(a, b) * n + np.maximum(a, b), kind="stable")`` of sides with ends
+    in ``[0, n)`` (without ``b``: the stable argsort of ``a``): two counting sorts in C when the
+    native library is there, else :func:`stable_order` of the keys (the same permutation)."""
+    a = np.asarray(a, dtype=np.int64)
+    if _native_sort(a.size, n):
+        return native.side_order(n, a, b)
+    if b is None:
+        return stable_order(a, n)
+    b = np.asarray(b, dtype=np.int64)
+    return stable_order(np.minimum(a, b) * n + np.maximum(a, b), n * n if n else 1)
 
 
 def stable_order(keys, bound=None):
@@ -30,6 +51,8 @@ def stable_order(keys, bound=None):
     if keys.size < 2:
         return np.arange(keys.size, dtype=np.int64)
     bound = int(keys.max()) + 1 if bound is None else int(bound)
+    if _native_sort(keys.size, bound):   # a counting sort in C (the same permutation)
+        return native.side_order(bound, keys)
     if bound * keys.size < 2 ** 62:
         return np.argsort(keys * keys.size + np.arange(keys.size, dtype=np.int64))
     return np.argsort(keys, kind="stable")
@@ -196,13 +219,14 @@ class Topology:
     def _edges_and_corner_edge(self):
         a = self.corners
         b = self.corners[self.corner_next]
-        keys = self._edge_keys(a, b)
         if self.extra_edges.size:
-            keys = np.concatenate([keys, self._edge_keys(self.extra_edges[:, 0], self.extra_edges[:, 1])])
+            a = np.concatenate([a, self.extra_edges[:, 0]])
+            b = np.concatenate([b, self.extra_edges[:, 1]])
+        keys = self._edge_keys(a, b)
         # one stable sort of the side keys gives the unique edges, every side's edge and, as a
         # by-product, the corners grouped by edge in corner order (:attr:`edge_corners`, which
         # would otherwise sort the corners' edges again)
-        order = stable_order(keys)
+        order = side_order(self.n_verts, a, b)
         sorted_keys = keys[order]
         first = np.empty(keys.size, dtype=bool)
         first[:1] = True

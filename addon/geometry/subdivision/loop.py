@@ -43,7 +43,7 @@ from .refine import (LevelStencil, Refinement, check_crease_shapes, check_crease
                      limit_distance, refine_positions, scheme_refinement)
 from .sharpness import _CREASE, _SMOOTH, sharpen_topological as _sharpen_topological
 from .sharpness import vertex_rules as _rules
-from .sparse import Masks, OperatorChain
+from .sparse import CSR, LazyChain, Masks, OperatorChain
 from ..mesh.topology import Topology
 
 from .triangles import _Halves, _compressed, _corner_slots, opposite_vertices, split_topology, triangle_topology
@@ -209,7 +209,10 @@ def _semi_sharp(es, vs):
     return bool(np.any((es > 0) & (es < INFINITE_SHARPNESS)) or np.any((vs > 0) & (vs < INFINITE_SHARPNESS)))
 
 
-def _build(n, offsets, corners, levels, beta, ec, vc, boundary, limit, triangulate):
+def _build(n, offsets, corners, levels, beta, ec, vc, boundary, limit, triangulate, csr=False):
+    """The refinement; without ``csr`` its CSR levels are a :class:`.sparse.LazyChain`
+    (assembled by running this again with ``csr=True`` the first time they are asked for),
+    and a level's CSR is built only for the rows its stencil does not compute."""
     topo, tri_parent = triangle_topology(n, offsets, corners, triangulate)
     topo0 = None if ec is None else (topo if tri_parent is None else Topology(n, offsets, corners))
     E = topo.n_edges
@@ -234,11 +237,16 @@ def _build(n, offsets, corners, levels, beta, ec, vc, boundary, limit, triangula
     for level in range(levels):
         if level and not manifold:
             es, vs = _sharpen_topological(topo, es, vs, boundary)
-        S, topo, es, vs, st = _refine_level(topo, es, vs, beta, lazy=lazy and level == levels - 1)
+        S, topo, es, vs, st = _refine_level(topo, es, vs, beta, lazy=lazy and level == levels - 1, csr=csr)
         ops.append(S)
         stencils.append(st)
         face_parent = np.repeat(face_parent, 4)
-    ref = Refinement(n, topo.offsets, topo.corners, face_parent, OperatorChain(ops),
+    if csr:
+        chain = OperatorChain(ops)
+    else:
+        chain = LazyChain(lambda: _build(n, offsets, corners, levels, beta, ec, vc, boundary, False, triangulate,
+                                         csr=True).ops.ops, [st.shape for st in stencils])
+    ref = Refinement(n, topo.offsets, topo.corners, face_parent, chain,
                      extra={"edge_sharpness": es, "vertex_sharpness": vs, "topology": topo,
                             "beta": beta, "boundary": boundary, "manifold": manifold,
                             "limit": limit}, stencils=stencils)
@@ -257,8 +265,10 @@ def _vertex_coefficients(topo, es, vs, ces, cvs, valence):
     return blend_coefficients(topo, es, vs, ces, cvs)
 
 
-def _refine_level(topo, es, vs, beta, stencil=True, lazy=False):
+def _refine_level(topo, es, vs, beta, stencil=True, lazy=False, csr=True):
     """One Loop level: (operator, child topology, child edge/vertex sharpness, stencil or None).
+    Without ``csr`` (and with the stencil) the operator is None where the stencil computes
+    every row itself (no rows to fix: a closed smooth mesh).
 
     The CSR is laid out directly in row order: vertex row ``v`` is itself then its edge ends in
     (v, e) order (:func:`_half_positions`, no sort of the entries), edge row ``e`` its two ends
@@ -291,41 +301,46 @@ def _refine_level(topo, es, vs, beta, stencil=True, lazy=False):
     b = _BETA_FUNCTIONS[beta](val)
     self_w = a_s * (1.0 - val * b) + a_c * CREASE_VERTEX_WEIGHTS[0] + a_k
 
-    # rows: vertex v at vstart[v] (self, then its ends), edge e at n + 2E + 4e
-    nnz = n + 6 * E
-    ind = np.empty(nnz, dtype=np.int64)
-    dat = np.empty(nnz)
-    vstart = h.start[:-1] + np.arange(n, dtype=np.int64)
-    ind[vstart] = np.arange(n, dtype=np.int64)
-    dat[vstart] = self_w
-    creased = a_c.any()
-    for own, other, pos in ((lo, hi, h.pos_lo), (hi, lo, h.pos_hi)):
-        slot = pos + own + 1
-        ind[slot] = other
-        w = a_s[own] * b[own]
-        if creased:
-            # the crease mask follows the parent's sharp edges where the parent is a crease, else the child's
-            sharp = np.where(p_rule[own] == _CREASE, es > 0, ces > 0)
-            w = w + a_c[own] * CREASE_VERTEX_WEIGHTS[1] * sharp
-        dat[slot] = w
-    eb = ind[n + 2 * E:].reshape(E, 4)
-    ed = dat[n + 2 * E:].reshape(E, 4)
-    eb[:, 0], eb[:, 1], eb[:, 2], eb[:, 3] = lo, hi, opp_c[:, 0], opp_c[:, 1]
-    ed[:, 0] = ed[:, 1] = w_end
-    ed[:, 2] = ed[:, 3] = w_opp
-    row_len = np.empty(n + E, dtype=np.int64)
-    np.add(valence, 1, out=row_len[:n])
-    row_len[n:] = 4
-    S = _compressed(row_len, ind, dat, (n + E, n))
-
-    st = None
+    fix = None
     if stencil:
         # rows the stencil computes: purely smooth vertices, smooth edges with two faces
         clean_v = (a_s == 1.0) & (a_c == 0.0) & (a_k == 0.0)
         clean_e = has_opp & (t == 0.0)
         fix = np.concatenate([np.flatnonzero(~clean_v), n + np.flatnonzero(~clean_e)])
+    S = None
+    if csr or fix is None or fix.size:
+        # rows: vertex v at vstart[v] (self, then its ends), edge e at n + 2E + 4e
+        nnz = n + 6 * E
+        ind = np.empty(nnz, dtype=np.int64)
+        dat = np.empty(nnz)
+        vstart = h.start[:-1] + np.arange(n, dtype=np.int64)
+        ind[vstart] = np.arange(n, dtype=np.int64)
+        dat[vstart] = self_w
+        creased = a_c.any()
+        for own, other, pos in ((lo, hi, h.pos_lo), (hi, lo, h.pos_hi)):
+            slot = pos + own + 1
+            ind[slot] = other
+            w = a_s[own] * b[own]
+            if creased:
+                # the crease mask follows the parent's sharp edges where the parent is a crease, else the child's
+                sharp = np.where(p_rule[own] == _CREASE, es > 0, ces > 0)
+                w = w + a_c[own] * CREASE_VERTEX_WEIGHTS[1] * sharp
+            dat[slot] = w
+        eb = ind[n + 2 * E:].reshape(E, 4)
+        ed = dat[n + 2 * E:].reshape(E, 4)
+        eb[:, 0], eb[:, 1], eb[:, 2], eb[:, 3] = lo, hi, opp_c[:, 0], opp_c[:, 1]
+        ed[:, 0] = ed[:, 1] = w_end
+        ed[:, 2] = ed[:, 3] = w_opp
+        row_len = np.empty(n + E, dtype=np.int64)
+        np.add(valence, 1, out=row_len[:n])
+        row_len[n:] = 4
+        S = _compressed(row_len, ind, dat, (n + E, n))
+
+    st = None
+    if stencil:
         st = _Stencil(n, E, lo, hi, opp_c, np.where(clean_v, 1.0 - val * b, 0.0),
-                      np.where(clean_v, 8.0 * b, 0.0), fix, S.take_rows(fix))
+                      np.where(clean_v, 8.0 * b, 0.0), fix,
+                      S.take_rows(fix) if S is not None else CSR(np.zeros(1, np.int64), fix, np.zeros(0), (0, n)))
 
     child = split_topology(topo, h, slots, lazy=lazy)
     # child sharpness: halves of a parent edge inherit s - 1; face-interior edges are smooth

@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import native
+
 __all__ = ["INFINITE_SHARPNESS", "crease_to_sharpness", "decrement_sharpness",
            "sharpen_topological", "repeated_vertices", "vertex_rules"]
 
@@ -115,6 +117,9 @@ def _vertex_fans_by_walking(topo):
     mate[a] = b
     mate[b] = a
     succ = mate[topo.corner_prev]
+    if native.available():   # one walk in C (the same counts)
+        topo.__dict__["vertex_fans"] = native.vertex_fans(topo.n_verts, corners, succ)
+        return
     ar = np.arange(C, dtype=np.int64)
     nxt = np.where(succ >= 0, succ, ar)
     label = ar.copy()

@@ -14,7 +14,8 @@ import numpy as np
 
 from .sharpness import _vertex_fans_by_walking
 from .sparse import CSR
-from ..mesh.topology import Topology
+from ..mesh.topology import Topology, side_order, _native_sort
+from .. import native
 
 
 def triangulate_faces(offsets, corners):
@@ -89,6 +90,8 @@ def radix_argsort(keys, bound):
     bits = max(int(bound) - 1, 1).bit_length()
     if keys.size < 2:
         return np.arange(keys.size, dtype=np.int64)
+    if _native_sort(keys.size, bound):   # one counting sort in C (the same permutation)
+        return native.side_order(int(bound), keys)
     little = keys.dtype.byteorder == "=" and np.little_endian
     digits = keys.view(np.uint16).reshape(-1, 4) if little else None
     order = None
@@ -118,7 +121,7 @@ def triangle_edges(n, corners):
     a = corners
     b = t[:, [1, 2, 0]].ravel()
     keys = np.minimum(a, b) * n + np.maximum(a, b)
-    order = radix_argsort(keys, n * n)
+    order = side_order(n, a, b) if _native_sort(C, n) else radix_argsort(keys, n * n)
     sk = keys[order]
     first = np.ones(C, dtype=bool)
     first[1:] = sk[1:] != sk[:-1]
@@ -285,7 +288,8 @@ class _ChildEdges:
         lo_e = np.minimum(ce, cin).ravel()
         hi_e = np.maximum(ce, cin).ravel()
         keys = lo_e * max(E, 1) + hi_e
-        order = radix_argsort(keys, max(E, 1) ** 2)
+        order = (side_order(E, lo_e, hi_e) if _native_sort(keys.size, E)
+                 else radix_argsort(keys, max(E, 1) ** 2))
         sk = keys[order]
         if (sk.size > 1 and np.any(sk[1:] == sk[:-1])) or self.loops:
             return None
