@@ -258,7 +258,12 @@ def split_topology(topo, halves=None, slots=None, lazy=False):
     slot_out, slot_in, _ = slots if slots is not None else _corner_slots(topo)
     t = topo.corners.reshape(F, 3)
     ce = topo.corner_edge.reshape(F, 3)          # ce[:, k]: edge from corner k to k + 1
-    tris = np.concatenate([t, ce + n], axis=1)[:, _CHILD_TRIS].ravel()
+    tris = np.empty((F, 12), dtype=np.int64)     # _CHILD_TRIS, column block by column block
+    tris[:, 0:9:3] = t
+    np.add(ce, n, out=tris[:, 1:9:3])
+    tris[:, 2:9:3] = tris[:, 1:9:3][:, [2, 0, 1]]
+    tris[:, 9:] = tris[:, 1:9:3]
+    tris = tris.ravel()
     offsets = np.arange(0, 12 * F + 1, 3, dtype=np.int64)
     derive = _ChildEdges(n, E, ce, h, slot_out, slot_in)
     if lazy:
@@ -300,9 +305,15 @@ class _ChildEdges:
         np.add(hi_e[order], n, out=child_edges[2 * E:, 1])
         inner = np.empty(3 * F, dtype=np.int64)
         inner[order] = 2 * E + np.arange(3 * F, dtype=np.int64)
-        pos = self.pos
-        cedge = np.concatenate([pos[self.slot_out], inner.reshape(F, 3), pos[self.slot_in]],
-                               axis=1)[:, _CHILD_EDGES]
+        # (F, 12) as _CHILD_EDGES lays them out, column block by column block (no (F, 9) stack
+        # and fancy index of it): corner triangle k is (out half_k, inner_k, in half_k)
+        cedge = np.empty((F, 12), dtype=np.int64)
+        inner = inner.reshape(F, 3)
+        cedge[:, 0:9:3] = np.take(self.pos, self.slot_out, mode="clip")   # (valid indices)
+        cedge[:, 1:9:3] = inner
+        cedge[:, 2:9:3] = np.take(self.pos, self.slot_in, mode="clip")
+        cedge[:, 9:11] = inner[:, 1:]
+        cedge[:, 11] = inner[:, 0]
         return child_edges, cedge.ravel()
 
 
