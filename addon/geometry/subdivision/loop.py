@@ -14,11 +14,13 @@ uniform creasing, the same sharpness machinery as :mod:`.catmull_clark`):
 - limit (``limit=True``): Loop's limit masks, ``chi = 1 / (3/(8 beta) + n)`` for a smooth vertex,
   ``(2/3, 1/6, 1/6)`` on a crease.
 
-Speed: the topology step sorts only with 16-bit radix passes (:func:`radix_argsort`), derives
-each child's edges from its parent's (the last level's on first use), and lays the CSR out
-directly in row order; ``ref.apply`` runs numpy-only stencils (:class:`_Stencil`: four gathers
-and two ``bincount``s per value column), the CSR operators staying the reference
-(``ref.apply_operators``).
+Speed: the topology step sorts only with counting sorts in C where the native library is
+there (:func:`..mesh.topology.side_order`), else 16-bit radix passes (:func:`radix_argsort`),
+derives each child's edges from its parent's (the last level's on first use), and lays the CSR
+out directly in row order, assembling it only for the rows the stencil does not compute (the
+whole CSR on first use of ``ref.ops``); ``ref.apply`` runs numpy-only stencils
+(:class:`_Stencil`: four gathers and two ``bincount``s per value column), the CSR operators
+staying the reference (``ref.apply_operators``).
 
 The refined vertices are ordered: the input vertices, then one per edge of
 :attr:`Topology.edges`; refined face ``4f + k`` (k = 0, 1, 2) is the corner triangle at corner

@@ -1,9 +1,10 @@
 """Triangle-mesh machinery shared by Loop and Butterfly subdivision.
 
 Validation and fan triangulation of the input (:func:`triangle_topology`), edges by a radix
-sort of their keys (:func:`triangle_edges`), the half-edge slots of every corner, and the 1-to-4
-split of a triangle mesh into its child triangles and edges (:func:`split_topology`), derived
-lazily for the last level where the split cannot repeat an edge.
+sort of their keys (:func:`triangle_edges`; two counting sorts in C where the native library is
+there), the half-edge slots of every corner, and the 1-to-4 split of a triangle mesh into its
+child triangles and edges (:func:`split_topology`), derived lazily for the last level where the
+split cannot repeat an edge.
 """
 
 from __future__ import annotations
