@@ -1,9 +1,10 @@
 """Triangle-mesh machinery shared by Loop and Butterfly subdivision.
 
 Validation and fan triangulation of the input (:func:`triangle_topology`), edges by a radix
-sort of their keys (:func:`triangle_edges`), the half-edge slots of every corner, and the 1-to-4
-split of a triangle mesh into its child triangles and edges (:func:`split_topology`), derived
-lazily for the last level where the split cannot repeat an edge.
+sort of their keys (:func:`triangle_edges`; two counting sorts in C where the native library is
+there), the half-edge slots of every corner, and the 1-to-4 split of a triangle mesh into its
+child triangles and edges (:func:`split_topology`), derived lazily for the last level where the
+split cannot repeat an edge.
 """
 
 from __future__ import annotations
@@ -14,7 +15,8 @@ import numpy as np
 
 from .sharpness import _vertex_fans_by_walking
 from .sparse import CSR
-from ..mesh.topology import Topology
+from ..mesh.topology import Topology, side_order, _native_sort
+from .. import native
 
 
 def triangulate_faces(offsets, corners):
@@ -89,6 +91,8 @@ def radix_argsort(keys, bound):
     bits = max(int(bound) - 1, 1).bit_length()
     if keys.size < 2:
         return np.arange(keys.size, dtype=np.int64)
+    if _native_sort(keys.size, bound):   # one counting sort in C (the same permutation)
+        return native.side_order(int(bound), keys)
     little = keys.dtype.byteorder == "=" and np.little_endian
     digits = keys.view(np.uint16).reshape(-1, 4) if little else None
     order = None
@@ -118,7 +122,7 @@ def triangle_edges(n, corners):
     a = corners
     b = t[:, [1, 2, 0]].ravel()
     keys = np.minimum(a, b) * n + np.maximum(a, b)
-    order = radix_argsort(keys, n * n)
+    order = side_order(n, a, b) if _native_sort(C, n) else radix_argsort(keys, n * n)
     sk = keys[order]
     first = np.ones(C, dtype=bool)
     first[1:] = sk[1:] != sk[:-1]
@@ -255,7 +259,12 @@ def split_topology(topo, halves=None, slots=None, lazy=False):
     slot_out, slot_in, _ = slots if slots is not None else _corner_slots(topo)
     t = topo.corners.reshape(F, 3)
     ce = topo.corner_edge.reshape(F, 3)          # ce[:, k]: edge from corner k to k + 1
-    tris = np.concatenate([t, ce + n], axis=1)[:, _CHILD_TRIS].ravel()
+    tris = np.empty((F, 12), dtype=np.int64)     # _CHILD_TRIS, column block by column block
+    tris[:, 0:9:3] = t
+    np.add(ce, n, out=tris[:, 1:9:3])
+    tris[:, 2:9:3] = tris[:, 1:9:3][:, [2, 0, 1]]
+    tris[:, 9:] = tris[:, 1:9:3]
+    tris = tris.ravel()
     offsets = np.arange(0, 12 * F + 1, 3, dtype=np.int64)
     derive = _ChildEdges(n, E, ce, h, slot_out, slot_in)
     if lazy:
@@ -285,7 +294,8 @@ class _ChildEdges:
         lo_e = np.minimum(ce, cin).ravel()
         hi_e = np.maximum(ce, cin).ravel()
         keys = lo_e * max(E, 1) + hi_e
-        order = radix_argsort(keys, max(E, 1) ** 2)
+        order = (side_order(E, lo_e, hi_e) if _native_sort(keys.size, E)
+                 else radix_argsort(keys, max(E, 1) ** 2))
         sk = keys[order]
         if (sk.size > 1 and np.any(sk[1:] == sk[:-1])) or self.loops:
             return None
@@ -296,9 +306,15 @@ class _ChildEdges:
         np.add(hi_e[order], n, out=child_edges[2 * E:, 1])
         inner = np.empty(3 * F, dtype=np.int64)
         inner[order] = 2 * E + np.arange(3 * F, dtype=np.int64)
-        pos = self.pos
-        cedge = np.concatenate([pos[self.slot_out], inner.reshape(F, 3), pos[self.slot_in]],
-                               axis=1)[:, _CHILD_EDGES]
+        # (F, 12) as _CHILD_EDGES lays them out, column block by column block (no (F, 9) stack
+        # and fancy index of it): corner triangle k is (out half_k, inner_k, in half_k)
+        cedge = np.empty((F, 12), dtype=np.int64)
+        inner = inner.reshape(F, 3)
+        cedge[:, 0:9:3] = np.take(self.pos, self.slot_out, mode="clip")   # (valid indices)
+        cedge[:, 1:9:3] = inner
+        cedge[:, 2:9:3] = np.take(self.pos, self.slot_in, mode="clip")
+        cedge[:, 9:11] = inner[:, 1:]
+        cedge[:, 11] = inner[:, 0]
         return child_edges, cedge.ravel()
 
 
