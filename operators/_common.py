@@ -43,10 +43,21 @@ def check_editable(obj, writes=True, data=True):
     if not writes:
         return
     for what, block in (("object", obj), ("data", obj.data if data else None)):
-        if block is not None and (block.library is not None or not block.is_editable):
+        if block is not None and not is_editable(block):
             source = block.library.filepath if block.library is not None else "a library override"
             raise ValueError(f"{obj.name}: its {what} '{block.name}' is linked from {source} and cannot "
                              "be changed here (make it local first: Object > Relations > Make Local)")
+
+
+def is_editable(block):
+    """True if ``block`` is this file's to change (not linked from a library or an override's)."""
+    return block.library is None and block.is_editable
+
+
+def editable_collection(obj):
+    """The first of ``obj``'s collections this file can change (a collection linked from a
+    library can't take objects or children), else None (then the scene's)."""
+    return next((c for c in obj.users_collection if is_editable(c)), None)
 
 
 def refuse_dropped(obj, dropped, allow, option="Drop Attributes", flag="--drop-attributes"):

@@ -16,7 +16,7 @@ from mathutils import Matrix
 from ..addon import bridge, reports
 from ..addon.geometry import fracture as voronoi
 from ..addon.geometry.fracture import cells as _cells
-from ._common import poll_selected_meshes, run_on_objects, selected_meshes
+from ._common import editable_collection, is_editable, poll_selected_meshes, run_on_objects, selected_meshes
 
 OP = "fracture"
 INTERIOR = "Fracture Interior"
@@ -134,12 +134,14 @@ def fracture_report(obj, count=20, seed=0, source="RANDOM", source_object=None, 
 
 
 def _write(obj, result, meshes, corner_edges, interior_name, interior_index):
-    """The shard objects in a new collection beside the original, which is hidden.
+    """The shard objects in a new collection beside the original (in its first collection this
+    file can change, else the scene's), which is hidden in the view layer, and in renders when
+    the object is this file's (a linked object's setting is the library's: written here it would
+    be lost on saving).
 
     One mesh per shard (bulk ``foreach_set`` of precomputed arrays, no per-vertex Python)."""
     collection = bpy.data.collections.new(f"{obj.name}_shards")
-    parent = obj.users_collection[0] if obj.users_collection else bpy.context.scene.collection
-    parent.children.link(collection)
+    (editable_collection(obj) or bpy.context.scene.collection).children.link(collection)
     material = None
     if interior_index is not None and interior_index >= len(obj.data.materials):
         material = bpy.data.materials.get(interior_name) or bpy.data.materials.new(interior_name)
@@ -155,7 +157,8 @@ def _write(obj, result, meshes, corner_edges, interior_name, interior_index):
             new.data.materials.append(material)
         objects.append(new)
     obj.hide_set(True)
-    obj.hide_render = True
+    if is_editable(obj):
+        obj.hide_render = True
     return objects
 
 

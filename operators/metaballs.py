@@ -12,7 +12,7 @@ from ..addon.geometry.implicit.metaballs import metaball_field
 from ..addon.geometry.mesh.arrays import Attribute, MeshArrays
 from ..addon.geometry.implicit.polygonize import polygonize
 from ..addon.geometry.mesh.topology import Topology
-from ._common import run_on_objects
+from ._common import editable_collection, run_on_objects
 
 OP = "polygonize"
 SOURCE_TYPES = ("META", "POINTCLOUD")
@@ -76,8 +76,8 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
         arrays.attributes["implicit_normal"] = Attribute("POINT", "FLOAT_VECTOR", result.normals)
         if topo is None:
             topo = Topology(arrays.n_verts, arrays.offsets, arrays.corners)
-        out = bridge.new_object(arrays, name=arrays.name, collection=collection or _output_collection(obj),
-                                like=obj, corner_edge=arrays.corner_edge)
+        out = bridge.new_object(arrays, name=arrays.name, like=obj, corner_edge=arrays.corner_edge,
+                                collection=collection or editable_collection(obj))
     report = reports.base_report(OP, obj.name, (arrays.n_verts, topo.n_edges, arrays.n_faces),
                                  elapsed())
     # Blender's metaball family: 'Name.001' (a linked duplicate too) is polygonized with 'Name'
@@ -104,12 +104,6 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
     reports.store(obj, report)
     reports.store(out, report)
     return report
-
-
-def _output_collection(obj):
-    """Where the polygonized mesh goes: the source's first collection this file can change (a
-    collection linked from a library can't take an object), else the scene's (None)."""
-    return next((c for c in obj.users_collection if c.library is None and c.is_editable), None)
 
 
 def summary(report):

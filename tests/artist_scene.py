@@ -144,14 +144,20 @@ def linked_duplicate(bpy, obj, offset=(4.0, 0.0, 0.0)):
     return other
 
 
+def pyramid(bpy, name="Pyramid"):
+    """A closed pyramid mesh of volume 1/3 (unit square base, apex at height 1), faces oriented
+    outwards (the base seen from below)."""
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0.5, 0.5, 1)], [],
+                     [(3, 2, 1, 0), (0, 1, 4), (1, 2, 4), (2, 3, 4), (3, 0, 4)])
+    return mesh
+
+
 def library_object(bpy, tmp_path, name="LibCube"):
     """An object of this file whose mesh is linked from another .blend (not editable)."""
     object_mode(bpy)
     path = str(tmp_path / "library.blend")
-    mesh = bpy.data.meshes.new(name)
-    # a closed pyramid, faces oriented outwards (the base seen from below)
-    mesh.from_pydata([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0.5, 0.5, 1)], [],
-                     [(3, 2, 1, 0), (0, 1, 4), (1, 2, 4), (2, 3, 4), (3, 0, 4)])
+    mesh = pyramid(bpy, name)
     bpy.data.libraries.write(path, {mesh})
     bpy.data.meshes.remove(mesh)
     with bpy.data.libraries.load(path, link=True) as (src, dst):
@@ -173,5 +179,40 @@ def linked_object(bpy, tmp_path, data, name="LibObject"):
         dst.objects = [name]
     obj = dst.objects[0]
     bpy.context.scene.collection.objects.link(obj)
+    only(bpy, obj)
+    return obj
+
+
+def from_library(bpy, tmp_path, data, how, name):
+    """``data`` (a new data block of this file, then removed from it) read back from a library
+    .blend, its object ``name`` selected: on an object of this file (``how="data"``), the object
+    itself linked (``"object"``), or the object in a linked collection ``Props``, which can't
+    take new objects or children (``"collection"``)."""
+    if how == "object":
+        return linked_object(bpy, tmp_path, data, name=name)
+    object_mode(bpy)
+    kind = {"MESH": "meshes", "META": "metaballs", "CURVE": "curves"}[data.id_type]
+    path, data_name = str(tmp_path / f"{how}.blend"), data.name
+    if how == "collection":
+        obj = bpy.data.objects.new(name, data)
+        props = bpy.data.collections.new("Props")
+        props.objects.link(obj)
+        bpy.data.libraries.write(path, {props})
+        bpy.data.collections.remove(props)
+        bpy.data.objects.remove(obj)
+    else:
+        bpy.data.libraries.write(path, {data})
+    getattr(bpy.data, kind).remove(data)
+    with bpy.data.libraries.load(path, link=True) as (src, dst):
+        if how == "collection":
+            dst.collections = ["Props"]
+        else:
+            setattr(dst, kind, [data_name])
+    if how == "collection":
+        bpy.context.scene.collection.children.link(dst.collections[0])
+        obj = bpy.data.objects[name]
+    else:
+        obj = bpy.data.objects.new(name, getattr(dst, kind)[0])
+        bpy.context.scene.collection.objects.link(obj)
     only(bpy, obj)
     return obj

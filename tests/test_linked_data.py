@@ -220,36 +220,12 @@ def test_polygonize_a_linked_metaball_duplicate_with_its_family(blender):
 
 
 def _library_blob(bpy, tmp_path, how):
-    """A metaball of one ball of radius 1 at (2, 0, 0) from a library, selected: its ``data``
-    on this file's object, the ``object`` itself linked, or the object in a linked
-    ``collection`` (which can't take new objects)."""
+    """A metaball of one ball of radius 1 at (2, 0, 0) from a library (see
+    :func:`artist_scene.from_library`)."""
     mb = bpy.data.metaballs.new("LibBlob")
     ball = mb.elements.new()
     ball.radius, ball.co = 1.0, (2.0, 0.0, 0.0)
-    if how == "object":
-        return scene.linked_object(bpy, tmp_path, mb, name="LibBlob")
-    path = str(tmp_path / "blob.blend")
-    if how == "collection":
-        obj = bpy.data.objects.new("LibBlob", mb)
-        props = bpy.data.collections.new("Props")
-        props.objects.link(obj)
-        bpy.data.libraries.write(path, {props})
-        bpy.data.collections.remove(props)
-        bpy.data.objects.remove(obj)
-    else:
-        bpy.data.libraries.write(path, {mb})
-    bpy.data.metaballs.remove(mb)
-    kind, name = ("collections", "Props") if how == "collection" else ("metaballs", "LibBlob")
-    with bpy.data.libraries.load(path, link=True) as (src, dst):
-        setattr(dst, kind, [name])
-    if how == "collection":
-        bpy.context.scene.collection.children.link(dst.collections[0])
-        obj = bpy.data.objects["LibBlob"]
-    else:
-        obj = bpy.data.objects.new("LibBlob", dst.metaballs[0])
-        bpy.context.scene.collection.objects.link(obj)
-    scene.only(bpy, obj)
-    return obj
+    return scene.from_library(bpy, tmp_path, mb, how, name="LibBlob")
 
 
 @pytest.mark.parametrize("how", ["data", "object", "collection"])
@@ -271,6 +247,47 @@ def test_polygonize_reads_a_library_metaball_into_a_new_local_object(blender, tm
     np.testing.assert_allclose(radius, np.sqrt(1 - 0.3 ** (1 / 3)), atol=0.01)
     (ball,) = obj.data.elements
     assert tuple(ball.co) == (2.0, 0.0, 0.0) and ball.radius == 1.0
+
+
+@pytest.mark.parametrize("how", ["data", "object", "collection"])
+def test_fracture_reads_a_library_object_into_local_shards(blender, tmp_path, how):
+    """Fracture only reads its source: a library pyramid (its mesh on this file's object, the
+    object too, or the object in a linked collection) gives local shards in a local collection
+    of the scene, their volumes adding up to the pyramid's 1/3 where it stands, and hides the
+    original in this view layer (a linked object's render visibility is the library's: left);
+    the library's data as it was."""
+    import bpy
+
+    from advanced_graphics_toolkit.operators.fracture import voronoi
+
+    if not voronoi.have_manifold():
+        pytest.skip("manifold3d missing")
+    obj = scene.from_library(bpy, tmp_path, scene.pyramid(bpy, "LibPyramid"), how, name="LibPyramid")
+    assert (obj.library is not None) == (how != "data") and obj.data.library is not None
+    before, names = scene.positions(obj.data), sorted(a.name for a in obj.data.attributes)
+    M = np.array(obj.matrix_world)
+    assert bpy.ops.advgfx.voronoi_fracture(count=3) == {"FINISHED"}
+    report = _report(obj, "fracture")
+    collection = bpy.data.collections[report["collection"]]
+    assert collection.library is None and collection in bpy.context.scene.collection.children_recursive
+    shards = list(collection.objects)
+    assert len(shards) == report["shards"] == 3
+    assert all(s.library is None and s.data.library is None for s in shards)
+    assert all(s.name in bpy.context.view_layer.objects and s.visible_get() for s in shards)
+    volume = 0.0
+    for s in shards:
+        W = np.array(s.matrix_world)
+        P = scene.positions(s.data) @ W[:3, :3].T + W[:3, 3]
+        P = (P - M[:3, 3]) @ np.linalg.inv(M[:3, :3]).T   # back in the pyramid's space
+        tris = [(f.vertices[0], f.vertices[i], f.vertices[i + 1]) for f in s.data.polygons
+                for i in range(1, len(f.vertices) - 1)]
+        volume += sum(np.dot(P[a], np.cross(P[b], P[c])) for a, b, c in tris) / 6.0
+        assert (P.min(0) > -1e-5).all() and (P.max(0) < 1 + 1e-5).all()
+    np.testing.assert_allclose(volume, 1.0 / 3.0, rtol=1e-5)
+    assert obj.hide_get() and obj.hide_render == (how == "data")
+    assert obj.data.library is not None and (obj.library is not None) == (how != "data")
+    np.testing.assert_array_equal(scene.positions(obj.data), before)
+    assert sorted(a.name for a in obj.data.attributes) == names and not obj.modifiers
 
 
 @pytest.mark.parametrize("op,kwargs", [("add_node_group", {"group": "BLOBS"}),
