@@ -13,7 +13,7 @@ import numpy as np
 from .. import node_groups
 from ..addon import reports
 from ..node_groups import _build, _compat
-from ._common import check_editable, object_mode
+from ._common import check_editable, data_users, object_mode, sharing_note
 
 OP = "add_node_group"
 
@@ -153,6 +153,10 @@ def add_node_group_report(group_key, objects, context, attribute="gaussian_curva
     for obj, c in zip(targets, counts):
         report = reports.base_report(OP, obj.name, c, elapsed() / len(targets))
         report.update(group=group.name, version=_build.version_of(group), modifier=_existing(obj, group).name)
+        if group_key == "HEAT_MAP":  # the mesh got the colour attribute: say who else sees it
+            others = [o.name for o in data_users(obj.data) if o != obj]
+            if others:
+                report.update(shared_with=others, data=obj.data.name)
         reports.store(obj, report)
         out.append(report)
     return out
@@ -197,7 +201,8 @@ class ADVGFX_OT_add_node_group(bpy.types.Operator):
                 report.update(edit_mode=True, scope="the whole object")
         if self.group == "HEAT_MAP" and self.solid_view:
             _show_attribute_colors(context)
-        names = ", ".join(r["object"] for r in done)
+        names = ", ".join(r["object"] + sharing_note({k: r[k] for k in ("shared_with", "data") if k in r})
+                          for r in done)
         note = " (Edit Mode: the whole object used)" if edited & {r["object"] for r in done} else ""
         self.report({"INFO"}, f"{done[0]['group']} (v{done[0]['version']}) on {names}, "
                               f"{reports.format_time(sum(r['time_s'] for r in done))}{note}")

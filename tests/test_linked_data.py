@@ -22,7 +22,11 @@ def _pair(bpy):
 
 
 @pytest.mark.parametrize("op,kwargs,report_op,V", [
-    ("subdivide", {"levels": 1}, "subdivide", 26),
+    ("subdivide", {"levels": 1}, "subdivide", 26),          # V + E + F of the cube
+    ("subdivide", {"levels": 1, "limit": True}, "subdivide", 26),
+    ("subdivide", {"scheme": "DOO_SABIN"}, "subdivide", 24),  # a vertex per face corner
+    ("subdivide", {"scheme": "LOOP", "triangulate": True}, "subdivide", 26),  # V + E, 18 edges
+    ("subdivide", {"scheme": "BUTTERFLY", "triangulate": True}, "subdivide", 26),
     ("curvature", {}, "curvature", 8),
     ("bake_ao", {"samples": 4, "occluders": "SELF"}, "bake_ao", 8),
     ("check_invariants", {}, "invariants", 8),
@@ -165,6 +169,24 @@ def test_ao_image_of_linked_duplicates_is_one_bake(blender, tmp_path):
     ra, rb = _report(a, "bake_ao"), _report(b, "bake_ao")
     assert ra["shared_with"] == ["A.001"] and rb["shared_with"] == ["A"] and rb["image"] == "A_AO"
     assert len(a.data.materials) == 1  # one material wired once, shared by both
+
+
+def test_heat_map_on_linked_duplicates_colours_the_shared_mesh_once(blender, capsys):
+    """The heat map gives the mesh its colour attribute (the modifier is each object's): one
+    attribute on the shared mesh, which stays shared, and both reports and the message name
+    the other user."""
+    import bpy
+
+    a, b = _pair(bpy)
+    assert bpy.ops.advgfx.curvature() == {"FINISHED"}
+    names = sorted(x.name for x in a.data.attributes)
+    assert bpy.ops.advgfx.add_node_group(group="HEAT_MAP") == {"FINISHED"}
+    assert a.data == b.data and a.data.users == 2 and len(a.modifiers) == len(b.modifiers) == 1
+    added = sorted(set(x.name for x in a.data.attributes) - set(names))
+    assert len(added) == 1 and a.data.attributes[added[0]].domain == "POINT"
+    ra, rb = _report(a, "add_node_group"), _report(b, "add_node_group")
+    assert (ra["shared_with"], ra["data"], rb["shared_with"], rb["data"]) == (["A.001"], "A", ["A"], "A")
+    assert "A (data 'A' shared with A.001)" in capsys.readouterr().out
 
 
 def test_heat_map_on_library_mesh_is_refused_untouched(blender, tmp_path):

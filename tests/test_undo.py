@@ -85,6 +85,8 @@ def _curvature_cube(bpy):
 # (setup -> object to select, operator, options); each family, both AO and radiosity targets
 CASES = {
     "subdivide_cc": (_keyed_cube, "subdivide", {"levels": 1}),
+    "subdivide_cc_limit": (scene.cube, "subdivide", {"levels": 1, "limit": True}),
+    "subdivide_cc_selected": (scene.cube, "subdivide", {"levels": 1, "selected_only": True}),
     "subdivide_doo_sabin": (scene.cube, "subdivide", {"scheme": "DOO_SABIN"}),
     "subdivide_loop": (scene.cube, "subdivide", {"scheme": "LOOP", "triangulate": True}),
     "subdivide_butterfly": (scene.cube, "subdivide", {"scheme": "BUTTERFLY", "triangulate": True}),
@@ -108,6 +110,20 @@ CASES = {
 def test_undo_restores_the_scene_before_the_call(blender, tmp_path, case):
     import bpy
 
+    _, call = _setup(bpy, tmp_path, case)
+    before = _state(bpy)
+    bpy.ops.ed.undo_push(message="before")
+    assert call() == {"FINISHED"}
+    changed = _state(bpy)
+    assert changed != before  # the call did something to undo
+    bpy.ops.ed.undo()
+    _assert_same(before, _state(bpy))
+    bpy.ops.ed.redo()  # and redo gives the result back
+    _assert_same(changed, _state(bpy))
+
+
+def _setup(bpy, tmp_path, case):
+    """The case's object, selected, and the operator's call."""
     setup, op, kwargs = CASES[case]
     if op == "voronoi_fracture":
         from advanced_graphics_toolkit.operators.fracture import voronoi
@@ -118,15 +134,33 @@ def test_undo_restores_the_scene_before_the_call(blender, tmp_path, case):
         kwargs = dict(kwargs, image_path=str(tmp_path) + "/")
     obj = setup(bpy)
     scene.only(bpy, obj)
+    return obj, lambda: getattr(bpy.ops.advgfx, op)("EXEC_DEFAULT", True, **kwargs)
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_undo_from_edit_mode_restores_the_scene_before_the_call(blender, tmp_path, case):
+    """Every family called from Edit Mode (mesh, curve, Curves, metaball): one Ctrl+Z gives
+    back the scene as it was (new objects, images, modifiers, settings gone, the data as
+    edited), in Edit Mode again."""
+    import bpy
+
+    obj, call = _setup(bpy, tmp_path, case)
+    name = obj.name
+    bpy.ops.object.mode_set(mode="EDIT")
+    if obj.type == "MESH" and obj.data.polygons:
+        scene.enter_edit_mode(bpy, obj)  # an edit of the user's, flushed next to be read
+    bpy.ops.object.mode_set(mode="OBJECT")
     before = _state(bpy)
+    bpy.ops.object.mode_set(mode="EDIT")
     bpy.ops.ed.undo_push(message="before")
-    assert getattr(bpy.ops.advgfx, op)("EXEC_DEFAULT", True, **kwargs) == {"FINISHED"}
-    changed = _state(bpy)
-    assert changed != before  # the call did something to undo
-    bpy.ops.ed.undo()
+    assert call() == {"FINISHED"}
+    bpy.ops.ed.undo()  # at once, in the mode the call left (fracture: Object Mode)
+    assert bpy.data.objects[name].mode == "EDIT"
+    bpy.ops.object.mode_set(mode="OBJECT")
     _assert_same(before, _state(bpy))
-    bpy.ops.ed.redo()  # and redo gives the result back
-    _assert_same(changed, _state(bpy))
+    bpy.ops.ed.redo()  # and redo gives a changed scene back: there was something to undo
+    scene.object_mode(bpy)
+    assert _state(bpy) != before
 
 
 @pytest.mark.parametrize("op,kwargs", [("subdivide", {"levels": 1}),
@@ -150,24 +184,6 @@ def test_undo_in_edit_mode_restores_the_edited_mesh(blender, op, kwargs):
     np.testing.assert_allclose(scene.positions(obj.data), expected, atol=1e-6)  # the unflushed edit too
     assert sorted(a.name for a in obj.data.attributes) == names
     assert scene.flags(obj.data)["select_face"].tolist() == [True] + [False] * 5
-
-
-@pytest.mark.parametrize("kind", ["curve", "loose_edges"])
-def test_chaikin_undo_in_edit_mode(blender, kind):
-    import bpy
-
-    obj, P = scene.poly_curve(bpy) if kind == "curve" else scene.loose_chain(bpy)
-    name = obj.name
-    scene.only(bpy, obj)
-    bpy.ops.object.mode_set(mode="EDIT")
-    bpy.ops.ed.undo_push(message="before")
-    assert bpy.ops.advgfx.chaikin("EXEC_DEFAULT", True, iterations=2) == {"FINISHED"}
-    bpy.ops.ed.undo()
-    obj = bpy.data.objects[name]
-    assert obj.mode == "EDIT"
-    bpy.ops.object.mode_set(mode="OBJECT")
-    co = scene.read(obj.data.splines[0].points, "co", 4)[:, :3] if kind == "curve" else scene.positions(obj.data)
-    np.testing.assert_allclose(co, P)
 
 
 @pytest.mark.parametrize("op", ["check_invariants", "render_shader_image"])
