@@ -191,7 +191,7 @@ def from_library(bpy, tmp_path, data, how, name):
     if how == "object":
         return linked_object(bpy, tmp_path, data, name=name)
     object_mode(bpy)
-    kind = {"MESH": "meshes", "META": "metaballs", "CURVE": "curves"}[data.id_type]
+    kind = {"MESH": "meshes", "META": "metaballs", "CURVE": "curves", "CURVES": "hair_curves"}[data.id_type]
     path, data_name = str(tmp_path / f"{how}.blend"), data.name
     if how == "collection":
         obj = bpy.data.objects.new(name, data)

@@ -105,6 +105,9 @@ def test_fracture_fractures_every_linked_duplicate_where_it_stands(blender):
 
 
 @pytest.mark.parametrize("op,kwargs", [("subdivide", {}), ("subdivide", {"scheme": "DOO_SABIN"}),
+                                       ("subdivide", {"limit": True}),
+                                       ("subdivide", {"scheme": "LOOP", "triangulate": True}),
+                                       ("subdivide", {"scheme": "BUTTERFLY", "triangulate": True}),
                                        ("curvature", {}), ("bake_ao", {"samples": 4, "occluders": "SELF"}),
                                        ("bake_ao", {"samples": 4, "target": "IMAGE", "image_size": 16}),
                                        ("chaikin", {})])
@@ -120,6 +123,27 @@ def test_library_data_is_refused_untouched(blender, tmp_path, op, kwargs):
     np.testing.assert_array_equal(scene.positions(obj.data), before)
     assert sorted(a.name for a in obj.data.attributes) == names
     assert not bpy.data.images and not obj.data.materials  # the image target made nothing either
+
+
+@pytest.mark.parametrize("how", ["data", "object"])
+@pytest.mark.parametrize("kind", ["curve", "curves"])
+def test_chaikin_refuses_library_curves_untouched(blender, tmp_path, kind, how):
+    """A curve or Curves from a library (its data on this file's object, or the object too):
+    Chaikin would rewrite the data, so it is refused by name, the points as they were."""
+    import bpy
+
+    made, P = scene.poly_curve(bpy) if kind == "curve" else scene.hair(bpy)
+    data = made.data
+    bpy.data.objects.remove(made)
+    obj = scene.from_library(bpy, tmp_path, data, how, name="LibCurve")
+    assert obj.data.library is not None and (obj.library is not None) == (how == "object")
+    with pytest.raises(RuntimeError, match=r"LibCurve: its (object|data) .* is linked from .*\.blend"):
+        bpy.ops.advgfx.chaikin(iterations=1)
+    if kind == "curve":
+        co = scene.read(obj.data.splines[0].points, "co", 4)[:, :3]
+    else:
+        co = scene.read(obj.data.position_data, "vector", 3)
+    np.testing.assert_array_equal(co, P.astype(np.float32))
 
 
 def test_library_data_can_be_read(blender, tmp_path):
