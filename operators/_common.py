@@ -60,6 +60,15 @@ def editable_collection(obj):
     return next((c for c in obj.users_collection if is_editable(c)), None)
 
 
+def undo_holds_the_file(context):
+    """Called from Edit Mode, make the call's undo step restore the whole file, not only the
+    edited data: Blender pushes an edit-data step there, which (4.2, 4.5 and 5.0; 5.3 restores
+    it) leaves a setting or a modifier of the object on Ctrl+Z, unless a data block was made
+    since the last full step. A temporary one is made and removed (nothing of it stays)."""
+    if context.mode.startswith("EDIT"):
+        bpy.data.texts.remove(bpy.data.texts.new("advgfx undo"))
+
+
 def refuse_dropped(obj, dropped, allow, option="Drop Attributes", flag="--drop-attributes"):
     """Never drop data silently: raise ValueError naming the attributes of ``obj``'s data a family
     cannot carry (``dropped``), before anything is written, unless the user opted in

@@ -13,7 +13,7 @@ import numpy as np
 from .. import node_groups
 from ..addon import reports
 from ..node_groups import _build, _compat
-from ._common import check_editable, data_users, object_mode, sharing_note
+from ._common import check_editable, data_users, object_mode, sharing_note, undo_holds_the_file
 
 OP = "add_node_group"
 
@@ -189,6 +189,7 @@ class ADVGFX_OT_add_node_group(bpy.types.Operator):
         return True
 
     def execute(self, context):
+        undo_holds_the_file(context)  # (a group used before adds no data block)
         try:
             with object_mode() as editing:  # the heat map reads the mesh's attributes
                 done = add_node_group_report(self.group, list(context.selected_objects), context, self.attribute)

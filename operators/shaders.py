@@ -14,7 +14,7 @@ import bpy
 
 from ..addon import reports
 from ..addon.shaders import batches, draw, library, render, scene_sdf
-from ._common import check_editable, poll_selected_meshes, selected_meshes
+from ._common import check_editable, poll_selected_meshes, selected_meshes, undo_holds_the_file
 
 OP = "render"
 SHADER_ITEMS = tuple((name, spec.label, spec.description) for name, spec in library.SHADERS.items())
@@ -283,6 +283,7 @@ class ADVGFX_OT_assign_shader(bpy.types.Operator):
         except ValueError as err:
             self.report({"ERROR"}, str(err))
             return {"CANCELLED"}
+        undo_holds_the_file(context)
         for obj in objects:
             obj.advgfx_shader.shader = self.shader
             if self.attribute:

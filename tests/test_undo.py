@@ -82,6 +82,14 @@ def _curvature_cube(bpy):
     return obj
 
 
+def _second_heat_map_cube(bpy):
+    """A cube whose file has the heat map group already (a second use makes no data block)."""
+    obj = _curvature_cube(bpy)
+    bpy.ops.advgfx.add_node_group(group="HEAT_MAP")
+    obj.modifiers.clear()
+    return obj
+
+
 # (setup -> object to select, operator, options); each family, both AO and radiosity targets
 CASES = {
     "subdivide_cc": (_keyed_cube, "subdivide", {"levels": 1}),
@@ -102,6 +110,7 @@ CASES = {
     "polygonize": (scene.metaball, "polygonize", {"resolution": 0.25}),
     "fracture": (scene.cube, "voronoi_fracture", {"count": 3}),
     "node_group": (_curvature_cube, "add_node_group", {"group": "HEAT_MAP"}),
+    "node_group_again": (_second_heat_map_cube, "add_node_group", {"group": "HEAT_MAP"}),
     "shader": (scene.cube, "assign_shader", {"shader": "GOOCH"}),
 }
 
