@@ -182,3 +182,40 @@ def test_cli_metaballs_subcommand(blender, tmp_path):
     bad = subprocess.run([sys.executable, str(CLI), "metaballs", str(path), "--target-error", "1e-4",
                           "--resolution", "0.1"], capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2
+
+
+@pytest.mark.parametrize("damage", ["dropped", "flipped"])
+def test_a_broken_face_is_reported(blender, monkeypatch, damage):
+    """The closed/oriented/manifold figures check the mesh written, not the polygonizer's
+    promise: a polygonization with one face removed (open) or turned over (misoriented) is
+    reported so, and the mesh read back from Blender agrees (its boundary loops, orientation)."""
+    import bpy
+    from dataclasses import replace
+
+    from advanced_graphics_toolkit.addon.geometry.mesh.invariants import invariants
+    from advanced_graphics_toolkit.operators import metaballs as ops
+
+    real = ops.polygonize
+
+    def broken(*args, **kwargs):
+        p = real(*args, **kwargs)
+        tri = p.corners.reshape(-1, 3).copy()
+        if damage == "dropped":
+            tri = tri[1:]
+        else:
+            tri[0] = tri[0, ::-1]
+        return replace(p, corners=tri.ravel(), offsets=np.arange(0, tri.size + 1, 3))
+
+    monkeypatch.setattr(ops, "polygonize", broken)
+    mb = bpy.data.metaballs.new("One")
+    mb.elements.new().radius = 1.0
+    obj = bpy.data.objects.new("One", mb)
+    bpy.context.scene.collection.objects.link(obj)
+    report = ops.polygonize_report(obj, resolution=0.2)
+    out = bpy.data.objects[report["output_object"]]
+    written = invariants(*(lambda a: (a.positions, a.offsets, a.corners))(_read(out)))
+    if damage == "dropped":
+        assert not report["closed"] and written.boundary_loops == 1
+        assert report["F"] == len(out.data.polygons)
+    else:
+        assert report["closed"] and not report["oriented"] and not written.oriented

@@ -1556,88 +1556,91 @@ void advgfx_mb_flip_creases(const int64_t *ipar, const double *fpar, const doubl
  * corner edges of a closed, consistently oriented, edge- and vertex-manifold triangle mesh with
  * every vertex on a face, and its number of components (stats = {1: verified, components};
  * stats[0] = 0: not such a mesh, nothing else meaningful; -1: out of memory). Each half-edge's
- * twin is found in its head's list of outgoing half-edges (linear time, no sort). */
-static int64_t mb_root(int64_t *parent, int64_t x)
+ * twin is found in its head's list of outgoing half-edges (linear time, no sort), searched
+ * once per edge from its smaller end (the larger end's half-edge must then have been paired).
+ * Memory is what this costs (the lists are read in random order, and fresh pages fault): int32
+ * lists with head and corner side by side, no head or cursor arrays. On the 100-ball benchmark
+ * at 0.2 (68.8k triangles, the same output): 9.8 -> 5.1 ms into output arrays already touched,
+ * 9.6 -> 9.1 ms into fresh ones (their page faults, ~4 ms, are then most of it). Meshes of
+ * 2^31 corners or more get stats[0] = 0 (the general topology). */
+static int32_t mb_root(int32_t *parent, int32_t x)
 {
     while (parent[x] != x) { parent[x] = parent[parent[x]]; x = parent[x]; }
     return x;
 }
-
+typedef struct { int32_t head, corner; } mb_half;
 void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_t *edges,
                                int64_t *corner_edge, int64_t *stats)
 {
     const int64_t C = 3 * nt;
     stats[0] = 0; stats[1] = 0;
-    if (n <= 0 || nt <= 0 || C % 2) return;
-    int64_t *off = calloc((size_t)(n + 1), sizeof(int64_t)), *out = malloc((size_t)C * sizeof(int64_t));
-    int64_t *twin = malloc((size_t)C * sizeof(int64_t)), *parent = malloc((size_t)n * sizeof(int64_t));
-    int64_t *head = malloc((size_t)C * sizeof(int64_t)), *outh = malloc((size_t)C * sizeof(int64_t));
-    if (!off || !out || !twin || !parent || !head || !outh) { stats[0] = -1; goto done; }
-    /* head[c]: the vertex half-edge c points to; outh beside out (v's outgoing half-edges and
-     * their heads in one contiguous run: the twin search reads no triangle) */
+    if (n <= 0 || nt <= 0 || C % 2 || C >= INT32_MAX || n >= INT32_MAX) return;
+    int32_t *off = calloc((size_t)(n + 1), sizeof(int32_t)), *twin = malloc((size_t)C * sizeof(int32_t));
+    mb_half *out = malloc((size_t)C * sizeof(mb_half));
+    if (!off || !out || !twin) { stats[0] = -1; goto done; }
 #define MB_NEXT(c) ((c) % 3 == 2 ? (c) - 2 : (c) + 1)
     for (int64_t c = 0; c < C; ++c) {
-        head[c] = tri[MB_NEXT(c)];
-        if (tri[c] < 0 || tri[c] >= n || tri[c] == head[c]) goto done;
-        ++off[tri[c] + 1];
+        const int64_t a = tri[c], b = tri[MB_NEXT(c)];
+        if (a < 0 || a >= n || a == b) goto done;
+        ++off[a];
     }
     for (int64_t v = 0; v < n; ++v) {
-        if (off[v + 1] == 0) goto done;  /* a vertex on no face */
-        off[v + 1] += off[v];
+        if (off[v] == 0) goto done;
+        off[v + 1] += off[v];   /* off[v]: the end of v's run */
     }
-    for (int64_t v = 0; v < n; ++v) parent[v] = off[v];  /* fill cursor, reset below */
-    for (int64_t c = 0; c < C; ++c) {
-        const int64_t j = parent[tri[c]]++;
-        out[j] = c; outh[j] = head[c];
+    for (int64_t c = C - 1; c >= 0; --c) {
+        const int32_t j = --off[tri[c]];
+        out[j].corner = (int32_t)c; out[j].head = (int32_t)tri[MB_NEXT(c)];
     }
-    for (int64_t c = 0; c < C; ++c) {  /* twin: the one half-edge b -> a */
-        const int64_t a = tri[c], b = head[c];
-        int64_t found = -1;
-        for (int64_t j = off[b]; j < off[b + 1]; ++j)
-            if (outh[j] == a) {
-                if (found >= 0) goto done;  /* b -> a twice: more than two faces or misoriented */
-                found = out[j];
-            }
-        if (found < 0) goto done;  /* open, or a neighbour traverses it the same way */
-        twin[c] = found;
-    }
-    for (int64_t c = 0; c < C; ++c)  /* a -> b twice (its twins would coincide) */
-        if (twin[twin[c]] != c) goto done;
+    /* off[v]: now the start of v's run (off[n] = C) */
+    for (int64_t c = 0; c < C; ++c) twin[c] = -1;
     int64_t e = 0;
     for (int64_t v = 0; v < n; ++v) {
-        /* the edges (v, b > v) in order of b: insertion sort of v's few outgoing half-edges */
-        for (int64_t j = off[v] + 1; j < off[v + 1]; ++j) {
-            const int64_t c = out[j], hc = outh[j];
-            int64_t i = j - 1;
-            while (i >= off[v] && outh[i] > hc) { out[i + 1] = out[i]; outh[i + 1] = outh[i]; --i; }
-            out[i + 1] = c; outh[i + 1] = hc;
+        const int32_t lo = off[v], hi = off[v + 1];
+        for (int32_t j = lo + 1; j < hi; ++j) {  /* v's few outgoing half-edges by head */
+            const mb_half h = out[j];
+            int32_t i = j - 1;
+            while (i >= lo && out[i].head > h.head) { out[i + 1] = out[i]; --i; }
+            out[i + 1] = h;
         }
-        for (int64_t j = off[v]; j < off[v + 1]; ++j) {
-            const int64_t c = out[j], b = outh[j];
-            if (b < v) continue;
+        for (int32_t j = lo; j < hi; ++j) {
+            const int32_t b = out[j].head, c = out[j].corner;
+            if (j > lo && out[j - 1].head == b) goto done;  /* v -> b twice */
+            if (b < v) {  /* its twin b -> v was found from b */
+                if (twin[c] < 0) goto done;
+                continue;
+            }
+            int32_t found = -1;
+            for (int32_t i = off[b]; i < off[b + 1]; ++i)
+                if (out[i].head == v) {
+                    if (found >= 0) goto done;
+                    found = out[i].corner;
+                }
+            if (found < 0) goto done;
+            twin[c] = found; twin[found] = c;
             edges[2 * e] = v; edges[2 * e + 1] = b;
-            corner_edge[c] = corner_edge[twin[c]] = e;
+            corner_edge[c] = corner_edge[found] = e;
             ++e;
         }
-        /* one fan: the rotation next(twin(c)) visits all of v's corners from one of them */
-        int64_t steps = 0, c = out[off[v]];
+        int32_t steps = 0, c = out[lo].corner;
         do {
             c = MB_NEXT(twin[c]);
             ++steps;
-        } while (c != out[off[v]] && steps <= off[v + 1] - off[v]);
-        if (steps != off[v + 1] - off[v]) goto done;
+        } while (c != out[lo].corner && steps <= hi - lo);
+        if (steps != hi - lo) goto done;
     }
     if (2 * e != C) goto done;
-    for (int64_t v = 0; v < n; ++v) parent[v] = v;
+    int32_t *parent = off;
+    for (int64_t v = 0; v < n; ++v) parent[v] = (int32_t)v;
     int64_t k = n;
     for (int64_t i = 0; i < e; ++i) {
-        const int64_t ra = mb_root(parent, edges[2 * i]), rb = mb_root(parent, edges[2 * i + 1]);
+        const int32_t ra = mb_root(parent, (int32_t)edges[2 * i]), rb = mb_root(parent, (int32_t)edges[2 * i + 1]);
         if (ra != rb) { parent[ra < rb ? rb : ra] = ra < rb ? ra : rb; --k; }
     }
     stats[0] = 1; stats[1] = k;
 #undef MB_NEXT
 done:
-    free(off); free(out); free(twin); free(parent); free(head); free(outh);
+    free(off); free(out); free(twin);
 }
 
 /* ======================================================================================== *
