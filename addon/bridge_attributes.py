@@ -46,8 +46,13 @@ def _read_attribute(attr, size):
 
 
 def _set(collection, prop, values, dtype):
+    # through a memoryview: where Blender has no raw array for the property it reads the buffer
+    # item by item, and a numpy array's items are numpy scalars. ``polygons.loop_start`` of
+    # 68.8k triangles: 3.1-3.9 ms from the array, 1.3-1.8 ms from its memoryview (best of 21,
+    # Blender 4.2, 4.5, 5.0 and 5.3; a list is 2.3-3.3 ms with its conversion); attribute
+    # buffers and ``vertices.co`` / ``select`` take the same time either way
     if len(values):
-        collection.foreach_set(prop, np.ascontiguousarray(values, dtype=dtype).ravel())
+        collection.foreach_set(prop, memoryview(np.ascontiguousarray(values, dtype=dtype).ravel()))
 
 
 def _store(mesh, name, attr, kind=None):

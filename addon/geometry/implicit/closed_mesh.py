@@ -41,11 +41,13 @@ def closed_topology(n, triangles):
     """The :class:`ClosedTopology` of ``triangles`` (F, 3) int over ``n`` vertices, or None when
     the mesh is not closed, manifold (edges and vertices) and consistently oriented."""
     tri = np.asarray(triangles, dtype=np.int64).reshape(-1, 3)
-    if not len(tri) or tri.min() < 0 or tri.max() >= n:
+    if not len(tri):
         return None
-    if native.available():  # the same checks in linear time (twins from per-vertex lists)
-        got = native.mb_closed_topology(n, tri)
+    if native.available():  # the same checks in linear time (twins from per-vertex lists; the
+        got = native.mb_closed_topology(n, tri)  # index range checked there too)
         return None if got is None else ClosedTopology(*got)
+    if tri.min() < 0 or tri.max() >= n:
+        return None
     a = tri.ravel()
     b = tri[:, [1, 2, 0]].ravel()
     fwd = a < b
