@@ -1584,10 +1584,10 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
         if (a < 0 || a >= n || a == b) goto done;
         ++off[a];
     }
-    for (int64_t v = 0; v < n; ++v) {
-        if (off[v] == 0) goto done;
-        off[v + 1] += off[v];   /* off[v]: the end of v's run */
-    }
+    for (int64_t v = 0; v < n; ++v)
+        if (off[v] == 0) goto done;  /* a vertex on no face (checked on the counts: after the
+                                        running sum below every entry past the first is > 0) */
+    for (int64_t v = 0; v < n; ++v) off[v + 1] += off[v];   /* off[v]: the end of v's run */
     for (int64_t c = C - 1; c >= 0; --c) {
         const int32_t j = --off[tri[c]];
         out[j].corner = (int32_t)c; out[j].head = (int32_t)tri[MB_NEXT(c)];
