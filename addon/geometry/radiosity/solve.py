@@ -26,6 +26,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+try:  # optional fast path for the sweeps (Blender ships without scipy)
+    import scipy.sparse as _sp
+except ImportError:  # pragma: no cover
+    _sp = None
+
 __all__ = ["Solution", "gather"]
 
 
@@ -73,6 +78,25 @@ def _gather_links(links, B, p, square=False):
         b = np.ascontiguousarray(B[:, c])[links.dst]
         out[:, c] = np.bincount(links.src, links.weight * (b * b if square else b), minlength=p)
     return out
+
+
+def _link_operator(links, p):
+    """callable(X (p, 3)) -> (p, 3): :func:`_gather_links` of ``X``, through scipy's CSR product
+    when there is scipy (else that function). Why: the sweeps of a small scene are mostly
+    call overhead (three gathers and ``bincount`` per sweep: 2 ms of the Cornell box's 16-ray
+    bake); the CSR product does the three channels in one call. The same numbers: each row
+    sums its links in the links' order (a stable sort by source keeps it), from 0, the
+    products ``weight * X[dst]`` as ``bincount``'s weights."""
+    if _sp is None:
+        return lambda X: _gather_links(links, X, p)
+    src, dst, weight = links.src, links.dst, links.weight
+    if len(src) > 1 and (np.diff(src) < 0).any():
+        order = np.argsort(src, kind="stable")
+        src, dst, weight = src[order], dst[order], weight[order]
+    indptr = np.zeros(p + 1, dtype=np.int64)
+    np.cumsum(np.bincount(src, minlength=p), out=indptr[1:])
+    F = _sp.csr_matrix((np.asarray(weight, dtype=np.float64), dst, indptr), shape=(p, p))
+    return lambda X: F @ np.ascontiguousarray(X, dtype=np.float64)
 
 
 def _channel_slots(index, c=3):
@@ -129,8 +153,9 @@ def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iteratio
     history = []
     residual = float((w * rho * D).sum() / scale) if scale > 0 else 0.0
     it = 0
+    F = _link_operator(links, p)
     while it < max_iterations and scale > 0 and (residual > tolerance or it == 0):
-        H = _gather_links(links, B - E + seen, p) + D
+        H = F(B - E + seen) + D
         new = E + rho * H
         residual = float((w * np.abs(new - B)).sum() / scale)
         B = new
@@ -139,7 +164,8 @@ def gather(links, area, rho, emission, direct=None, tolerance=1e-4, max_iteratio
         if progress is not None and len(history) > 1 and history[-2] > residual > 0 and tolerance > 0:
             left = math.log(tolerance / residual) / math.log(residual / history[-2])
             progress(min(1.0, it / (it + max(0.0, left))))
-    second = _gather_links(links, B - E + seen, p, square=True)
+    X = B - E + seen
+    second = F(X * X)
     N = max(links.samples, 2)
     spread = np.maximum(second - (H - D) ** 2, 0.0) * N / (N - 1)
     stderr = rho * np.sqrt(spread / N)
