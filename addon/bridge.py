@@ -25,11 +25,14 @@ __all__ = ["read_mesh", "read_object", "read_loose_edges", "write_mesh", "set_at
            "read_triangles", "write_image", "read_vertex_groups", "write_vertex_groups"]
 
 
-def read_mesh(mesh, name=None):
+def read_mesh(mesh, name=None, only=None):
     """Read a ``bpy.types.Mesh`` into :class:`MeshArrays`.
 
     Every attribute Blender exposes is read except internal ones (names starting with ``.``),
-    ``position`` (read as :attr:`MeshArrays.positions`) and string attributes.
+    ``position`` (read as :attr:`MeshArrays.positions`) and string attributes. ``only`` (names):
+    just those attributes and the UV maps, no shape keys and no selection or hidden flags (all
+    False), for a reader that needs the surface alone (a bake reading a whole scene: every
+    colour attribute it wrote before would be read back otherwise).
     """
     n, E, F, C = len(mesh.vertices), len(mesh.edges), len(mesh.polygons), len(mesh.loops)
     positions = _geometry_get(mesh, "positions", 3 * n).reshape(n, 3).astype(np.float64)
@@ -40,13 +43,17 @@ def read_mesh(mesh, name=None):
     edges = _geometry_get(mesh, "edges", 2 * E).reshape(E, 2).astype(np.int64)
     sizes = {"POINT": n, "EDGE": E, "FACE": F, "CORNER": C}
     attributes = {}
-    for attr in mesh.attributes:
-        if attr.name.startswith(".") or attr.name == "position" or attr.data_type not in _LAYOUT:
+    if only is None:
+        chosen = mesh.attributes
+    else:
+        chosen = (mesh.attributes.get(a) for a in dict.fromkeys([*only, *(uv.name for uv in mesh.uv_layers)]))
+    for attr in chosen:
+        if attr is None or attr.name.startswith(".") or attr.name == "position" or attr.data_type not in _LAYOUT:
             continue
         attributes[attr.name] = Attribute(attr.domain, attr.data_type,
                                           _read_attribute(attr, sizes[attr.domain]))
     colors = mesh.color_attributes
-    shape_keys, key_settings = read_shape_keys(mesh, n)
+    shape_keys, key_settings = read_shape_keys(mesh, n) if only is None else ([], {})
     return MeshArrays(
         positions=positions, offsets=offsets, corners=corners, edges=edges,
         attributes=attributes,
@@ -56,7 +63,8 @@ def read_mesh(mesh, name=None):
         active_color=colors.active_color_name or None,
         name=name or mesh.name,
         shape_keys=shape_keys, key_settings=key_settings,
-        flags={flag: _flag_get(mesh, flag, sizes[FLAGS[flag]]) for flag in FLAGS},
+        flags={flag: _flag_get(mesh, flag, sizes[FLAGS[flag]]) if only is None else
+               np.zeros(sizes[FLAGS[flag]], dtype=bool) for flag in FLAGS},
     )
 
 
@@ -124,17 +132,18 @@ def _flag_set(mesh, flag, values):
     _set(_flag_collection(mesh, flag), flag.split("_")[0], values, bool)
 
 
-def read_object(obj, evaluated=False, depsgraph=None):
-    """Read a mesh object's data; with ``evaluated=True`` the modifier-applied mesh."""
+def read_object(obj, evaluated=False, depsgraph=None, only=None):
+    """Read a mesh object's data; with ``evaluated=True`` the modifier-applied mesh (``only``:
+    :func:`read_mesh`'s)."""
     if obj.type != "MESH":
         raise ValueError(f"object '{obj.name}' is a {obj.type.lower()}, not a mesh")
     if not evaluated:
-        return read_mesh(obj.data, name=obj.name)
+        return read_mesh(obj.data, name=obj.name, only=only)
     depsgraph = depsgraph or bpy.context.evaluated_depsgraph_get()
     evaluated_obj = obj.evaluated_get(depsgraph)
     mesh = evaluated_obj.to_mesh()
     try:
-        return read_mesh(mesh, name=obj.name)
+        return read_mesh(mesh, name=obj.name, only=only)
     finally:
         evaluated_obj.to_mesh_clear()
 

@@ -43,7 +43,8 @@ def _surface(obj, role, depsgraph, evaluated):
     reason (a str naming the object) why it cannot take part: no faces (a receiver; another
     faceless mesh is None, it takes part in nothing), or what :meth:`MeshArrays.validate` refuses
     (NaN or infinite coordinates...)."""
-    arrays = bridge.read_object(obj, evaluated=evaluated, depsgraph=depsgraph)
+    # the surface alone: not the colour attributes (its own earlier bakes), keys or flags
+    arrays = bridge.read_object(obj, evaluated=evaluated, depsgraph=depsgraph, only=("material_index", "sharp_face"))
     if arrays.n_faces == 0:
         return f"mesh '{obj.name}' has no faces: radiosity needs surfaces" if role == "RECEIVER" else None
     try:

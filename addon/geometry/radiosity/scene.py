@@ -48,6 +48,11 @@ class Surface:
     sharp_faces: np.ndarray = None
     CT: np.ndarray = field(default=None, repr=False)
 
+    @property
+    def textured(self):
+        """Whether some material reads its reflectance from a texture through ``uv``."""
+        return self.uv is not None and any(m.texture is not None for m in self.materials)
+
     def triangles(self):
         if self.CT is None:
             self.CT = corner_triangles(self.offsets)
@@ -97,11 +102,11 @@ def scene_steps(surfaces, settings, lights=(), target="VERTEX", image_size=512):
         Vs.append(s.V)
         Ts.append(s.corners[CT] + base)
         base += len(s.V)
-        centre_uv = s.uv[CT].mean(axis=1) if s.uv is not None else None
+        centre_uv = s.uv[CT].mean(axis=1) if s.textured else None  # the UVs are read for textures only
         rhos.append(_corner_values(s, centre_uv, face, "rho"))
         emits.append(_corner_values(s, None, face, "emission"))
         refl.append(np.full(len(CT), s.role != "OCCLUDER"))
-        uvs.append(s.uv[CT] if s.uv is not None else np.zeros((len(CT), 3, 2)))
+        uvs.append(s.uv[CT] if s.textured else np.zeros((len(CT), 3, 2)))
         owners.append((i, face, s))
         if s.role == "RECEIVER":
             points.append(_points(s, CT, face, target, image_size))
@@ -114,7 +119,7 @@ def scene_steps(surfaces, settings, lights=(), target="VERTEX", image_size=512):
     def reflectance(tri, bary):  # per patch, through the textures
         out = np.concatenate(rhos)[tri]
         for i, face, s in owners:
-            if s.uv is None or not any(m.texture is not None for m in s.materials):
+            if not s.textured:
                 continue
             rows = np.flatnonzero(tri_owner[tri] == i)
             uv_at = (tri_uv[tri[rows]] * bary[rows, :, None]).sum(axis=1)
@@ -126,7 +131,7 @@ def scene_steps(surfaces, settings, lights=(), target="VERTEX", image_size=512):
         pts = tuple(np.concatenate([p[k] for p in points]) for k in range(4))
     result = yield from radiosity_steps(V, T, np.concatenate(rhos), np.concatenate(emits), settings,
                                         reflects=np.concatenate(refl), lights=lights, points=pts,
-                                        reflectance=reflectance)
+                                        reflectance=reflectance if any(s.textured for s in surfaces) else None)
     outputs, start = [], 0
     for (P, _N, _r, _e, texels), k in zip(points, slices):
         outputs.append((result.radiance[start:start + k], result.stderr[start:start + k], texels))
@@ -144,8 +149,7 @@ def _points(s, CT, face, target, image_size):
         # the materials' values per face (per corner only through a texture), then every
         # per-vertex mean in one bincount over (corner, column) slots: reflectance, emission,
         # the corner's face centroid, and a column of ones (the vertex's corner count)
-        textured = s.uv is not None and any(m.texture is not None for m in s.materials)
-        rho_c = _corner_values(s, s.uv, corner_face, "rho") if textured else \
+        rho_c = _corner_values(s, s.uv, corner_face, "rho") if s.textured else \
             _corner_values(s, None, faces, "rho")[corner_face]
         emit_c = _corner_values(s, None, faces, "emission")[corner_face]
         centroid = channel_sums(corner_face, s.V[s.corners], len(sizes)) / np.maximum(sizes, 1)[:, None]
