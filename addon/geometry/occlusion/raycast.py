@@ -651,7 +651,21 @@ def _morton_order(X):
     q = np.clip(((X - lo) / ext * (2**21 - 1)).astype(np.uint64), 0, 2**21 - 1)
     code = np.zeros(len(X), dtype=np.uint64)
     for axis in range(3):
-        v = q[:, axis]
-        for bit in range(21):
-            code |= ((v >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + axis)
+        code |= _spread_bits(np.ascontiguousarray(q[:, axis])) << np.uint64(axis)
     return np.argsort(code, kind="stable")
+
+
+# bit b of a 21-bit value to bit 3 b, in five shift-and-mask steps (the classic "part 1 by 2"):
+# the codes bit by bit (63 passes over the array) cost 0.4 ms for the radiosity bake's 32
+# emitters, a share of its 16-ray call
+_SPREAD = ((32, 0x1F00000000FFFF), (16, 0x1F0000FF0000FF), (8, 0x100F00F00F00F00F), (4, 0x10C30C30C30C30C3),
+           (2, 0x1249249249249249))
+
+
+def _spread_bits(v):
+    """(k,) uint64: the bits of ``v`` (k,) uint64 < 2^21 spread out to every third bit."""
+    v = v.copy()
+    for shift, mask in _SPREAD:
+        v |= v << np.uint64(shift)
+        v &= np.uint64(mask)
+    return v
