@@ -124,3 +124,36 @@ def test_energy_balance_of_a_closed_coloured_box():
     # emitted = absorbed to the residual, up to the links' Monte Carlo reciprocity error
     assert bal[1] < 0.01 and bal[1] < bal[0] + 1e-3, bal
 
+
+
+def test_fast_paths_give_the_plain_numbers_bit_for_bit(monkeypatch):
+    """The shortcuts of the fixed costs (one einsum for the samples' mean, the CSR product for
+    the sweeps, the patch split at one patch per face) must not change a single bit: the
+    16-ray bake is hashed against the code before them, and here each against its plain form."""
+    from addon.geometry.radiosity import solve
+    from addon.geometry.radiosity.emitters import sample_mean
+    from addon.geometry.radiosity.formfactors import form_factors as links_of
+    from addon.geometry.radiosity.patches import _template
+
+    rng = np.random.default_rng(3)
+    for shape in ((845, 16, 3), (7, 9, 3), (5, 1024, 1), (3, 1, 3), (2, 4096, 3)):
+        x = rng.random(shape) * 10.0 ** rng.uniform(-6, 6, (shape[0], 1, 1))
+        assert np.array_equal(sample_mean(x), x.mean(axis=1))
+    V, T, owner = inward_box(2)
+    P = split_patches(V, T, 0.0)
+    C = V[T]
+    assert np.array_equal(P.corners, np.einsum("qab,mbx->mqax", _template(1), C).reshape(-1, 3, 3))
+    assert np.array_equal(P.normal, np.cross(C[:, 1] - C[:, 0], C[:, 2] - C[:, 0]) / (2 * P.area)[:, None])
+    links = links_of(make_engine(P.corners.reshape(-1, 3), np.arange(3 * len(P)).reshape(-1, 3), back_faces=True),
+                     P, 16, seed=1)
+    shuffled = rng.permutation(len(links.src))  # the back sides' links come unsorted
+    for k in ("src", "dst", "weight", "count"):
+        setattr(links, k, getattr(links, k)[shuffled])
+    rho = np.where(owner[:, None] == 2, [0.6, 0.1, 0.1], [0.7, 0.7, 0.7])
+    emit = np.where(owner[:, None] == 1, 2.0, 0.0) * np.ones(3)
+    got = solve.gather(links, P.area, rho, emit, tolerance=1e-6)
+    monkeypatch.setattr(solve, "_sp", None)
+    plain = solve.gather(links, P.area, rho, emit, tolerance=1e-6)
+    assert got.iterations == plain.iterations > 5
+    for k in ("radiance", "incident", "stderr", "absorbed", "escaped"):
+        assert np.array_equal(getattr(got, k), getattr(plain, k)), k

@@ -44,7 +44,7 @@ import numpy as np
 from ..occlusion.ao import BakeCancelled, drive
 from ..occlusion.closest import closest_hit
 from ..occlusion.raycast import ENGINES, make_engine
-from .emitters import EmitterSampler, strata_variance
+from .emitters import EmitterSampler, sample_mean, strata_variance
 from .formfactors import cast_rays, form_factor_steps, merge_links, patch_points, relink_backs
 from .lights import irradiance
 from .patches import split_patches
@@ -571,7 +571,7 @@ def _gather(engine, P, N, rho_p, emit_p, B, p_emit, m, seed, lo, hi, near=None, 
                 X = np.broadcast_to(o, d.shape)[close] + t[close][:, None] * d[close]
                 seen[close] = near.radiance(engine, X, idx[close], B, p_emit, np.random.default_rng([seed, 5, c]),
                                             near.depth)
-        mean = seen.mean(axis=1)
+        mean = sample_mean(seen)
         L[a:z] = emit_p[a:z] + rho_p[a:z] * mean
         err[a:z] = rho_p[a:z] * np.sqrt(strata_variance(seen))
         yield lo + (hi - lo) * z / k

@@ -27,9 +27,20 @@ from .. import native
 from ..occlusion.raycast import MIN_SPLIT, _morton_order
 from ..occlusion.sampler import _grid, _sampler_of, _square_points
 
-__all__ = ["EmitterSampler", "net_variance", "strata_variance"]
+__all__ = ["EmitterSampler", "net_variance", "strata_variance", "sample_mean"]
 
 SMALL = 0.25  # light sampling when the emitters cover less than this share of the area
+
+
+def sample_mean(x):
+    """(n, c): ``x.mean(axis=1)`` of ``x`` (n, m, c), the same numbers at a quarter of the time
+    (``mean`` walks the (n, m, 3) array three values at a time: 0.36 ms at 845 x 16 x 3). Both
+    sum a middle axis in order, one sample after the other (``einsum``'s one-operand sum
+    always; ``mean`` when that axis is not the contiguous one: c = 1 or another layout would
+    take its pairwise sum, so those go to ``mean``)."""
+    if x.ndim != 3 or x.shape[2] < 2 or not x.flags.c_contiguous:
+        return x.mean(axis=1)
+    return np.einsum("ijk->ik", x) / x.shape[1]
 
 
 def strata_variance(x):
@@ -207,7 +218,7 @@ class EmitterSampler:
             x = _native_samples(engine, packets, e, u1, u2, self._table, o, N)
         else:
             x = self._numpy_samples(engine, o, N, e, u1, u2)
-        return x.mean(axis=1), strata_variance(x) if where is None else net_variance(x, *where)
+        return sample_mean(x), strata_variance(x) if where is None else net_variance(x, *where)
 
     def _on_plane(self, e, u1, u2):
         """(x, y) (n, k) each: the samples' points on their emitters, in the emitters' main axes."""
