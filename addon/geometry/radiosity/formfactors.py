@@ -125,15 +125,20 @@ def cast_rays(engine, points, normals, m, seed, offset, tag=0, distances=False):
     def batch(b):
         a, z = b * per, min(n, (b + 1) * per)
         rng = np.random.default_rng([seed, *np.atleast_1d(tag).tolist(), b])
-        d = _directions(rng, normals[a:z].astype(np.float32), m, "sobol").T.reshape(z - a, m, 3)
-        P = points[a:z] if points.ndim == 3 else np.broadcast_to(points[a:z, None], (z - a, m, 3))
-        o = P + (off[a:z, None] * normals[a:z])[:, None, :]
+        dirs[a:z] = _directions(rng, normals[a:z].astype(np.float32), m, "sobol").T.reshape(z - a, m, 3)
+        d = dirs[a:z]
+        # the origins P + offset n rounded to float32 (the engine's), a coordinate at a time
+        # (broadcasting (k, m, 3) against (k, 1, 3) in float64 and then casting costs 3x)
+        lift = off[a:z, None] * normals[a:z]
+        o = np.empty((z - a, m, 3), dtype=np.float32)
+        for k in range(3):
+            P = points[a:z, :, k] if points.ndim == 3 else points[a:z, k, None]
+            np.add(P, lift[:, k, None], out=o[:, :, k])
         hit, t = closest_hit(engine, o.reshape(-1, 3), d.reshape(-1, 3), split=single)
         hit = hit.reshape(z - a, m)
         if dist is not None:
             dist[a:z] = t.reshape(z - a, m)
         prim[a:z] = hit
-        dirs[a:z] = d
         met = hit >= 0
         face = np.einsum("ijk,ijk->ij", engine.normal[np.where(met, hit, 0)], d)
         front[a:z] = met & (face < 0)
