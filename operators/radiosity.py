@@ -132,10 +132,11 @@ class _Job:
         """Store every receiver's output; returns one report per receiver."""
         result, outputs = self.result
         out = []
+        solved = result.summary()  # the scene's figures, the same in every receiver's report
         for obj, (L, err, texels) in zip(self.receivers, outputs):
             extra = self._write_vertex(obj, L, err) if texels is None else self._write_image(obj, L, err, texels)
             report = reports.base_report(OP, obj.name, self.counts[obj.name], result.time_s)
-            report.update(result.summary())
+            report.update(solved)
             report.update({"target": self.target.lower(), "samples": self.settings.samples,
                            "patch_samples": self.settings.patch_rays(),
                            "use_modifiers": self.use_modifiers,

@@ -74,13 +74,12 @@ def sample_texture(pixels, uv):
 def _corner_values(s, uv_at, face, what):
     """(k, 3) reflectance or emission of face ``face`` at corner-space UVs ``uv_at`` (k, 2)."""
     mi = np.clip(s.material_index[face], 0, len(s.materials) - 1)
-    out = np.empty((len(face), 3))
-    for k, mat in enumerate(s.materials):
-        rows = np.flatnonzero(mi == k)
-        if what == "rho" and mat.texture is not None and s.uv is not None and uv_at is not None:
-            out[rows] = sample_texture(mat.texture, uv_at[rows])
-        else:
-            out[rows] = getattr(mat, what)
+    out = np.array([np.broadcast_to(np.asarray(getattr(mat, what), dtype=np.float64), (3,)) for mat in s.materials])[mi]
+    if what == "rho" and s.uv is not None and uv_at is not None:
+        for k, mat in enumerate(s.materials):
+            if mat.texture is not None:
+                rows = np.flatnonzero(mi == k)
+                out[rows] = sample_texture(mat.texture, uv_at[rows])
     return np.clip(out, 0.0, 0.999) if what == "rho" else out
 
 
