@@ -43,7 +43,8 @@ def _surface(obj, role, depsgraph, evaluated):
     reason (a str naming the object) why it cannot take part: no faces (a receiver; another
     faceless mesh is None, it takes part in nothing), or what :meth:`MeshArrays.validate` refuses
     (NaN or infinite coordinates...)."""
-    arrays = bridge.read_object(obj, evaluated=evaluated, depsgraph=depsgraph)
+    # the surface alone: not the colour attributes (its own earlier bakes), keys or flags
+    arrays = bridge.read_object(obj, evaluated=evaluated, depsgraph=depsgraph, only=("material_index", "sharp_face"))
     if arrays.n_faces == 0:
         return f"mesh '{obj.name}' has no faces: radiosity needs surfaces" if role == "RECEIVER" else None
     try:
@@ -131,10 +132,11 @@ class _Job:
         """Store every receiver's output; returns one report per receiver."""
         result, outputs = self.result
         out = []
+        solved = result.summary()  # the scene's figures, the same in every receiver's report
         for obj, (L, err, texels) in zip(self.receivers, outputs):
             extra = self._write_vertex(obj, L, err) if texels is None else self._write_image(obj, L, err, texels)
             report = reports.base_report(OP, obj.name, self.counts[obj.name], result.time_s)
-            report.update(result.summary())
+            report.update(solved)
             report.update({"target": self.target.lower(), "samples": self.settings.samples,
                            "patch_samples": self.settings.patch_rays(),
                            "use_modifiers": self.use_modifiers,
