@@ -58,7 +58,7 @@ class ImageSettings:
         Add the image to the object's material as an image texture node (made active; a new
         material is created, with the image as its base colour, when the object has none).
     smoothing : bool
-        A texel's value from a local quadratic fit of its 5 x 5 neighbourhood on the same surface
+        A texel's value from a local quadratic fit of its 7 x 7 neighbourhood on the same surface
         where that has less noise and fits (``occlusion.smoothing``); else the texel alone.
     """
 

@@ -114,7 +114,7 @@ def texel_ambient_occlusion(V, offsets, corners, uv, size, occluders=(), setting
     footprint : bool
         Texel means (Cycles' convention) instead of values at the texel centres.
     smoothing : bool
-        Each texel's value from a local quadratic fit over the 5 x 5 texels of the same surface
+        Each texel's value from a local quadratic fit over the 7 x 7 texels of the same surface
         where that fit has less noise and its residuals are what the noise explains
         (:mod:`.smoothing`); ``result.smoothed`` (k,) bool says where.
     steps : bool
