@@ -22,7 +22,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SOURCE = ROOT / "addon" / "geometry" / "_native" / "advgfx_native.c"
-VERSION = "1.7.0"
+VERSION = "1.8.0"
 NAME = "advgfx_native"
 
 INIT = '''"""C kernels of the Advanced Graphics Toolkit (loaded with ctypes by addon/geometry/native.py)."""
@@ -51,7 +51,7 @@ def main():
         subprocess.run(["gcc", "-O2", "-std=c99", "-fPIC", "-shared", "-Wall", "-Werror",
                         "-o", str(lib_path), str(SOURCE), "-lm"], check=True)
         lib = ctypes.CDLL(str(lib_path))
-        assert lib.advgfx_native_version() == 8
+        assert lib.advgfx_native_version() == 9
         files = {
             f"{NAME}/__init__.py": INIT.format(lib=lib_name).encode(),
             f"{NAME}/{lib_name}": lib_path.read_bytes(),

@@ -18,10 +18,10 @@ import ctypes
 import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
-           "intersect8", "rad_light8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance",
+           "intersect8", "rad_light8", "mb_eval", "mb_critical", "mb_polygonize", "mb_project", "mb_mesh_distance",
            "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans"]
 
-VERSION = 8  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
+VERSION = 9  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
 
 # every entry point and its C signature: a library that lacks one is refused whole
@@ -40,8 +40,9 @@ _SIGNATURES = {
     "advgfx_rad_light8": [_PTR, _PTR, _I64, _I64] + [_PTR] * 4 + [_I64] + [_PTR] * 3,
     # implicit surfaces (#16, ABI 7): a metaball field is (ipar, fpar, elements, start, items)
     "advgfx_mb_eval": [_PTR] * 5 + [_I64] + [_PTR] * 3,
-    "advgfx_mb_polygonize": [_PTR] * 11,
+    "advgfx_mb_polygonize": [_PTR] * 12,  # + the lattice's plane coordinates (ABI 9)
     "advgfx_mb_take": [_PTR] * 4,
+    "advgfx_mb_critical": [_PTR] * 5 + [_I64, _PTR, _PTR, _I64, _PTR, _PTR],  # ABI 9
     "advgfx_mb_project": [_PTR] * 5 + [_I64, _PTR, ctypes.c_double, ctypes.c_double,
                                         ctypes.c_double, _I64, _PTR, _PTR],
     "advgfx_mb_mesh_distance_n": [_PTR] * 7 + [_I64, _PTR, _I64, _PTR, _PTR, _I64, _I64, _PTR, _PTR],
@@ -329,19 +330,42 @@ def mb_eval(packed, P, grad=True):
     return F, G
 
 
-def mb_polygonize(packed, origin, h, T, n, block, edge_steps, amb, table, count):
+def mb_critical(packed, seeds, T, h, scale, cap, band, iterations):
+    """Newton's method on ``grad F = 0`` from ``seeds`` (n, 3) with the analytic Hessian (see the
+    C source): (n, 5) rows of point, ``F - T`` and the largest ``|eigenvalue|`` of the Hessian
+    there (NaN where a seed found no critical point in the band), and the evaluations spent."""
+    seeds = np.ascontiguousarray(seeds, dtype=np.float64).reshape(-1, 3)
+    par = np.array([T, h, scale, cap, *band], dtype=np.float64)
+    out = np.empty((len(seeds), 5))
+    stats = np.zeros(2, dtype=np.int64)
+    _load().advgfx_mb_critical(*_field_args(packed), len(seeds), seeds.ctypes.data,
+                               par.ctypes.data, int(iterations), out.ctypes.data,
+                               stats.ctypes.data)
+    return out, int(stats[1])
+
+
+def mb_polygonize(packed, origin, h, T, n, block, edge_steps, amb, table, count, axes=None):
     """Marching cubes of a metaball field on the lattice ``origin + (i, j, l) h`` (``n`` (3,) cells
-    per axis); ``amb`` (256,) int64, ``table`` (256 * 64, 12, 3) int8 and ``count`` (256 * 64,)
-    int64 as :mod:`~.implicit.cubes` traces them. Returns V (nv, 3), F and its gradient at the
-    vertices (nv,), (nv, 3), triangles (nt, 3) int64 and the stats (8,) int64 (V, F, lattice evaluations, face samples, root
-    evaluations, blocks tested, blocks kept, mixed cells)."""
+    per axis), or on the planes ``axes`` (three increasing arrays of ``n[a] + 1`` coordinates,
+    see ``polygonize._lattice_axes``); ``amb`` (256,) int64, ``table`` (256 * 64, 12, 3) int8 and
+    ``count`` (256 * 64,) int64 as :mod:`~.implicit.cubes` traces them. Returns V (nv, 3), F and
+    its gradient at the vertices (nv,), (nv, 3), triangles (nt, 3) int64 and the stats (8,)
+    int64 (V, F, lattice evaluations, face samples, root evaluations, blocks tested, blocks
+    kept, mixed cells)."""
     gpar = np.array([origin[0], origin[1], origin[2], h, T], dtype=np.float64)
     gi = np.array([n[0], n[1], n[2], block, edge_steps], dtype=np.int64)
     stats = np.zeros(8, dtype=np.int64)
+    planes = None
+    if axes is not None:
+        if [len(a) for a in axes] != [int(m) + 1 for m in n]:
+            raise ValueError("lattice axes do not fit the cell counts")
+        planes = np.ascontiguousarray(np.concatenate(axes), dtype=np.float64)
     lib = _load()
     handle = lib.advgfx_mb_polygonize(*_field_args(packed), gpar.ctypes.data, gi.ctypes.data,
                                       _ptr(amb, np.int64), _ptr(table, np.int8),
-                                      _ptr(count, np.int64), stats.ctypes.data)
+                                      _ptr(count, np.int64),
+                                      None if planes is None else planes.ctypes.data,
+                                      stats.ctypes.data)
     if not handle:
         raise MemoryError("advgfx_mb_polygonize: out of memory")
     V, FG = np.empty((stats[0], 3)), np.empty((stats[0], 4))

@@ -49,6 +49,17 @@ def test_catalogue_topology_at_the_default_render_resolution(name, make, compone
     assert (inv.components, inv.euler) == (components, euler)
 
 
+@pytest.mark.parametrize("cell", [0.4, 0.3, 0.25, 0.15, 0.1])
+@pytest.mark.parametrize("name, make, components, euler", CATALOGUE, ids=[c[0] for c in CATALOGUE])
+def test_catalogue_topology_at_coarser_and_finer_cells(name, make, components, euler, cell):
+    # the lattice passes through the field's narrow critical points (implicit/critical.py), so
+    # the topology does not hang on where its planes happen to fall
+    p = polygonize(make(), cell, measure=False)
+    inv = invariants(p.positions, p.offsets, p.corners)
+    assert inv.manifold and inv.oriented and inv.boundary_loops == 0
+    assert (inv.components, inv.euler) == (components, euler)
+
+
 def test_benchmark_scene_where_the_tetrahedra_add_a_handle():
     # 100 balls of the benchmark: reference chi -20 (fine Lewiner MC); the six-tetrahedra split
     # joins across ambiguous faces the field keeps apart

@@ -11,7 +11,7 @@
 #include <stdint.h>
 #include <string.h>
 
-#define ADVGFX_NATIVE_VERSION 8
+#define ADVGFX_NATIVE_VERSION 9
 
 int advgfx_native_version(void) { return ADVGFX_NATIVE_VERSION; }
 
@@ -749,21 +749,51 @@ static int64_t mb_edge_root(const mb_field *fd, const mb_local *L, const double 
     return spent + 1;
 }
 
-/* F on lattice layer l (points origin + (i, j, l) h) where need[i + px j]: each element added
- * over its support box (a ball under a similarity: over the chord of each row), into v */
-static void mb_splat_layer(const mb_field *fd, const double *o, double h, int64_t l, int64_t px,
+/* The marcher's lattice: planes origin + i h along each axis, or (ax != NULL, #16's alignment
+ * with the field's critical points) the plane coordinates ax[a] (increasing, n[a] + 1 each) */
+typedef struct {
+    const double *o, *ax[3];
+    double h;
+} mb_lattice;
+
+static inline double mb_coord(const mb_lattice *L, int a, int64_t i)
+{
+    return L->ax[a] ? L->ax[a][i] : L->o[a] + (double)i * L->h;
+}
+
+/* the lattice indices [*i0, *i1] of axis a (points 0 .. np - 1) whose coordinate is in [lo, hi] */
+static void mb_index_range(const mb_lattice *L, int a, double lo, double hi, int64_t np,
+                           int64_t *i0, int64_t *i1)
+{
+    if (!L->ax[a]) {
+        const double f0 = ceil((lo - L->o[a]) / L->h), f1 = floor((hi - L->o[a]) / L->h);
+        *i0 = f0 < 0.0 ? 0 : (int64_t)f0;
+        *i1 = f1 > (double)(np - 1) ? np - 1 : (int64_t)f1;
+        return;
+    }
+    const double *X = L->ax[a];
+    int64_t a0 = 0, b0 = np;  /* first index with X >= lo */
+    while (a0 < b0) { const int64_t m = (a0 + b0) / 2; if (X[m] < lo) a0 = m + 1; else b0 = m; }
+    int64_t a1 = 0, b1 = np;  /* first index with X > hi */
+    while (a1 < b1) { const int64_t m = (a1 + b1) / 2; if (X[m] <= hi) a1 = m + 1; else b1 = m; }
+    *i0 = a0;
+    *i1 = a1 - 1;
+}
+
+/* F on lattice layer l where need[i + px j]: each element added over its support box (a ball
+ * under a similarity: over the chord of each row), into v */
+static void mb_splat_layer(const mb_field *fd, const mb_lattice *L, int64_t l, int64_t px,
                            int64_t py, const uint8_t *need, double *v)
 {
-    const double z = o[2] + (double)l * h;
+    const double z = mb_coord(L, 2, l);
     for (int64_t it = 0; it < fd->k; ++it) {
         const double *e = fd->el + it * MB_STRIDE;
         if (z < e[20] || z > e[23]) continue;
-        const double fj0 = ceil((e[19] - o[1]) / h), fj1 = floor((e[22] - o[1]) / h);
-        const int64_t j0 = fj0 < 0.0 ? 0 : (int64_t)fj0;
-        const int64_t j1 = fj1 > (double)(py - 1) ? py - 1 : (int64_t)fj1;
+        int64_t j0, j1;
+        mb_index_range(L, 1, e[19], e[22], py, &j0, &j1);
         const double dz = z - e[11];
         for (int64_t j = j0; j <= j1; ++j) {
-            const double y = o[1] + (double)j * h, dy = y - e[10];
+            const double y = mb_coord(L, 1, j), dy = y - e[10];
             double xlo = e[18], xhi = e[21];
             if (e[24] != 0.0) {  /* the chord where q < support */
                 const double r2 = fd->qsup / e[25] - dy * dy - dz * dz;
@@ -772,9 +802,8 @@ static void mb_splat_layer(const mb_field *fd, const double *o, double h, int64_
                 if (e[9] - r > xlo) xlo = e[9] - r;
                 if (e[9] + r < xhi) xhi = e[9] + r;
             }
-            const double fi0 = ceil((xlo - o[0]) / h), fi1 = floor((xhi - o[0]) / h);
-            const int64_t i0 = fi0 < 0.0 ? 0 : (int64_t)fi0;
-            const int64_t i1 = fi1 > (double)(px - 1) ? px - 1 : (int64_t)fi1;
+            int64_t i0, i1;
+            mb_index_range(L, 0, xlo, xhi, px, &i0, &i1);
             double *row = v + px * j;
             const uint8_t *nr = need + px * j;
             const double s = e[16];
@@ -783,7 +812,7 @@ static void mb_splat_layer(const mb_field *fd, const double *o, double h, int64_
                 const double dyz = dy * dy + dz * dz, inv = e[25];
                 for (int64_t i = i0; i <= i1; ++i) {
                     if (!nr[i]) continue;
-                    const double dx = (o[0] + (double)i * h) - e[9];
+                    const double dx = mb_coord(L, 0, i) - e[9];
                     const double q = (dx * dx + dyz) * inv;
                     if (!(q < fd->qsup)) continue;
                     mb_force(fd->force, q, &f, &df);
@@ -792,7 +821,7 @@ static void mb_splat_layer(const mb_field *fd, const double *o, double h, int64_
             } else {
                 for (int64_t i = i0; i <= i1; ++i) {
                     if (!nr[i]) continue;
-                    const double dx = (o[0] + (double)i * h) - e[9], dd[3] = {dx, dy, dz};
+                    const double dx = mb_coord(L, 0, i) - e[9], dd[3] = {dx, dy, dz};
                     double q = 0.0;
                     for (int a = 0; a < 3; ++a) {
                         const double p = e[3 * a] * dd[0] + e[3 * a + 1] * dd[1] + e[3 * a + 2] * dd[2];
@@ -838,15 +867,26 @@ static const int mb_edge_k[12] = {0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2};
  * ((256 * 64, 12, 3) int8 cube edge ids) and count. gpar = {origin x, y, z, h, T};
  * gi = {n x, y, z, block, edge steps}. Returns a mesh handle (advgfx_mb_take frees it) or NULL
  * when out of memory; stats = {V, F, lattice evaluations, face samples, root evaluations,
- * blocks tested, blocks kept, mixed cells}. */
+ * blocks tested, blocks kept, mixed cells}. axes: NULL (the uniform lattice), or the plane
+ * coordinates of the three axes one after the other (n x + 1, n y + 1, n z + 1 values, each
+ * increasing: the lattice through the field's critical points, polygonize._lattice_axes); the
+ * cells are then the boxes between neighbouring planes, the interval test of a block is over
+ * the cube around its box and the face samples at the centres of the faces. (ABI 9) */
 void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double *el,
                            const int64_t *start, const int64_t *items, const double *gpar,
                            const int64_t *gi, const int64_t *amb, const int8_t *table,
-                           const int64_t *count, int64_t *stats)
+                           const int64_t *count, const double *axes, int64_t *stats)
 {
     const mb_field fd = mb_make(ipar, fpar, el, start, items);
     const double o[3] = {gpar[0], gpar[1], gpar[2]}, h = gpar[3], T = gpar[4];
     const int64_t nx = gi[0], ny = gi[1], nz = gi[2], B = gi[3], steps = gi[4];
+    mb_lattice lat_ = {o, {NULL, NULL, NULL}, h};
+    if (axes) {
+        lat_.ax[0] = axes;
+        lat_.ax[1] = axes + nx + 1;
+        lat_.ax[2] = axes + nx + 1 + ny + 1;
+    }
+    const mb_lattice *LT = &lat_;
     const int64_t px = nx + 1, py = ny + 1, P = px * py;
     const int64_t bx = (nx + B - 1) / B, by = (ny + B - 1) / B, bz = (nz + B - 1) / B;
     mb_mesh *m = calloc(1, sizeof(mb_mesh));
@@ -872,12 +912,23 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
     for (int64_t z = 0; z < bz; ++z)
         for (int64_t y = 0; y < by; ++y)
             for (int64_t x = 0; x < bx; ++x) {
-                const double C[3] = {o[0] + ((double)(x * B) + 0.5 * (double)B) * h,
-                                     o[1] + ((double)(y * B) + 0.5 * (double)B) * h,
-                                     o[2] + ((double)(z * B) + 0.5 * (double)B) * h};
-                double lo, hi;
+                double C[3] = {o[0] + ((double)(x * B) + 0.5 * (double)B) * h,
+                               o[1] + ((double)(y * B) + 0.5 * (double)B) * h,
+                               o[2] + ((double)(z * B) + 0.5 * (double)B) * h};
+                double lo, hi, half = 0.5 * (double)B * h;
+                if (axes) {  /* the cube around the block's box */
+                    const int64_t ib[3] = {x, y, z}, nn[3] = {nx, ny, nz};
+                    half = 0.0;
+                    for (int a = 0; a < 3; ++a) {
+                        const int64_t k1 = (ib[a] + 1) * B < nn[a] ? (ib[a] + 1) * B : nn[a];
+                        const double c0 = LT->ax[a][ib[a] * B], c1 = LT->ax[a][k1];
+                        C[a] = 0.5 * (c0 + c1);
+                        if (0.5 * (c1 - c0) > half) half = 0.5 * (c1 - c0);
+                    }
+                    half *= 1.0 + 1e-12;
+                }
                 const int64_t b = x + bx * (y + by * z);
-                mb_interval(&fd, C, 0.5 * (double)B * h, stamp, b, &local, &lo, &hi);
+                mb_interval(&fd, C, half, stamp, b, &local, &lo, &hi);
                 flag[b] = lo <= T && hi >= T;
                 stats[6] += flag[b];
                 blk_start[b] = pool_n;
@@ -916,7 +967,7 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
         }
         uint8_t *in = ins + (l & 1) * P;
         stats[2] += need_count;
-        if (need_count) mb_splat_layer(&fd, o, h, l, px, py, need, v);
+        if (need_count) mb_splat_layer(&fd, LT, l, px, py, need, v);
         for (int64_t i = 0; i < P; ++i) in[i] = v[i] > T;
         if (l == 0) continue;
         /* slab of cells between layers l - 1 (corners 0-3) and l (corners 4-7) */
@@ -945,9 +996,15 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                     const int k = fi / 2, s = fi % 2;
                     double off[3] = {0.5, 0.5, 0.5};
                     off[k] = (double)s;
-                    const double x[3] = {o[0] + ((double)ci + off[0]) * h,
-                                         o[1] + ((double)cj + off[1]) * h,
-                                         o[2] + ((double)cz + off[2]) * h};
+                    double x[3] = {o[0] + ((double)ci + off[0]) * h,
+                                   o[1] + ((double)cj + off[1]) * h,
+                                   o[2] + ((double)cz + off[2]) * h};
+                    if (axes) {
+                        const int64_t c3[3] = {ci, cj, cz};
+                        for (int a = 0; a < 3; ++a)
+                            x[a] = a == k ? LT->ax[a][c3[a] + s]
+                                          : 0.5 * (LT->ax[a][c3[a]] + LT->ax[a][c3[a] + 1]);
+                    }
                     ++stats[3];
                     if (mb_eval(&fd, x, NULL, NULL) > T) joined |= 1 << fi;
                 }
@@ -966,8 +1023,8 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                             const int64_t lat[3] = {ci + (a & 1), cj + ((a >> 1) & 1), cz + ((a >> 2) & 1)};
                             double pa[3], e[3], G[3];
                             for (int q = 0; q < 3; ++q) {
-                                pa[q] = o[q] + (double)lat[q] * h;
-                                e[q] = (q == k) ? (o[q] + (double)(lat[q] + 1) * h) - pa[q] : 0.0;
+                                pa[q] = mb_coord(LT, q, lat[q]);
+                                e[q] = (q == k) ? mb_coord(LT, q, lat[q] + 1) - pa[q] : 0.0;
                             }
                             const double t0 = (T - f[a]) / (f[b] - f[a]);
                             double *V = m->V + 3 * m->nv, *N = m->N + 4 * m->nv, Fv;
@@ -1026,6 +1083,145 @@ void advgfx_mb_take(void *handle, double *V, double *N, int64_t *tri)
     if (N) memcpy(N, m->N, (size_t)(4 * m->nv) * sizeof(double));
     if (tri) memcpy(tri, m->tri, (size_t)(3 * m->nt) * sizeof(int64_t));
     free(m->V); free(m->N); free(m->tri); free(m);
+}
+
+/* ---- #16: critical points of the field near the threshold (ABI 9) -------------------------- */
+
+/* d^2 f / dq^2 of forces.falloff, beside mb_force's f and df */
+static inline double mb_force2(int64_t force, double q)
+{
+    if (force == 0) return 6.0 * (1.0 - q);
+    if (force == 1) return 9.0 * exp(-3.0 * q) / (1.0 - 1e-6);
+    if (force == 2) {
+        const double rho = sqrt(q);
+        return rho <= 1.0 / 3.0 ? 0.0 : 0.75 / (rho * rho * rho);
+    }
+    return 34.0 / 9.0 - 8.0 / 3.0 * q;
+}
+
+/* F at x, its gradient G and Hessian H (3 x 3, row-major): each element's s f(q) with
+ * grad q = 2 b M^T d and Hess q = 2 b M^T D M (D: the axes outside the element's core) */
+static double mb_eval_h(const mb_field *fd, const double *x, double *G, double *H)
+{
+    double F = 0.0;
+    for (int a = 0; a < 3; ++a) G[a] = 0.0;
+    for (int a = 0; a < 9; ++a) H[a] = 0.0;
+    const int64_t ix = mb_cell(x[0], fd->org[0], fd->inv_bucket, fd->dims[0]);
+    const int64_t iy = mb_cell(x[1], fd->org[1], fd->inv_bucket, fd->dims[1]);
+    const int64_t iz = mb_cell(x[2], fd->org[2], fd->inv_bucket, fd->dims[2]);
+    if (ix < 0 || iy < 0 || iz < 0) return F;
+    const int64_t b = ix + fd->dims[0] * (iy + fd->dims[1] * iz);
+    for (int64_t j = fd->start[b]; j < fd->start[b + 1]; ++j) {
+        const double *e = fd->el + fd->items[j] * MB_STRIDE;
+        const double dx[3] = {x[0] - e[9], x[1] - e[10], x[2] - e[11]};
+        double f, df, gq[3], Hq[9], q;
+        if (e[24] != 0.0) {
+            q = (dx[0] * dx[0] + dx[1] * dx[1] + dx[2] * dx[2]) * e[25];
+            if (!(q < fd->qsup)) continue;
+            for (int a = 0; a < 3; ++a) gq[a] = 2.0 * e[25] * dx[a];
+            for (int a = 0; a < 9; ++a) Hq[a] = (a % 4 == 0) ? 2.0 * e[25] : 0.0;
+        } else {
+            if (x[0] < e[18] || x[0] > e[21] || x[1] < e[19] || x[1] > e[22] ||
+                x[2] < e[20] || x[2] > e[23]) continue;
+            double d[3], m[3];
+            for (int a = 0; a < 3; ++a) {
+                const double pp = e[3 * a] * dx[0] + e[3 * a + 1] * dx[1] + e[3 * a + 2] * dx[2];
+                const double ex = e[12 + a];
+                d[a] = pp - (pp < -ex ? -ex : (pp > ex ? ex : pp));
+                m[a] = (pp < -ex || pp > ex) ? 1.0 : 0.0;
+            }
+            q = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]) * e[15];
+            if (!(q < fd->qsup)) continue;
+            for (int a = 0; a < 3; ++a)
+                gq[a] = 2.0 * e[15] * (e[a] * d[0] + e[3 + a] * d[1] + e[6 + a] * d[2]);
+            for (int r = 0; r < 3; ++r)
+                for (int c = 0; c < 3; ++c) {
+                    double acc = 0.0;
+                    for (int k = 0; k < 3; ++k) acc += m[k] * e[3 * k + r] * e[3 * k + c];
+                    Hq[3 * r + c] = 2.0 * e[15] * acc;
+                }
+        }
+        mb_force(fd->force, q, &f, &df);
+        const double d2 = mb_force2(fd->force, q), sg = e[16];
+        F += sg * f;
+        for (int a = 0; a < 3; ++a) G[a] += sg * df * gq[a];
+        for (int r = 0; r < 3; ++r)
+            for (int c = 0; c < 3; ++c)
+                H[3 * r + c] += sg * (d2 * gq[r] * gq[c] + df * Hq[3 * r + c]);
+    }
+    return F;
+}
+
+/* the largest |eigenvalue| of a symmetric 3 x 3 matrix (closed form, Smith 1961) */
+static double mb_sym3_maxabs(const double *H)
+{
+    const double p1 = H[1] * H[1] + H[2] * H[2] + H[5] * H[5];
+    if (p1 == 0.0) {
+        double m = fabs(H[0]);
+        if (fabs(H[4]) > m) m = fabs(H[4]);
+        if (fabs(H[8]) > m) m = fabs(H[8]);
+        return m;
+    }
+    const double q = (H[0] + H[4] + H[8]) / 3.0;
+    const double a = H[0] - q, b = H[4] - q, c = H[8] - q;
+    const double p = sqrt((a * a + b * b + c * c + 2.0 * p1) / 6.0);
+    const double B[9] = {a / p, H[1] / p, H[2] / p, H[3] / p, b / p, H[5] / p, H[6] / p, H[7] / p, c / p};
+    double r = 0.5 * (B[0] * (B[4] * B[8] - B[5] * B[7]) - B[1] * (B[3] * B[8] - B[5] * B[6]) +
+                      B[2] * (B[3] * B[7] - B[4] * B[6]));
+    r = r < -1.0 ? -1.0 : (r > 1.0 ? 1.0 : r);
+    const double phi = acos(r) / 3.0;
+    const double l1 = q + 2.0 * p * cos(phi), l3 = q + 2.0 * p * cos(phi + 2.0943951023931957);
+    return fabs(l1) > fabs(l3) ? fabs(l1) : fabs(l3);
+}
+
+/* Newton's method on grad F = 0 from each seed (critical.critical_points in C, with the
+ * analytic Hessian): a step -H^-1 grad F capped at par[3], the seed given up where H is
+ * singular or where sqrt(2 |F - T| / max |H_ij|) leaves band[it] cells (par[4..6]: after the
+ * first, second and later steps), done after a step below 1e-9 par[2]; par = {T, h, scale,
+ * cap, band0, band1, band2}, iterations. out (n, 5): the point, F - T there and the largest
+ * |eigenvalue| of its Hessian, or NaN rows for seeds that found none; stats = {found,
+ * evaluations}. */
+void advgfx_mb_critical(const int64_t *ipar, const double *fpar, const double *el,
+                        const int64_t *start, const int64_t *items, int64_t n, const double *seeds,
+                        const double *par, int64_t iterations, double *out, int64_t *stats)
+{
+    const mb_field fd = mb_make(ipar, fpar, el, start, items);
+    const double T = par[0], h = par[1], scale = par[2], cap = par[3];
+    stats[0] = stats[1] = 0;
+    for (int64_t i = 0; i < n; ++i) {
+        double x[3] = {seeds[3 * i], seeds[3 * i + 1], seeds[3 * i + 2]}, G[3], H[9];
+        double *o = out + 5 * i;
+        for (int a = 0; a < 5; ++a) o[a] = NAN;
+        for (int64_t it = 0; it < iterations; ++it) {
+            const double F = mb_eval_h(&fd, x, G, H);
+            ++stats[1];
+            if (F == 0.0) break;  /* outside every support */
+            const double A[9] = {H[4] * H[8] - H[5] * H[7], H[2] * H[7] - H[1] * H[8], H[1] * H[5] - H[2] * H[4],
+                                 H[5] * H[6] - H[3] * H[8], H[0] * H[8] - H[2] * H[6], H[2] * H[3] - H[0] * H[5],
+                                 H[3] * H[7] - H[4] * H[6], H[1] * H[6] - H[0] * H[7], H[0] * H[4] - H[1] * H[3]};
+            const double det = H[0] * A[0] + H[1] * A[3] + H[2] * A[6];
+            double curv = 0.0;
+            for (int a = 0; a < 9; ++a) if (fabs(H[a]) > curv) curv = fabs(H[a]);
+            if (!(fabs(det) > 1e-12 * curv * curv * curv)) break;
+            const double width = sqrt(2.0 * fabs(F - T) / curv);
+            if (!(width < par[4 + (it < 2 ? it : 2)] * h)) break;
+            double step[3], len = 0.0;
+            for (int a = 0; a < 3; ++a) {
+                step[a] = -(A[3 * a] * G[0] + A[3 * a + 1] * G[1] + A[3 * a + 2] * G[2]) / det;
+                len += step[a] * step[a];
+            }
+            len = sqrt(len);
+            if (len <= 1e-9 * scale) {  /* the last step taken: Newton's error is its square */
+                o[0] = x[0] + step[0]; o[1] = x[1] + step[1]; o[2] = x[2] + step[2];
+                o[3] = F - T;
+                o[4] = mb_sym3_maxabs(H);
+                ++stats[0];
+                break;
+            }
+            const double sc = len > cap ? cap / len : 1.0;
+            for (int a = 0; a < 3; ++a) x[a] += sc * step[a];
+        }
+    }
 }
 
 /* The root of F - T along the gradient line from x (r = F(x) - T != 0 and G its gradient, not

@@ -144,7 +144,7 @@ def whole_table():
     return AMBIGUOUS, _TRI, _COUNT
 
 
-def extract_cubes(cells, vals, corner_ids, origin, h, T, decide):
+def extract_cubes(cells, vals, corner_ids, origin, h, T, decide, axes=None):
     """Marching cubes on ``cells`` (M, 3) int64 with corner values ``vals`` (M, 8).
 
     Parameters
@@ -163,6 +163,10 @@ def extract_cubes(cells, vals, corner_ids, origin, h, T, decide):
     decide : callable
         ``decide(P) -> (k,) bool``: is the field inside at the points ``P`` (k, 3)? Called once,
         on the centres of the ambiguous faces.
+    axes : list of three (n + 1,) float64, optional
+        The lattice's plane coordinates along each axis instead of ``origin + i h`` (the
+        polygonizer's lattice through the field's critical points); the cells are the boxes
+        between neighbouring planes.
 
     Returns
     -------
@@ -191,7 +195,15 @@ def extract_cubes(cells, vals, corner_ids, origin, h, T, decide):
         uniq, inv = np.unique(key, return_inverse=True)
         first = np.zeros(len(uniq), dtype=np.int64)
         first[inv] = np.arange(len(inv))
-        centre = origin + (cells[ci[first]] + _CORNER[FACE_CORNERS[fi[first]]].mean(axis=1)) * h
+        offset = _CORNER[FACE_CORNERS[fi[first]]].mean(axis=1)
+        if axes is None:
+            centre = origin + (cells[ci[first]] + offset) * h
+        else:  # between the planes where the face spans an axis, on its plane elsewhere
+            c0 = cells[ci[first]]
+            centre = np.stack([np.where(offset[:, a] == 0.5,
+                                        0.5 * (axes[a][c0[:, a]] + axes[a][c0[:, a] + 1]),
+                                        axes[a][c0[:, a] + offset[:, a].astype(np.int64)])
+                               for a in range(3)], axis=1)
         hit = np.asarray(decide(centre), dtype=bool)[inv]
         samples = len(uniq)
         np.bitwise_or.at(joined, ci[hit], 1 << fi[hit])
@@ -213,7 +225,12 @@ def extract_cubes(cells, vals, corner_ids, origin, h, T, decide):
     b = a | bit.ravel()[first]
     fa, fb = vals[cell, a], vals[cell, b]
     t = np.clip((T - fa) / (fb - fa), 0.0, 1.0)  # fa != fb: one is inside, one is not
-    pa = origin + (cells[cell] + _CORNER[a]) * h
-    pb = origin + (cells[cell] + _CORNER[b]) * h
+    if axes is None:
+        pa = origin + (cells[cell] + _CORNER[a]) * h
+        pb = origin + (cells[cell] + _CORNER[b]) * h
+    else:
+        ia, ib = cells[cell] + _CORNER[a], cells[cell] + _CORNER[b]
+        pa = np.stack([axes[k][ia[:, k]] for k in range(3)], axis=1)
+        pb = np.stack([axes[k][ib[:, k]] for k in range(3)], axis=1)
     V = pa + t[:, None] * (pb - pa)
     return V, faces.reshape(-1, 3).astype(np.int64), (pa, pb, fa > T, fa, fb, t), samples

@@ -183,6 +183,16 @@ class MetaballField:
         pos = self.s > 0
         return float((self.R[pos] / self.sigma[pos]).min()) if pos.any() else 0.0
 
+    def critical_seeds(self):
+        """Starting points for the field's critical points (:mod:`.critical`) and the length
+        scale of its features (the median element radius in scene units)."""
+        from .critical import seeds_of_centres
+
+        if not self.k:
+            return np.zeros((0, 3)), 1.0
+        reach = 0.5 * (self.box_hi - self.box_lo).max(axis=1)
+        return seeds_of_centres(self.c, reach), float(np.median(self.R / self.sigma))
+
     def lipschitz_scale(self):
         return float(np.abs(self.s).sum())
 

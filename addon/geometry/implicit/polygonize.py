@@ -10,6 +10,12 @@ holds the field's bounds with a cell of margin), oriented outward (F decreases).
 Error: the reported figure (``error``) is the distance of the faces from the surface, measured
 between the vertices (:mod:`.distance`); the vertex residual is ``vertex_error``.
 
+The lattice: planes ``origin + i h`` along each axis, except that the field's critical points
+with a neck or gap under 1.5 cells across (:mod:`.critical`: where a thin neck, gap or ring
+could be joined or split by where the planes fall) are made lattice points, the nearest plane
+of each axis moved onto them or a plane added (``_lattice_axes``): still one rectilinear grid,
+crack-free, and each such point is sampled with the field's own sign.
+
 Why no cracks: the octree (the lecture's adaptive scheme) subdivides only cells whose
 conservative field interval contains the threshold (``field.interval``, an interval or
 Lipschitz bound, so a thin feature is never skipped for lack of a sample) and discards the
@@ -48,6 +54,7 @@ import numpy as np
 
 from .. import native
 from ..mesh.bounds import row_norms
+from .critical import critical_points
 from .cubes import extract_cubes, whole_table
 from .tetrahedra import extract_tetrahedra
 from .distance import mesh_distance
@@ -91,6 +98,9 @@ class Polygonization:
         Time the distance measurement took (not in ``time_s``).
     flips : int
         Creased edges flipped to the other diagonal of their quad (:mod:`.flips`).
+    critical_points : int
+        Critical points of the field with a neck or gap under 1.5 cells across, which the
+        lattice passes through (:mod:`.critical`, ``_lattice_axes``; marching cubes only).
     """
 
     positions: np.ndarray
@@ -107,6 +117,7 @@ class Polygonization:
     measure_time_s: float = 0.0
     method: str = "cubes"
     flips: int = 0
+    critical_points: int = 0
 
 
 def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newton_steps=1,
@@ -241,12 +252,16 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
         raise ValueError(f"cell size {h:g} needs {int(n.max())} cells along an axis (max "
                          f"{_MAX_AXIS}): use a larger resolution")
     origin = lo - h
+    axes, n_critical, evaluations = None, 0, 0
+    if method == "cubes":
+        axes, n_critical, evaluations = _lattice_axes(field, origin, n, h)
+        if axes is not None:
+            n = np.array([len(a) - 1 for a in axes], dtype=np.int64)
     dims = n + 1  # lattice points per axis
-    evaluations = 0
     packed = field.native_arrays() if method == "cubes" and hasattr(field, "native_arrays") else None
     if packed is not None:
         return _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells, measure,
-                           flip, start)
+                           flip, start, axes, n_critical, evaluations)
 
     def pid(ijk):
         return ijk[..., 0] + dims[0] * (ijk[..., 1] + dims[1] * ijk[..., 2])
@@ -254,7 +269,7 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
     blocks = None
     tested = 0
     if adaptive:
-        blocks, B, tested = _octree(field, n, origin, h, T, max_cells)
+        blocks, B, tested = _octree(field, n, origin, h, T, max_cells, axes)
         if len(blocks) * B ** 3 > _GRID_FRACTION * np.prod(dims):
             blocks = None  # the surface fills the box: the plain grid is cheaper, same output
     if blocks is not None:
@@ -262,8 +277,8 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
         offsets = _block_offsets(B)
         lattice_ids = pid(np.minimum(B * blocks[:, None, :] + offsets[None], n))  # clamp to grid
         uniq, inv = _dedup(lattice_ids, int(np.prod(dims)))
-        P = origin + np.stack([uniq % dims[0], (uniq // dims[0]) % dims[1],
-                               uniq // (dims[0] * dims[1])], axis=1) * h
+        P = _lattice_points(np.stack([uniq % dims[0], (uniq // dims[0]) % dims[1],
+                                      uniq // (dims[0] * dims[1])], axis=1), origin, h, axes)
         block_vals = field.values(P)
         evaluations += len(P)
         k = B + 1
@@ -290,7 +305,8 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
             raise ValueError(f"a uniform grid of {int(np.prod(n))} cells is above the limit "
                              f"{max_cells}; use a larger resolution or adaptive=True")
         grid = np.stack(np.meshgrid(*(np.arange(d) for d in dims), indexing="ij"), axis=-1)
-        lattice = field.values(origin + grid.reshape(-1, 3) * h).reshape(tuple(dims))
+        lattice = field.values(_lattice_points(grid.reshape(-1, 3), origin, h, axes)).reshape(
+            tuple(dims))
         evaluations += total
         inside = lattice > T
         any_in = np.zeros(tuple(n), bool)
@@ -308,7 +324,7 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
 
     if method == "cubes":
         V, faces, edge, spent = extract_cubes(cells, vals, corner_ids, origin, h, T,
-                                              lambda P: field.values(P) > T)
+                                              lambda P: field.values(P) > T, axes)
         evaluations += spent
     else:
         V, faces, edge = extract_tetrahedra(cells, vals, corner_ids, origin, h, T)
@@ -333,7 +349,8 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
         V, F, G, spent = _newton(field, T, V, F, G, newton_steps, h, on_edges=bool(edge_steps))
         evaluations += spent
     return _result(field, V, faces, F, G, h, measure, start, flip=flip, cells=int(n_leaf),
-                   octree_cells=int(tested), field_evaluations=int(evaluations), method=method)
+                   octree_cells=int(tested), field_evaluations=int(evaluations), method=method,
+                   critical_points=n_critical)
 
 
 def _result(field, V, faces, F, G, h, measure, start, closed=False, flip=True, **counts):
@@ -366,7 +383,7 @@ _EMPTY = ("the surface is empty at this resolution: the field never crosses the 
 
 
 def _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells, measure, flip,
-                start):
+                start, axes=None, n_critical=0, evaluations=0):
     """:func:`_run` for metaball fields in C (``native.mb_polygonize``): the same marching cubes,
     face samples and edge roots, slab by slab, the field evaluated only in blocks of 4^3 cells
     whose interval bound holds ``T`` (the octree's last level; ``adaptive=False``: one block).
@@ -378,15 +395,70 @@ def _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells,
     block = _NATIVE_BLOCK if adaptive else int(n.max())
     amb, table, count = whole_table()
     V, F, G, faces, stats = native.mb_polygonize(packed, origin, h, T, n, block, edge_steps,
-                                                 amb, table, count)
+                                                 amb, table, count, axes)
     if not len(faces):
         raise ValueError(_EMPTY)
     return _result(field, V, faces, F, G, h, measure, start, closed=True, flip=flip,
                    cells=int(min(stats[6] * block ** 3, np.prod(n))), octree_cells=int(stats[5]),
-                   field_evaluations=int(stats[2] + stats[3] + stats[4]), method="cubes")
+                   field_evaluations=int(stats[2] + stats[3] + stats[4] + evaluations),
+                   method="cubes", critical_points=n_critical)
 
 
-def _octree(field, n, origin, h, T, max_cells):
+def _lattice_axes(field, origin, n, h):
+    """The lattice's planes through the field's critical points with a neck or gap under 1.5
+    cells across.
+
+    Returns ``(axes, found, evaluations)``: ``axes`` None (the uniform lattice ``origin + i h``)
+    when the field has no such point (or no ``critical_seeds``), else three increasing arrays
+    of plane coordinates: the uniform planes, the nearest plane of each axis moved onto each
+    point (narrowest first), else the other plane of the cell around it (a moved plane stays
+    within a cell of its place, the planes in order), or a plane added at the point where both
+    are taken, so that every point is a lattice point
+    and marching cubes sees the field's own sign there (:mod:`.critical`). The margin planes
+    stay where they are; planes closer than 1e-3 of a cell are one.
+    """
+    seeds = getattr(field, "critical_seeds", None)
+    if seeds is None:
+        return None, 0, 0
+    S, scale = seeds()
+    if not len(S):
+        return None, 0, 0
+    P, _, spent = critical_points(field, h, S, scale)
+    if not len(P):
+        return None, 0, spent
+    X = [origin[a] + np.arange(n[a] + 1) * h for a in range(3)]
+    taken = [set(), set(), set()]
+    extra = [[], [], []]
+    gap = 1e-3 * h
+    for p in P:
+        for a in range(3):
+            u = (p[a] - origin[a]) / h
+            near = int(np.rint(u))
+            # the nearest plane, else the other one of the cell around the point (moved by at
+            # most a cell), as long as the planes stay in order; else one more plane
+            for k in (near, int(np.floor(u)) if near > u else int(np.ceil(u))):
+                if 0 < k < n[a] and k not in taken[a] and X[a][k - 1] + gap < p[a] < X[a][k + 1] - gap:
+                    taken[a].add(k)
+                    X[a][k] = p[a]
+                    break
+            else:
+                if 0 < near < n[a]:
+                    extra[a].append(p[a])
+    axes = []
+    for a in range(3):
+        x = np.sort(np.concatenate([X[a], extra[a]]))
+        axes.append(x[np.r_[True, np.diff(x) > 1e-3 * h]])
+    return axes, len(P), spent
+
+
+def _lattice_points(ijk, origin, h, axes):
+    """Coordinates of lattice points ``ijk`` (..., 3) int64: ``origin + ijk h`` or on ``axes``."""
+    if axes is None:
+        return origin + ijk * h
+    return np.stack([axes[a][ijk[..., a]] for a in range(3)], axis=-1)
+
+
+def _octree(field, n, origin, h, T, max_cells, axes=None):
     """Interval culling from one root cell down to blocks of ``B`` fine cells a side.
 
     A level is tested only while a test pays for itself: it costs ``field.interval_cost`` point
@@ -418,8 +490,15 @@ def _octree(field, n, origin, h, T, max_cells):
         B = 2 ** (L - level)
         if level > start and 0.4 * B ** 3 < cost:
             break
-        centers = origin + (cells + 0.5) * (B * h)
-        flo, fhi = field.interval(centers, B * h / 2)
+        if axes is None:
+            centers, half = origin + (cells + 0.5) * (B * h), B * h / 2
+        else:  # the cubes around the blocks' boxes
+            k0 = np.minimum(cells * B, n)
+            k1 = np.minimum(cells * B + B, n)
+            c0 = _lattice_points(k0, origin, h, axes)
+            c1 = _lattice_points(k1, origin, h, axes)
+            centers, half = 0.5 * (c0 + c1), 0.5 * float((c1 - c0).max()) * (1.0 + 1e-12)
+        flo, fhi = field.interval(centers, half)
         tested += len(cells)
         cells = cells[(flo <= T) & (fhi >= T)]
         cells = (cells[:, None, :] * 2 + _CORNER[None]).reshape(-1, 3)
