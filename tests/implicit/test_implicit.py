@@ -196,10 +196,10 @@ def test_error_falls_with_resolution_and_newton_buys_orders_of_magnitude():
     assert refined["max"] < 1e-3 * polygonize(f, 0.2, newton_steps=0).vertex_error["max"]
 
 
-def test_target_error_picks_a_resolution_that_meets_it():
+def test_uniform_target_error_search_picks_a_resolution_that_meets_it():
     f = metaball_field([[0, 0, 0], [1.8, 0.3, 0]], radius=1.5, stiffness=2.0, threshold=0.6)
-    p = polygonize(f, target_error=1e-4, newton_steps=0)
-    assert p.error["max"] <= 1e-4
+    p = polygonize(f, target_error=1e-4, newton_steps=0, refine=False)
+    assert p.error["max"] <= 1e-4 and not p.refine
     assert polygonize(f, 2 * p.cell_size, newton_steps=0).error["max"] > 1e-4 or p.cell_size >= 0.1
 
 

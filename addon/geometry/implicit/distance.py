@@ -344,11 +344,11 @@ def _gradient_path(field, X, s, d, tk, reach):
     return out, spent
 
 
-def _foot_points(field, P, Y, best, reach, steps=4):
+def _foot_points(field, P, Y, best, reach, steps=4, points=False):
     """Up to ``steps`` foot-point steps from the surface points ``Y`` found for ``P``: ``P``
     projected onto the tangent plane at ``Y``, that point's line root the next ``Y``, kept while
     it is nearer (by 1e-3). Returns the distances to the last ``Y`` (surface points: upper
-    bounds) and the evaluations."""
+    bounds), with ``points`` those ``Y`` too, and the evaluations."""
     T = field.threshold
     Y, best = Y.copy(), best.copy()
     act = np.arange(len(P))
@@ -384,4 +384,4 @@ def _foot_points(field, P, Y, best, reach, steps=4):
         good &= dz < best[act] * (1.0 - 1e-3)
         act, Z, dz = act[good], Z[good], dz[good]
         best[act], Y[act] = dz, Z
-    return best, spent
+    return (best, Y, spent) if points else (best, spent)

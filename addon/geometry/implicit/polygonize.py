@@ -53,6 +53,7 @@ from .tetrahedra import extract_tetrahedra
 from .distance import mesh_distance
 from .error import surface_error
 from .flips import flip_creased_edges
+from .refine import refine_to_error
 
 __all__ = ["polygonize", "Polygonization"]
 
@@ -91,6 +92,11 @@ class Polygonization:
         Time the distance measurement took (not in ``time_s``).
     flips : int
         Creased edges flipped to the other diagonal of their quad (:mod:`.flips`).
+    refine : dict
+        With ``target_error`` (adaptive refinement, :mod:`.refine`): ``rounds``, ``splits``
+        (edges split: new vertices), ``refined_faces`` (faces cut), ``blocked``, ``flips``,
+        ``capped`` (why it stopped above the target, else None), ``base_vertices``,
+        ``base_faces``, ``base_time_s``; empty otherwise.
     """
 
     positions: np.ndarray
@@ -107,10 +113,12 @@ class Polygonization:
     measure_time_s: float = 0.0
     method: str = "cubes"
     flips: int = 0
+    refine: dict = dc_field(default_factory=dict)
 
 
 def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newton_steps=1,
-               edge_steps=None, max_cells=20_000_000, method="cubes", measure=True, flip=True):
+               edge_steps=None, max_cells=20_000_000, method="cubes", measure=True, flip=True,
+               refine=True, max_vertices=4_000_000):
     """Polygonize ``field.values(x) = field.threshold`` into a closed, oriented triangle mesh.
 
     Parameters
@@ -122,10 +130,14 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         Edge of the finest cells, in the field's units. Default: a function of the smallest
         feature (1/8 of the smallest element radius), at most 256 cells along the bounds.
     target_error : float, optional
-        Instead of ``cell_size``: the largest uniform cell (found within ~15 % by the error's
-        h^2 model, up to 8 runs from the default) whose measured maximum distance of the mesh
-        from the surface, relative to the bounding-box diagonal, is at most this. The grid is
-        uniform: no adaptive refinement towards curved regions (see README).
+        The largest measured distance of the mesh from the surface, relative to the
+        bounding-box diagonal. With ``refine`` (default): a base mesh at ``cell_size`` (default:
+        1/10 of the smallest element radius, within 1/256 and 1/16 of the bounds), where the
+        topology is right, then error-driven adaptive refinement of its triangles
+        (:mod:`.refine`: longest-edge bisection of the faces whose measured distance is above
+        the target, new vertices on the surface) until the measured maximum is at most this, or
+        a cap (``refine['capped']`` says which). ``refine=False``: the largest uniform cell
+        (found within ~15 % by the error's h^2 model, up to 8 runs) that meets it.
     adaptive : bool
         Octree with interval culling (default) or every cell of the uniform grid.
     newton_steps : int
@@ -148,6 +160,10 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         Flip the edges that cut across a crease of the surface to the other diagonal of their
         quad where that brings the mesh nearer the surface (:mod:`.flips`; same vertices and
         topology).
+    refine : bool
+        With ``target_error``: adaptive refinement (default) or the uniform cell search.
+    max_vertices : int
+        With ``target_error`` and ``refine``: the refinement stops before it would exceed this.
 
     Returns
     -------
@@ -188,6 +204,10 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         cell_size = max(cell_size, extent / 256.0)
         if target_error is None:
             return _run(field, lo, hi, cell_size, *opts, start)
+        if refine:  # the base: 1/10 of the smallest radius, where the topology is right
+            feature = field.feature_size()
+            cell_size = min(max(feature / 10.0 if feature > 0 else 0.0, extent / 256.0),
+                            extent / 16.0)
     else:
         cell_size = float(cell_size)
         if not (math.isfinite(cell_size) and cell_size > 0):
@@ -197,7 +217,68 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
     target_error = float(target_error)
     if not (math.isfinite(target_error) and target_error > 0):
         raise ValueError(f"target error must be a finite number > 0 (got {target_error})")
+    if refine:
+        return _refined(field, lo, hi, cell_size, target_error, opts, max_vertices, start)
     return _search(field, lo, hi, cell_size, target_error, opts, start)
+
+
+def _refined(field, lo, hi, h, target, opts, max_vertices, start):
+    """The base mesh at cell ``h`` refined until its measured maximum distance is at most
+    ``target`` (relative to the base's diagonal) or a cap (:mod:`.refine`), then measured as
+    every result is. Should the final measurement still exceed the target, the refinement goes
+    on with the target lowered by the excess. Where splits are blocked (fold-overs across a
+    crease or slot narrower than a cell, which edge splits cannot follow) with samples still
+    above the target, the base cell shrinks by 0.85 and the whole runs again (up to 4 times);
+    the result says how many (``refine['bases']``) and why it stopped (``refine['capped']``)."""
+    adaptive, newton_steps, edge_steps, max_cells, method, _, flip = opts
+    spent = 0.0
+    for attempt in range(_BASES):
+        result, base_time, spent_here = _refine_once(field, lo, hi, h, target, opts,
+                                                     max_vertices, start)
+        spent += spent_here
+        stats = result.refine
+        if result.error["max"] <= target or stats["capped"] != "blocked":
+            break
+        h *= _BASE_SHRINK
+    stats.update(bases=attempt + 1, base_time_s=base_time)
+    result.time_s = time.perf_counter() - start - spent
+    return result
+
+
+_BASES = 5  # base cells tried where splits are blocked: h, 0.85 h, ... 0.52 h
+_BASE_SHRINK = 0.85
+
+
+def _refine_once(field, lo, hi, h, target, opts, max_vertices, start):
+    adaptive, newton_steps, edge_steps, max_cells, method, _, flip = opts
+    base = _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method, False,
+                flip, start)
+    base_time = time.perf_counter() - start
+    V, faces, normals = base.positions, base.corners.reshape(-1, 3), base.normals
+    diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    goal, total, spent = target * diagonal, None, 0.0
+    for _ in range(3):
+        V, faces, normals, stats = refine_to_error(field, V, faces, normals, h, goal, flip=flip,
+                                                   max_vertices=max_vertices)
+        if total is None:
+            total = stats
+        else:
+            for key in ("rounds", "splits", "refined_faces", "blocked", "flips", "evaluations"):
+                total[key] += stats[key]
+            total["capped"], total["sample_max"] = stats["capped"], stats["sample_max"]
+        F, G = field.values_and_gradients(V)
+        result = _result(field, V, faces, F, G, h, True, start, closed=True, flip=False,
+                         cells=base.cells, octree_cells=base.octree_cells,
+                         field_evaluations=base.field_evaluations + total["evaluations"] + len(V),
+                         method=base.method)
+        spent += result.measure_time_s
+        if result.error["max"] <= target or total["capped"]:
+            break
+        goal *= 0.95 * target / result.error["max"]
+    result.flips = base.flips + total["flips"]
+    total.update(base_vertices=len(base.positions), base_faces=len(base.corners) // 3)
+    result.refine = total
+    return result, base_time, spent
 
 
 def _search(field, lo, hi, h, target, opts, start):
