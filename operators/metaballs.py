@@ -53,7 +53,11 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
     resolution : float, optional
         Cell size in the object's space (default: the metaball's viewport resolution).
     target_error : float, optional
-        Instead of a resolution: the largest surface error relative to the bounding-box diagonal.
+        The largest distance of the mesh from the surface relative to the bounding-box
+        diagonal: adaptive refinement of a base mesh (at ``resolution`` when given, else the
+        kernel's base cell) until the measured maximum meets it (``polygonize``'s
+        ``target_error``); the report adds ``splits``, ``refined_faces``, ``refine_rounds``,
+        ``refine_capped`` (why it stopped short, else None) and ``base_vertices``.
 
     Raises
     ------
@@ -100,6 +104,11 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
         oriented=bool(topo.is_oriented),
         closed=bool(getattr(topo, "is_closed", False) or not topo.boundary_edge_mask.any()),
         polygonize_time_s=round(result.time_s, 6))
+    if result.refine:  # target_error: the adaptive refinement of the base mesh
+        r = result.refine
+        report.update(splits=int(r["splits"]), refined_faces=int(r["refined_faces"]),
+                      refine_rounds=int(r["rounds"]), refine_capped=r["capped"],
+                      base_vertices=int(r["base_vertices"]), bases=int(r["bases"]))
     reports.store(obj, report)
     reports.store(out, report)
     return report
@@ -111,7 +120,9 @@ def summary(report):
             f"{'closed manifold' if report['closed'] and report['manifold'] else 'NOT closed manifold'}, "
             f"distance from the surface max {report['surface_error_max']:.2e} mean "
             f"{report['surface_error_mean']:.2e} (of the diagonal), {report['cells']} cells, "
-            f"{reports.format_time(report['time_s'])}")
+            + (f"{report['splits']} splits{' (capped: ' + report['refine_capped'] + ')' if report['refine_capped'] else ''}, "
+               if "splits" in report else "")
+            + f"{reports.format_time(report['time_s'])}")
 
 
 _FORCE_ITEMS = (
@@ -150,8 +161,9 @@ class ADVGFX_OT_polygonize(bpy.types.Operator):
         description="Cell size in object space (0: the metaball's viewport resolution)")
     target_error: bpy.props.FloatProperty(
         name="Target Error", default=0.0, min=0.0, precision=8,
-        description="Instead of a resolution: largest distance of the mesh from the surface "
-                    "relative to the bounding-box diagonal, measured (0: off)")
+        description="Largest distance of the mesh from the surface relative to the "
+                    "bounding-box diagonal, measured: the mesh is refined where it is farther "
+                    "(the resolution, when set, is the base mesh's; 0: off)")
     adaptive: bpy.props.BoolProperty(
         name="Adaptive", default=True,
         description="Octree that only subdivides cells the surface can cross")
@@ -196,7 +208,8 @@ PANEL = {
         ("surface_error_max_abs", "Distance max"), ("surface_error_mean_abs", "Distance mean"),
         ("vertex_error_max", "Vertex residual (rel.)"), ("time_s", "Time (s)"),
         ("polygonize_time_s", "Polygonize time (s)"), ("measure_time_s", "Measure time (s)"),
-        ("cells", "Cells"), ("components", "Components"),
+        ("cells", "Cells"), ("target_error", "Target error"), ("splits", "Splits"),
+        ("refine_capped", "Refinement capped"), ("components", "Components"),
         ("manifold", "Manifold"), ("cell_size", "Cell size"),
     ),
 }
@@ -209,7 +222,8 @@ def cli_family():
                            help="cell size in object space (default: the metaball's resolution)")
         group.add_argument("--target-error", type=float,
                            help="largest distance of the mesh from the surface, relative to the "
-                                "bounding-box diagonal (measured; halves the cell until met)")
+                                "bounding-box diagonal (measured; the base mesh is refined "
+                                "adaptively until met)")
         parser.add_argument("--force", choices=FORCES, default="blender",
                             help="force function (default: blender, Blender's own field)")
         parser.add_argument("--uniform", action="store_true",

@@ -115,6 +115,36 @@ def test_polygonize_matches_blenders_mesh_at_the_same_cell(blender):
           f" max {report['surface_error_max_abs']:.2e}")
 
 
+def test_target_error_operator_refines_until_met_and_the_mesh_written_agrees(blender):
+    """The operator's target error: the figure it reports is the distance of the mesh it wrote
+    (measured again on the mesh read back from Blender, float32 and all), at most the target,
+    closed and with Blender's own components; fewer vertices than the uniform grid's."""
+    import bpy
+    from advanced_graphics_toolkit.addon import reports
+    from advanced_graphics_toolkit.addon.geometry.implicit.distance import mesh_distance
+    from advanced_graphics_toolkit.addon.geometry.implicit.polygonize import polygonize
+    from advanced_graphics_toolkit.addon.geometry.mesh.invariants import invariants
+
+    obj = _scene(resolution=0.2)
+    for o in bpy.context.scene.objects:
+        o.select_set(o is obj)
+    assert bpy.ops.advgfx.polygonize(target_error=2e-4) == {"FINISHED"}
+    report = reports.get(obj, "polygonize")
+    assert report["surface_error_max"] <= 2e-4 and report["refine_capped"] is None
+    assert report["splits"] > 0 and report["V"] == report["base_vertices"] + report["splits"]
+    assert report["target_error"] == pytest.approx(2e-4) and report["cells"] > 0
+    assert report["closed"] and report["manifold"] and report["oriented"]
+    assert report["components"] == 5
+    out = _read(bpy.data.objects[report["output_object"]])
+    inv = invariants(out.positions, out.offsets, out.corners)
+    assert inv.boundary_loops == 0 and inv.components == 5 and inv.euler == report["euler"]
+    # out is in object space of the source, as the field
+    again = mesh_distance(_field(obj), out.positions, _triangles(out), report["cell_size"])
+    assert again["max_abs"] <= 1.25 * report["surface_error_max_abs"]
+    uniform = polygonize(_field(obj), target_error=2e-4, refine=False)
+    assert report["V"] < len(uniform.positions)
+
+
 def _read(obj):
     from advanced_graphics_toolkit.addon import bridge
 
@@ -179,6 +209,12 @@ def test_cli_metaballs_subcommand(blender, tmp_path):
     assert {"surface_error_max", "surface_error_mean", "cells", "components", "V", "E", "F",
             "euler", "time_s"} <= set(r)
     assert r["components"] == 5 and r["op"] == "polygonize" and out.is_file()
+    assert "splits" not in r  # the resolution path does not refine
+    proc = subprocess.run([sys.executable, str(CLI), "metaballs", str(path), "--target-error",
+                           "2e-4", "-o", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    r = json.loads(proc.stdout.splitlines()[-1])
+    assert r["surface_error_max"] <= 2e-4 and r["splits"] > 0 and r["refine_capped"] is None
     bad = subprocess.run([sys.executable, str(CLI), "metaballs", str(path), "--target-error", "1e-4",
                           "--resolution", "0.1"], capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2
