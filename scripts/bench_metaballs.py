@@ -17,7 +17,9 @@ measurement the operator and the CLI report (best of the same rounds; Blender re
 kernel, the measurement, the mesh object built and linked, its topology report), the fair
 counterpart of Blender's depsgraph evaluation, which builds its mesh too. At
 equal error, our time (without and with the error figure) is interpolated log-log between our
-runs at the peer's mean and at its max distance.
+runs at the peer's mean and at its max distance. "ours adaptive" rows: the target error
+(adaptive refinement of a base mesh, addon/geometry/implicit/refine.py) set 3 % under Blender's
+maximum distance at one of its cells, beside Blender's time and mean there.
 
     python scripts/bench_metaballs.py [--quick]
 
@@ -50,6 +52,8 @@ OURS = {"ours cubes": ("cubes", True, (0.4, 0.28, 0.2, 0.14, 0.1, 0.07, 0.05, 0.
         "ours cubes, numpy fallback": ("cubes", False, (0.28, 0.2)),
         "ours tetrahedra": ("tetrahedra", True, (0.2,))}
 SERIES = ("ours cubes",)  # compared at Blender's error
+# the adaptive target error: (base cell, the Blender cell whose max distance is the target)
+ADAPTIVE = ((0.28, 0.2), (0.2, 0.1), (0.2, 0.05))
 _OPS = None  # operators.metaballs, loaded in main
 
 
@@ -103,14 +107,29 @@ def _runs(name, quick):
                              *_measure(field, (p.positions, p.offsets, p.corners), h), e2e, op))
         finally:
             native.use_native(old)
+    theirs = {r[1]: r for r in rows if r[0] == "Blender"}
+    for base, cell in ADAPTIVE:
+        if cell not in theirs:
+            continue
+        V = polygonize(field, base, measure=False).positions
+        # relative to the diagonal, as target_error is; 3 % under Blender's max
+        target = 0.97 * theirs[cell][5] / float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+
+        def run_adaptive():
+            p = polygonize(field_of(spec), base, target_error=target)  # measures: it must
+            return p.time_s + p.measure_time_s, p
+        e2e, p = _best(run_adaptive)
+        op = _best(lambda: _operator(obj, base, target))[0]
+        rows.append((f"ours adaptive, to Blender {cell:g}'s max", base, len(p.positions), p.time_s,
+                     *_measure(field, (p.positions, p.offsets, p.corners), base), e2e, op))
     return rows
 
 
-def _operator(obj, h):
+def _operator(obj, h, target_error=None):
     """``advgfx.polygonize``'s own call on the metaball object (read the elements, polygonize,
     measure, build and link the mesh object, its topology report): its ``time_s``; the new
     object removed again."""
-    report = _OPS.polygonize_report(obj, resolution=h)
+    report = _OPS.polygonize_report(obj, resolution=h, target_error=target_error)
     out = bpy.data.objects[report["output_object"]]
     mesh = out.data
     bpy.data.objects.remove(out)
@@ -166,6 +185,21 @@ def main(argv=None):
                         t = _time_at(rows, series, col, r[col], tcol)
                         cells += ["–", "–"] if t is None else [f"{t:.3f}", f"{r[3] / t:.2f}x"]
                 lines.append(f"| {r[1]:g} | {r[3]:.3f} | " + " | ".join(cells) + " |")
+        theirs = {r[1]: r for r in rows if r[0] == "Blender"}
+        adaptive = [r for r in rows if r[0].startswith("ours adaptive")]
+        if adaptive:
+            lines += ["", "Adaptive target error (`polygonize(base, target_error=E)`, E 3 % under "
+                      "Blender's max at its cell, relative to the diagonal): Blender's time / "
+                      "ours with its error figure (the refinement measures as it goes) and the "
+                      "whole operator; ours / Blender's mean and max distance (< 1: ours nearer).",
+                      "", "| Blender cell | Blender time (s) | base cell | V (Blender) | "
+                      "with error (s) | ratio | operator (s) | ratio | mean / Blender's | "
+                      "max / Blender's |", "|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+            for r in adaptive:
+                b = theirs[float(r[0].split("Blender ")[1].split("'")[0])]
+                lines.append(f"| {b[1]:g} | {b[3]:.3f} | {r[1]:g} | {r[2]:,} ({b[2]:,}) | "
+                             f"{r[7]:.3f} | {b[3] / r[7]:.2f}x | {r[8]:.3f} | {b[3] / r[8]:.2f}x | "
+                             f"{r[4] / b[4]:.2f} | {r[5] / b[5]:.2f} |")
         lines.append("")
     table = "\n".join(lines)
     print(table)

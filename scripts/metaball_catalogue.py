@@ -8,6 +8,11 @@ consistent tables) on a grid 8x finer: components and Euler characteristic. Prin
 table.
 
     python scripts/metaball_catalogue.py [--cell 0.2] [--ref-cell 0.025]
+
+With ``--target-error E [E ...]`` it prints instead, per scene and target: ``polygonize``'s
+adaptive refinement (base cell, vertices, measured max / mean distance, splits, time) beside
+the largest uniform cell that meets the same target (``refine=False``), and the topology of
+both against the reference.
 """
 
 from __future__ import annotations
@@ -132,11 +137,46 @@ def _inv(mesh):
     return inv.components, inv.euler, ok
 
 
+def target_table(targets, ref_cell):
+    """Markdown table: adaptive refinement against the uniform cell search at each target."""
+    import time
+
+    print("| scene | target | reference | adaptive: base cell | V | max | mean | splits | time (s) "
+          "| chi | uniform: cell | V | max | mean | time (s) | chi | V adaptive / uniform |")
+    print("|---|---:|---|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---|---:|")
+    for name, spec in scenes().items():
+        field = field_of(spec)
+        ref = reference(field, ref_cell)
+        for target in targets:
+            runs = []
+            for refine in (True, False):
+                polygonize(field, target_error=target, refine=refine)  # warm
+                start = time.perf_counter()
+                p = polygonize(field, target_error=target, refine=refine)
+                wall = time.perf_counter() - start
+                comp, chi, ok = _inv((p.positions, p.offsets, p.corners))
+                mark = "" if (comp, chi) == ref and ok else " **x**"
+                runs.append((p, wall, f"{comp} / {chi}{mark}"))
+            (a, ta, ia), (u, tu, iu) = runs
+            capped = a.refine["capped"]
+            print(f"| {name} | {target:g} | {ref[0]} / {ref[1]} | {a.cell_size:.3g}"
+                  f"{' (' + str(a.refine['bases']) + ' bases)' if a.refine['bases'] > 1 else ''} | "
+                  f"{len(a.positions):,} | {a.error['max']:.2e}{' (capped: ' + capped + ')' if capped else ''}"
+                  f" | {a.error['mean']:.2e} | {a.refine['splits']:,} | {ta:.3f} | {ia} | "
+                  f"{u.cell_size:.3g} | {len(u.positions):,} | {u.error['max']:.2e} | "
+                  f"{u.error['mean']:.2e} | {tu:.3f} | {iu} | "
+                  f"{len(a.positions) / len(u.positions):.2f} |", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cell", type=float, default=0.2)
     ap.add_argument("--ref-cell", type=float, default=0.025)
+    ap.add_argument("--target-error", type=float, nargs="+",
+                    help="print the adaptive refinement against the uniform grid at these targets")
     args = ap.parse_args(argv)
+    if args.target_error:
+        return target_table(args.target_error, args.ref_cell)
     print(f"| scene | reference (skimage, cell {args.ref_cell:g}) | Blender {args.cell:g} | "
           f"ours cubes {args.cell:g} | ours tetrahedra {args.cell:g} |")
     print("|---|---|---|---|---|")

@@ -234,7 +234,8 @@ def _refined(field, lo, hi, h, target, opts, max_vertices, start):
     spent = 0.0
     for attempt in range(_BASES):
         result, base_time, spent_here = _refine_once(field, lo, hi, h, target, opts,
-                                                     max_vertices, start)
+                                                     max_vertices, start,
+                                                     stop_blocked=attempt < _BASES - 1)
         spent += spent_here
         stats = result.refine
         if result.error["max"] <= target or stats["capped"] != "blocked":
@@ -249,7 +250,7 @@ _BASES = 5  # base cells tried where splits are blocked: h, 0.85 h, ... 0.52 h
 _BASE_SHRINK = 0.85
 
 
-def _refine_once(field, lo, hi, h, target, opts, max_vertices, start):
+def _refine_once(field, lo, hi, h, target, opts, max_vertices, start, stop_blocked=False):
     adaptive, newton_steps, edge_steps, max_cells, method, _, flip = opts
     base = _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method, False,
                 flip, start)
@@ -259,7 +260,8 @@ def _refine_once(field, lo, hi, h, target, opts, max_vertices, start):
     goal, total, spent = target * diagonal, None, 0.0
     for _ in range(3):
         V, faces, normals, stats = refine_to_error(field, V, faces, normals, h, goal, flip=flip,
-                                                   max_vertices=max_vertices)
+                                                   max_vertices=max_vertices,
+                                                   stop_blocked=stop_blocked)
         if total is None:
             total = stats
         else:

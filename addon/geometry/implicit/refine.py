@@ -37,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..mesh.bounds import row_norms
+from .closed_mesh import closed_topology
 from .distance import DELTA, _foot_points, _gradient_path, _project
 from .flips import flip_creased_edges
 
@@ -47,7 +48,12 @@ _BRACKET_STEPS = 60
 
 def _edge_table(faces, n):
     """Unique edges ``(E, 2)`` (a < b) sorted by key ``a * n + b``, their keys, and each face's
-    edge ids ``(F, 3)`` (edge k runs from corner k to corner k + 1)."""
+    edge ids ``(F, 3)`` (edge k runs from corner k to corner k + 1): from the closed mesh's
+    half-edges (:func:`.closed_mesh.closed_topology`, in C with the library), else a sort."""
+    topo = closed_topology(n, faces)
+    if topo is not None:
+        e = topo.edges
+        return e, e[:, 0] * n + e[:, 1], topo.corner_edge.reshape(-1, 3)
     a, b = faces.ravel(), faces[:, [1, 2, 0]].ravel()
     keys = np.minimum(a, b) * n + np.maximum(a, b)
     uniq, inv = np.unique(keys, return_inverse=True)
@@ -157,7 +163,8 @@ def _project_midpoints(field, M, reach):
 def _rotate_to_longest(V, faces, fe):
     """Faces and their edge ids rotated so that local edge 0 (corners 0 -> 1) is the longest."""
     P = V[faces]
-    length = np.stack([row_norms(P[:, (k + 1) % 3] - P[:, k]) for k in range(3)], axis=1)
+    length = np.stack([np.einsum("ij,ij->i", d, d) for d in (P[:, (k + 1) % 3] - P[:, k]
+                                                            for k in range(3))], axis=1)
     L = np.argmax(length, axis=1)
     rot = (L[:, None] + np.arange(3)[None]) % 3
     return np.take_along_axis(faces, rot, axis=1), np.take_along_axis(fe, rot, axis=1)
@@ -255,7 +262,7 @@ def _normal_root(field, M, Nsum, reach):
 
 
 def refine_to_error(field, V, faces, normals, reach, target, *, flip=True, max_rounds=40,
-                    max_vertices=4_000_000):
+                    max_vertices=4_000_000, stop_blocked=False):
     """Refine a closed, oriented triangle mesh on ``F = T`` until its measured distance from the
     surface is at most ``target`` (scene units) at every sample, or a cap.
 
@@ -277,6 +284,9 @@ def refine_to_error(field, V, faces, normals, reach, target, *, flip=True, max_r
         The crease flips after every round.
     max_rounds, max_vertices : int
         Caps.
+    stop_blocked : bool
+        Stop (``capped='blocked'``) as soon as a split above the target is blocked, instead of
+        refining the rest first (the caller retries from a finer base).
 
     Returns
     -------
@@ -365,9 +375,14 @@ def refine_to_error(field, V, faces, normals, reach, target, *, flip=True, max_r
                 continue
             blocked_keys = np.union1d(blocked_keys, ekey[culprits])
             stats["blocked"] += len(culprits)
+            if stop_blocked and (d_edge[culprits] > limit).any():
+                break
             blocked = np.isin(ekey, blocked_keys)
             marked = _close(marked, fe_rot, blocked)
         else:
+            stats["capped"] = "blocked"
+            break
+        if stop_blocked and stats["blocked"] and (d_edge[np.isin(ekey, blocked_keys)] > limit).any():
             stats["capped"] = "blocked"
             break
         cand = np.flatnonzero(marked)
