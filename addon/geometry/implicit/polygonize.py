@@ -48,6 +48,7 @@ import numpy as np
 
 from .. import native
 from ..mesh.bounds import row_norms
+from .closed_mesh import closed_topology
 from .cubes import extract_cubes, whole_table
 from .tetrahedra import extract_tetrahedra
 from .distance import mesh_distance
@@ -228,40 +229,51 @@ def _refined(field, lo, hi, h, target, opts, max_vertices, start):
     every result is. Should the final measurement still exceed the target, the refinement goes
     on with the target lowered by the excess. Where splits are blocked (fold-overs across a
     crease or slot narrower than a cell, which edge splits cannot follow) with samples still
-    above the target, the base cell shrinks by 0.85 and the whole runs again (up to 4 times);
-    the result says how many (``refine['bases']``) and why it stopped (``refine['capped']``)."""
-    adaptive, newton_steps, edge_steps, max_cells, method, _, flip = opts
-    spent = 0.0
+    above the target, the base cell shrinks by 0.85 and the whole runs again (up to 4 times),
+    from a base with the first base's topology only (components and Euler characteristic: a
+    marching-cubes mesh's topology is not monotone in the cell, and the first base's is the
+    one asked for); when none meets the target, the nearest such result (``refine['capped']``
+    says why it stopped, ``refine['bases']`` how many bases were tried)."""
+    spent, topology, best = 0.0, None, None
     for attempt in range(_BASES):
-        result, base_time, spent_here = _refine_once(field, lo, hi, h, target, opts,
-                                                     max_vertices, start,
-                                                     stop_blocked=attempt < _BASES - 1)
-        spent += spent_here
-        stats = result.refine
-        if result.error["max"] <= target or stats["capped"] != "blocked":
-            break
+        got = _refine_once(field, lo, hi, h, target, opts, max_vertices, start, topology)
         h *= _BASE_SHRINK
-    stats.update(bases=attempt + 1, base_time_s=base_time)
-    result.time_s = time.perf_counter() - start - spent
-    return result
+        if got is None:  # another topology at this cell
+            continue
+        result, base_time, spent_here, topology = got
+        spent += spent_here
+        result.refine.update(bases=attempt + 1, base_time_s=base_time)
+        if best is None or result.error["max"] < best.error["max"]:
+            best = result
+        if result.error["max"] <= target or result.refine["capped"] != "blocked":
+            break
+    best.time_s = time.perf_counter() - start - spent
+    return best
 
 
 _BASES = 5  # base cells tried where splits are blocked: h, 0.85 h, ... 0.52 h
 _BASE_SHRINK = 0.85
 
 
-def _refine_once(field, lo, hi, h, target, opts, max_vertices, start, stop_blocked=False):
+def _refine_once(field, lo, hi, h, target, opts, max_vertices, start, topology=None):
+    """One base at cell ``h`` and its refinement: ``(result, base time, measurement time,
+    base topology)``, or None when ``topology`` is given and the base's differs."""
     adaptive, newton_steps, edge_steps, max_cells, method, _, flip = opts
     base = _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method, False,
                 flip, start)
     base_time = time.perf_counter() - start
+    faces = base.corners.reshape(-1, 3)
+    topo = closed_topology(len(base.positions), faces)
+    mine = None if topo is None else (topo.n_components,
+                                      len(base.positions) - topo.n_edges + len(faces))
+    if topology is not None and mine != topology:
+        return None
     V, faces, normals = base.positions, base.corners.reshape(-1, 3), base.normals
     diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
     goal, total, spent = target * diagonal, None, 0.0
     for _ in range(3):
         V, faces, normals, stats = refine_to_error(field, V, faces, normals, h, goal, flip=flip,
-                                                   max_vertices=max_vertices,
-                                                   stop_blocked=stop_blocked)
+                                                   max_vertices=max_vertices)
         if total is None:
             total = stats
         else:
@@ -280,7 +292,7 @@ def _refine_once(field, lo, hi, h, target, opts, max_vertices, start, stop_block
     result.flips = base.flips + total["flips"]
     total.update(base_vertices=len(base.positions), base_faces=len(base.corners) // 3)
     result.refine = total
-    return result, base_time, spent
+    return result, base_time, spent, mine
 
 
 def _search(field, lo, hi, h, target, opts, start):

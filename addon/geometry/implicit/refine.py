@@ -262,7 +262,7 @@ def _normal_root(field, M, Nsum, reach):
 
 
 def refine_to_error(field, V, faces, normals, reach, target, *, flip=True, max_rounds=40,
-                    max_vertices=4_000_000, stop_blocked=False):
+                    max_vertices=4_000_000):
     """Refine a closed, oriented triangle mesh on ``F = T`` until its measured distance from the
     surface is at most ``target`` (scene units) at every sample, or a cap.
 
@@ -284,9 +284,6 @@ def refine_to_error(field, V, faces, normals, reach, target, *, flip=True, max_r
         The crease flips after every round.
     max_rounds, max_vertices : int
         Caps.
-    stop_blocked : bool
-        Stop (``capped='blocked'``) as soon as a split above the target is blocked, instead of
-        refining the rest first (the caller retries from a finer base).
 
     Returns
     -------
@@ -375,14 +372,9 @@ def refine_to_error(field, V, faces, normals, reach, target, *, flip=True, max_r
                 continue
             blocked_keys = np.union1d(blocked_keys, ekey[culprits])
             stats["blocked"] += len(culprits)
-            if stop_blocked and (d_edge[culprits] > limit).any():
-                break
             blocked = np.isin(ekey, blocked_keys)
             marked = _close(marked, fe_rot, blocked)
         else:
-            stats["capped"] = "blocked"
-            break
-        if stop_blocked and stats["blocked"] and (d_edge[np.isin(ekey, blocked_keys)] > limit).any():
             stats["capped"] = "blocked"
             break
         cand = np.flatnonzero(marked)
