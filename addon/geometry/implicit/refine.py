@@ -38,7 +38,7 @@ import numpy as np
 
 from ..mesh.bounds import row_norms
 from .closed_mesh import closed_topology
-from .distance import DELTA, _foot_points, _gradient_path, _project
+from .distance import _ITER, _RTOL, DELTA, _foot_points, _gradient_path, _project
 from .flips import flip_creased_edges
 
 __all__ = ["refine_to_error"]
@@ -79,10 +79,40 @@ def _measure(field, V, faces, edges, face_ids, edge_ids, on, reach, limit):
     todo = np.flatnonzero(bound > limit)
     spent = 0
     if len(todo):
-        _, up, _, spent, _ = _project(field, P[todo], float(reach), DELTA)
-        d[todo] = np.minimum(up, bound[todo])
+        d[todo], spent = _first_order_or_search(field, P[todo], float(reach))
+        d[todo] = np.minimum(d[todo], bound[todo])
     k = len(face_ids)
     return d[:k], d[k:], int(spent)
+
+
+def _first_order_or_search(field, P, reach):
+    """Upper bounds of the distance from ``P`` to ``F = T``, as :func:`.distance._project`
+    with its first-order shortcut: ``(1 + DELTA) t1`` where ``F`` crosses ``T`` there along the
+    gradient line (``t1 = |F - T| / |grad F|`` within a tenth of ``reach``), else the full
+    bracketed search, in C for a metaball field (``gradient_line_distance``)."""
+    T = field.threshold
+    F, G = field.values_and_gradients(P)
+    g = row_norms(G)
+    r = F - T
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t1 = np.where(r == 0, 0.0, np.abs(r) / g)
+    d = np.where(r == 0, 0.0, np.nan)
+    cand = np.flatnonzero((r != 0) & (g > 0) & ((1.0 + DELTA) * t1 <= 0.1 * reach))
+    Fq = field.values(P[cand] - (np.sign(r[cand]) / g[cand] * (1.0 + DELTA) * t1[cand])[:, None]
+                      * G[cand])
+    ok = cand[np.sign(r[cand]) * (Fq - T) <= 0]
+    d[ok] = (1.0 + DELTA) * t1[ok]
+    spent = len(P) + len(cand)
+    rest = np.flatnonzero(np.isnan(d))
+    if len(rest):
+        fast = getattr(field, "gradient_line_distance", None)
+        got = fast(P[rest], reach, _RTOL, _ITER) if fast is not None else None
+        if got is not None:
+            d[rest], _, n_ev = got
+        else:
+            _, d[rest], _, n_ev, _ = _project(field, P[rest], reach, 0.0)
+        spent += n_ev
+    return d, spent
 
 
 def _line_root(field, X, reach):
