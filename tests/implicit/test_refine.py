@@ -25,6 +25,13 @@ def _closed(p):
     return inv.components, inv.euler
 
 
+def _folded(p):
+    tri = p.corners.reshape(-1, 3)
+    P = p.positions[tri]
+    n = np.cross(P[:, 1] - P[:, 0], P[:, 2] - P[:, 0])
+    return int((np.einsum("ij,ij->i", n, p.normals[tri].sum(axis=1)) <= 0).sum())
+
+
 @pytest.mark.parametrize("name, make, components, euler", CATALOGUE, ids=[c[0] for c in CATALOGUE])
 def test_target_error_is_met_with_the_reference_topology(name, make, components, euler):
     f = make()
@@ -34,6 +41,9 @@ def test_target_error_is_met_with_the_reference_topology(name, make, components,
     assert p.refine["splits"] == len(p.positions) - p.refine["base_vertices"] > 0
     assert p.vertex_error["max"] < 1e-12  # new vertices on the surface too, to rounding
     assert p.error["unbracketed"] == 0
+    # no fold-overs: no more triangles turned against their corners' surface normals than
+    # the base had (the marching-cubes base has a few across creases)
+    assert _folded(p) <= _folded(polygonize(f, p.cell_size, measure=False))
     # the uniform grid that meets the same target needs more vertices
     uniform = polygonize(f, target_error=TARGET, refine=False)
     assert uniform.error["max"] <= TARGET
