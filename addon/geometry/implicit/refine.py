@@ -16,17 +16,20 @@ report says):
    mesh conforming, a split edge splits both its faces, and the angles bounded away from 0);
 3. each face is cut by its longest edge's midpoint towards the opposite corner, and its other
    marked edges' midpoints cut the two halves (two, three or four triangles, each a part of the
-   face with its orientation); every new vertex is the root of ``F - T`` along the gradient
-   line from the midpoint, bracketed within the base cell and refined by the polygonizer's own
-   safeguarded Newton on that bracket (:func:`.polygonize._edge_roots`), so it is on the surface
-   to rounding like the base vertices;
-4. fold-overs: a split whose new triangles turn against the face they cut (their normal's dot
-   with the face's <= 0, or degenerate) is not taken (the edge is blocked, and so is the split
-   of every face that needed it as its longest edge, in a fixpoint); a midpoint without a
-   bracketed root is blocked the same way;
+   face with its orientation); every new vertex is the measurement's surface point for its
+   midpoint (the gradient line's root, else the gradient curve's, then foot-point steps towards
+   the nearest surface point), put on the surface to rounding by the polygonizer's own
+   safeguarded Newton on a bracket along its gradient (:func:`.polygonize._edge_roots`), like
+   the base vertices;
+4. fold-overs: a child folds when its normal turns against the surface normals at its corners
+   where the face it cuts agreed with its own. Then the vertex is tried at the root along its
+   edge's mean normal (across a concave crease the nearest point is on one wall, this is the
+   crease's bottom); then the face is split whole (its other edges too); only then is the edge
+   blocked (with every split that needs it as its longest edge, in a fixpoint); a midpoint
+   without a bracketed root is treated the same way;
 5. the crease flips (:mod:`.flips`) run again on the refined mesh, the changed faces measured
-   anew; rounds repeat until no sample is above the target (with the final measurement's 5 %
-   margin: :data:`.distance.DELTA`) or a cap (rounds, vertices) stops it, which is reported.
+   anew; rounds repeat until no sample is above the target or a cap (rounds, vertices, only
+   blocked splits left) stops it, which is reported.
 
 Edge splits and flips keep a closed, oriented 2-manifold closed, oriented and manifold with the
 same components and Euler characteristic: the topology is the base mesh's.
