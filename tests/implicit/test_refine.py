@@ -102,3 +102,25 @@ def test_the_resolution_path_does_not_refine():
     q = polygonize(f, 0.15, target_error=1.0)  # a target the base meets: the base itself
     assert np.array_equal(q.positions, p.positions) and np.array_equal(q.corners, p.corners)
     assert q.refine["splits"] == 0 and q.refine["rounds"] == 0
+
+
+def test_the_numpy_fallback_refines_the_same_mesh():
+    from addon.geometry import native
+
+    def run():
+        f = metaball_field([[x, y, 0] for x in (0, 2.0) for y in (0, 2.0)], radius=1.5,
+                           stiffness=2.0, threshold=0.6)
+        return polygonize(f, target_error=TARGET)
+
+    fast = run()
+    old = native.use_native(False)
+    try:
+        slow = run()
+    finally:
+        native.use_native(old)
+    assert slow.error["max"] <= TARGET and slow.refine["capped"] is None
+    # the same base (up to its vertices' order); the longest edges of the refinement may tie
+    # between two edges of one face to rounding, which C's and numpy's vertices break apart
+    assert _closed(slow) == _closed(fast) == (1, 0)
+    assert slow.refine["base_vertices"] == fast.refine["base_vertices"]
+    assert abs(len(slow.positions) - len(fast.positions)) <= 0.05 * len(fast.positions)
