@@ -14,6 +14,7 @@ from addon.geometry.implicit.polygonize import polygonize
 from addon.geometry.implicit.sdf import Torus, sdf_field
 from addon.geometry.mesh.invariants import invariants
 from test_distance import _dense_points, _reference_distance, _within_2x
+from test_native_marching import _both
 from test_topology import CATALOGUE
 
 TARGET = 1e-3
@@ -105,19 +106,9 @@ def test_the_resolution_path_does_not_refine():
 
 
 def test_the_numpy_fallback_refines_the_same_mesh():
-    from addon.geometry import native
-
-    def run():
-        f = metaball_field([[x, y, 0] for x in (0, 2.0) for y in (0, 2.0)], radius=1.5,
-                           stiffness=2.0, threshold=0.6)
-        return polygonize(f, target_error=TARGET)
-
-    fast = run()
-    old = native.use_native(False)
-    try:
-        slow = run()
-    finally:
-        native.use_native(old)
+    fast, slow = _both(lambda: polygonize(metaball_field(
+        [[x, y, 0] for x in (0, 2.0) for y in (0, 2.0)], radius=1.5, stiffness=2.0,
+        threshold=0.6), target_error=TARGET))
     assert slow.error["max"] <= TARGET and slow.refine["capped"] is None
     # the same base (up to its vertices' order); the longest edges of the refinement may tie
     # between two edges of one face to rounding, which C's and numpy's vertices break apart
