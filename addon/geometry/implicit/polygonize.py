@@ -55,11 +55,13 @@ import numpy as np
 from .. import native
 from ..mesh.bounds import row_norms
 from .critical import critical_points
+from .closed_mesh import closed_topology
 from .cubes import extract_cubes, whole_table
 from .tetrahedra import extract_tetrahedra
 from .distance import mesh_distance
 from .error import surface_error
 from .flips import flip_creased_edges
+from .refine import refine_to_error
 
 __all__ = ["polygonize", "Polygonization"]
 
@@ -101,6 +103,11 @@ class Polygonization:
     critical_points : int
         Critical points of the field with a neck or gap under 1.5 cells across, which the
         lattice passes through (:mod:`.critical`, ``_lattice_axes``; marching cubes only).
+    refine : dict
+        With ``target_error`` (adaptive refinement, :mod:`.refine`): ``rounds``, ``splits``
+        (edges split: new vertices), ``refined_faces`` (faces cut), ``blocked``, ``flips``,
+        ``capped`` (why it stopped above the target, else None), ``base_vertices``,
+        ``base_faces``, ``base_time_s``; empty otherwise.
     """
 
     positions: np.ndarray
@@ -118,10 +125,12 @@ class Polygonization:
     method: str = "cubes"
     flips: int = 0
     critical_points: int = 0
+    refine: dict = dc_field(default_factory=dict)
 
 
 def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newton_steps=1,
-               edge_steps=None, max_cells=20_000_000, method="cubes", measure=True, flip=True):
+               edge_steps=None, max_cells=20_000_000, method="cubes", measure=True, flip=True,
+               refine=True, max_vertices=4_000_000):
     """Polygonize ``field.values(x) = field.threshold`` into a closed, oriented triangle mesh.
 
     Parameters
@@ -133,10 +142,14 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         Edge of the finest cells, in the field's units. Default: a function of the smallest
         feature (1/8 of the smallest element radius), at most 256 cells along the bounds.
     target_error : float, optional
-        Instead of ``cell_size``: the largest uniform cell (found within ~15 % by the error's
-        h^2 model, up to 8 runs from the default) whose measured maximum distance of the mesh
-        from the surface, relative to the bounding-box diagonal, is at most this. The grid is
-        uniform: no adaptive refinement towards curved regions (see README).
+        The largest measured distance of the mesh from the surface, relative to the
+        bounding-box diagonal. With ``refine`` (default): a base mesh at ``cell_size`` (default:
+        1/10 of the smallest element radius, within 1/256 and 1/16 of the bounds), where the
+        topology is right, then error-driven adaptive refinement of its triangles
+        (:mod:`.refine`: longest-edge bisection of the faces whose measured distance is above
+        the target, new vertices on the surface) until the measured maximum is at most this, or
+        a cap (``refine['capped']`` says which). ``refine=False``: the largest uniform cell
+        (found within ~15 % by the error's h^2 model, up to 8 runs) that meets it.
     adaptive : bool
         Octree with interval culling (default) or every cell of the uniform grid.
     newton_steps : int
@@ -159,6 +172,10 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         Flip the edges that cut across a crease of the surface to the other diagonal of their
         quad where that brings the mesh nearer the surface (:mod:`.flips`; same vertices and
         topology).
+    refine : bool
+        With ``target_error``: adaptive refinement (default) or the uniform cell search.
+    max_vertices : int
+        With ``target_error`` and ``refine``: the refinement stops before it would exceed this.
 
     Returns
     -------
@@ -199,6 +216,10 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         cell_size = max(cell_size, extent / 256.0)
         if target_error is None:
             return _run(field, lo, hi, cell_size, *opts, start)
+        if refine:  # the base: 1/10 of the smallest radius, where the topology is right
+            feature = field.feature_size()
+            cell_size = min(max(feature / 10.0 if feature > 0 else 0.0, extent / 256.0),
+                            extent / 16.0)
     else:
         cell_size = float(cell_size)
         if not (math.isfinite(cell_size) and cell_size > 0):
@@ -208,7 +229,81 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
     target_error = float(target_error)
     if not (math.isfinite(target_error) and target_error > 0):
         raise ValueError(f"target error must be a finite number > 0 (got {target_error})")
+    if refine:
+        return _refined(field, lo, hi, cell_size, target_error, opts, max_vertices, start)
     return _search(field, lo, hi, cell_size, target_error, opts, start)
+
+
+def _refined(field, lo, hi, h, target, opts, max_vertices, start):
+    """The base mesh at cell ``h`` refined until its measured maximum distance is at most
+    ``target`` (relative to the base's diagonal) or a cap (:mod:`.refine`), then measured as
+    every result is. Should the final measurement still exceed the target, the refinement goes
+    on with the target lowered by the excess. Where splits are blocked (fold-overs across a
+    crease or slot narrower than a cell, which edge splits cannot follow) with samples still
+    above the target, the base cell shrinks by 0.85 and the whole runs again (up to 4 times),
+    from a base with the first base's topology only (components and Euler characteristic: a
+    marching-cubes mesh's topology is not monotone in the cell, and the first base's is the
+    one asked for); when none meets the target, the nearest such result (``refine['capped']``
+    says why it stopped, ``refine['bases']`` how many bases were tried)."""
+    spent, topology, best = 0.0, None, None
+    for attempt in range(_BASES):
+        got = _refine_once(field, lo, hi, h, target, opts, max_vertices, start, topology)
+        h *= _BASE_SHRINK
+        if got is None:  # another topology at this cell
+            continue
+        result, base_time, spent_here, topology = got
+        spent += spent_here
+        result.refine.update(bases=attempt + 1, base_time_s=base_time)
+        if best is None or result.error["max"] < best.error["max"]:
+            best = result
+        if result.error["max"] <= target or result.refine["capped"] != "blocked":
+            break
+    best.time_s = time.perf_counter() - start - spent
+    return best
+
+
+_BASES = 5  # base cells tried where splits are blocked: h, 0.85 h, ... 0.52 h
+_BASE_SHRINK = 0.85
+
+
+def _refine_once(field, lo, hi, h, target, opts, max_vertices, start, topology=None):
+    """One base at cell ``h`` and its refinement: ``(result, base time, measurement time,
+    base topology)``, or None when ``topology`` is given and the base's differs."""
+    adaptive, newton_steps, edge_steps, max_cells, method, _, flip = opts
+    base = _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method, False,
+                flip, start)
+    base_time = time.perf_counter() - start
+    faces = base.corners.reshape(-1, 3)
+    topo = closed_topology(len(base.positions), faces)
+    mine = None if topo is None else (topo.n_components,
+                                      len(base.positions) - topo.n_edges + len(faces))
+    if topology is not None and mine != topology:
+        return None
+    V, faces, normals = base.positions, base.corners.reshape(-1, 3), base.normals
+    diagonal = float(np.linalg.norm(V.max(axis=0) - V.min(axis=0)))
+    goal, total, spent = target * diagonal, None, 0.0
+    for _ in range(3):
+        V, faces, normals, stats = refine_to_error(field, V, faces, normals, h, goal, flip=flip,
+                                                   max_vertices=max_vertices)
+        if total is None:
+            total = stats
+        else:
+            for key in ("rounds", "splits", "refined_faces", "blocked", "flips", "evaluations"):
+                total[key] += stats[key]
+            total["capped"], total["sample_max"] = stats["capped"], stats["sample_max"]
+        F, G = field.values_and_gradients(V)
+        result = _result(field, V, faces, F, G, h, True, start, closed=True, flip=False,
+                         cells=base.cells, octree_cells=base.octree_cells,
+                         field_evaluations=base.field_evaluations + total["evaluations"] + len(V),
+                         method=base.method)
+        spent += result.measure_time_s
+        if result.error["max"] <= target or total["capped"]:
+            break
+        goal *= 0.95 * target / result.error["max"]
+    result.flips = base.flips + total["flips"]
+    total.update(base_vertices=len(base.positions), base_faces=len(base.corners) // 3)
+    result.refine = total
+    return result, base_time, spent, mine
 
 
 def _search(field, lo, hi, h, target, opts, start):
