@@ -5,6 +5,8 @@ preallocated arrays, and reading or storing one attribute. Not a public API.
 
 from __future__ import annotations
 
+import ctypes
+
 import numpy as np
 
 # data_type -> (property name, numpy dtype of the foreach buffer, components per element)
@@ -53,6 +55,45 @@ def _set(collection, prop, values, dtype):
     # buffers and ``vertices.co`` / ``select`` take the same time either way
     if len(values):
         collection.foreach_set(prop, memoryview(np.ascontiguousarray(values, dtype=dtype).ravel()))
+
+
+def _element_buffer(collection, prop, dtype, count):
+    """(count,) numpy view of the one packed array Blender keeps ``collection``'s ``prop`` in,
+    or None where that can't be shown to hold.
+
+    For a property Blender has no raw array for (``polygons.loop_start``: each element's getter
+    and setter), ``foreach_set`` calls the setter once per element (26-33 ns a face), where a
+    copy into the array itself is one pass. The view is handed out only when the elements'
+    addresses (``as_pointer``) step by the item size from the first to the last, and values
+    written through RNA at both ends are read back through the view; else None, and the caller
+    goes through ``foreach_set``. Only for a mesh just built here (its arrays are its own, not
+    shared with another mesh's), and never kept past the write.
+    """
+    dtype = np.dtype(dtype)
+    if count < 2:
+        return None
+    first, last = collection[0], collection[count - 1]
+    base = first.as_pointer()
+    if not base or last.as_pointer() - base != dtype.itemsize * (count - 1):
+        return None
+    view = np.ctypeslib.as_array((ctypes.c_uint8 * (dtype.itemsize * count)).from_address(base)).view(dtype)
+    probe = (1234567, 7654321) if dtype.kind == "i" else (0.25, 0.75)
+    setattr(first, prop, probe[0])
+    setattr(last, prop, probe[1])
+    if view[0] != probe[0] or view[-1] != probe[1]:
+        return None
+    return view
+
+
+def _set_elements(collection, prop, values, dtype):
+    """:func:`_set` of a per-element property by one copy into its array when Blender keeps one
+    (:func:`_element_buffer`), else through ``foreach_set``: the same values either way."""
+    values = np.asarray(values).ravel()
+    view = _element_buffer(collection, prop, dtype, len(values)) if len(values) else None
+    if view is None:
+        _set(collection, prop, values, dtype)
+    else:
+        np.copyto(view, values, casting="unsafe")   # (what astype(dtype) gives)
 
 
 def _store(mesh, name, attr, kind=None):

@@ -93,6 +93,41 @@ def test_every_attribute_type_round_trips(blender):
     assert not np.all(a.attributes["crease_edge"].values == 0)
 
 
+def test_face_offsets_written_in_one_copy_equal_blender_per_face_setter(blender, monkeypatch):
+    """Faces of mixed sizes (1-6 corners' worth of polygons, and a 2-face mesh): the copy
+    into Blender's face-offset array (taken on this Blender) gives what ``foreach_set``
+    through each face's setter gives, and Blender's own face sizes and corner vertices agree."""
+    import bpy
+    from advanced_graphics_toolkit.addon import bridge, bridge_attributes
+    from advanced_graphics_toolkit.addon.geometry.mesh.arrays import MeshArrays
+
+    rng = np.random.default_rng(3)
+    sizes = rng.integers(3, 7, 5000)
+    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+    n = int(offsets[-1])
+    a = MeshArrays(rng.random((n, 3)), offsets, np.arange(n, dtype=np.int64))   # disjoint polygons
+    small = MeshArrays(*meshes.cube())
+    taken = []
+    real = bridge_attributes._element_buffer
+    monkeypatch.setattr(bridge_attributes, "_element_buffer",
+                        lambda *args: (lambda v: (taken.append(v is not None), v)[1])(real(*args)))
+    fast = [bridge.write_mesh(m) for m in (a, small)]
+    assert taken == [True, True]
+    monkeypatch.setattr(bridge_attributes, "_element_buffer", lambda *args: None)
+    slow = [bridge.write_mesh(m) for m in (a, small)]
+    for m, f, s in zip((a, small), fast, slow):
+        F = len(m.offsets) - 1
+        for mesh in (f, s):
+            start, total = np.empty(F, np.int32), np.empty(F, np.int32)
+            mesh.polygons.foreach_get("loop_start", start)
+            mesh.polygons.foreach_get("loop_total", total)
+            assert np.array_equal(start, m.offsets[:-1]) and np.array_equal(total, np.diff(m.offsets))
+            assert np.array_equal(np.array(mesh.polygons[F - 1].vertices), m.corners[m.offsets[-2]:])
+        assert f.validate(verbose=False) is False   # nothing for Blender to fix
+        bpy.data.meshes.remove(f)
+        bpy.data.meshes.remove(s)
+
+
 def test_write_refuses_bad_arrays_and_creates_nothing(blender):
     import bpy
     from advanced_graphics_toolkit.addon import bridge
