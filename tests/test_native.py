@@ -191,3 +191,42 @@ def test_refined_uvs_are_bit_identical_through_the_c_topology(scheme):
         assert np.array_equal(ref.corners, got[0].corners)
         assert np.array_equal(ref.apply(V), got[0].apply(V))
         assert np.array_equal(uv_ref.apply(values)[uv_ref.corners], got[2].apply(got[1])[got[2].corners])
+
+
+def _split_cases():
+    """Triangle meshes: closed, open with a boundary, noisy, and a two-triangle pillow whose
+    corners at each vertex span the same two edges (the split would repeat an edge)."""
+    from addon.geometry.subdivision.triangles import triangulate_faces
+
+    V, offsets, corners = meshes.grid(5)
+    tris, _ = triangulate_faces(offsets, corners)
+    out = [meshes.icosphere(3), (V, np.arange(0, tris.size + 1, 3), tris.ravel()),
+           (np.zeros((3, 3)), np.array([0, 3, 6]), np.array([0, 1, 2, 0, 2, 1]))]
+    m = meshes.tagged_shape("catmark_nonman_edges")[0]
+    tris, _ = triangulate_faces(m.offsets, m.corners)
+    return out + [(m.V, np.arange(0, tris.size + 1, 3), tris.ravel())]
+
+
+@pytest.mark.parametrize("case", range(4))
+def test_split_edges_are_the_sorted_child_topology_through_c_and_numpy(case):
+    """The 1-to-4 split's edges and corner edges derived from the parent's (in C, and in
+    numpy) equal those of a :class:`Topology` that sorts the child's own corners."""
+    from addon.geometry.subdivision.triangles import split_topology, triangle_topology
+
+    V, offsets, corners = _split_cases()[case]
+
+    def split():
+        topo, _ = triangle_topology(len(V), offsets, corners)
+        child = split_topology(topo)
+        return child.edges, child.corner_edge, child
+
+    got = split()
+    old = native.use_native(False)
+    try:
+        want = split()
+    finally:
+        native.use_native(old)
+    child = got[2]
+    oracle = Topology(child.n_verts, child.offsets, child.corners)
+    for e, ce, _ in (got, want):
+        assert np.array_equal(e, oracle.edges) and np.array_equal(ce, oracle.corner_edge)

@@ -19,7 +19,8 @@ import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance",
-           "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans"]
+           "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans",
+           "split_edges"]
 
 VERSION = 8  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -54,8 +55,11 @@ _SIGNATURES = {
     # and its topology steps (#17, ABI 8)
     "advgfx_ls_side_order": [_I64, _I64] + [_PTR] * 3,
     "advgfx_ls_vertex_fans": [_I64, _I64] + [_PTR] * 4,
+    # and the 1-to-4 split's child edges (#17, third round)
+    "advgfx_ls_split_edges": [_I64] * 3 + [_PTR] * 8,
 }
-_RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int}
+_RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int,
+             "advgfx_ls_split_edges": ctypes.c_int}
 
 
 def _load():
@@ -142,6 +146,23 @@ def side_order(n, a, b=None):
                                     _ptr(order, np.int64)):
         raise MemoryError("advgfx_ls_side_order: out of memory")
     return order
+
+
+def split_edges(n, E, ce, own_sorted, edge_sorted, pos, slot_out, slot_in):
+    """The 1-to-4 split's ``(child_edges (2E + 3F, 2), corner_edge (12 F,))`` from the parent's
+    (see the C source and :class:`..subdivision.triangles._ChildEdges`), or None when two
+    corners span the same two edges."""
+    a = [np.ascontiguousarray(x, dtype=np.int64) for x in (ce, own_sorted, edge_sorted, pos, slot_out, slot_in)]
+    F = a[0].size // 3
+    if a[0].size != 3 * F or a[4].size != 3 * F or a[5].size != 3 * F or not a[1].size == a[2].size == a[3].size == 2 * E:
+        raise ValueError("split_edges: ce, slot_out, slot_in must be (F, 3) and the ends (2E,)")
+    child_edges = np.empty((2 * E + 3 * F, 2), dtype=np.int64)
+    cedge = np.empty(12 * F, dtype=np.int64)
+    status = _load().advgfx_ls_split_edges(int(n), int(E), F, *(_ptr(x, np.int64) for x in a),
+                                           _ptr(child_edges, np.int64), _ptr(cedge, np.int64))
+    if status < 0:
+        raise MemoryError("advgfx_ls_split_edges: out of memory")
+    return None if status else (child_edges, cedge)
 
 
 def vertex_fans(n, corners, succ):

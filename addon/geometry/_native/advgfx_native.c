@@ -1900,3 +1900,83 @@ void advgfx_ls_vertex_fans(int64_t n, int64_t C, const int64_t *corners, const i
         if (x == c) fans[corners[c]]++;
     }
 }
+
+/* ======================================================================================== *
+ * The subdivision operator's 1-to-4 split (#17, h_ops, third round): the child edges and
+ * corner edges that subdivision.triangles._ChildEdges derives from the parent's in numpy
+ * (a counting sort of the face-interior edges and a dozen whole-array passes), in one call.
+ * Prefixed advgfx_ls_ as the sections above.
+ * ======================================================================================== */
+
+/* A triangle mesh of F faces and E edges split 1-to-4 (child vertices n + e the edge
+ * points): ce (F, 3) the edge from corner k to k + 1; own_sorted, edge_sorted (2E,) the
+ * vertex and the edge of every edge end in (vertex, edge) order; pos (2E,) the rank of the
+ * end 2 e + (end is hi) in that order; slot_out, slot_in (F, 3) the end of the outgoing and
+ * of the incoming side of every corner. Writes child_edges (2E + 3F, 2): the halves
+ * (own_sorted, n + edge_sorted), then the interior edges (n + lo, n + hi) of every corner
+ * (joining the points of its incoming and outgoing edges) in stable (lo, hi) order; and
+ * cedge (F, 12): corner triangle k is (half of its outgoing edge, interior edge k, half of
+ * its incoming edge), then the middle triangle (interior edges 1, 2, 0). Returns 0; 1 when
+ * two corners span the same two edges (the split would repeat an edge: nothing usable is
+ * written); -1 when out of memory. */
+int advgfx_ls_split_edges(int64_t n, int64_t E, int64_t F, const int64_t *ce, const int64_t *own_sorted,
+                          const int64_t *edge_sorted, const int64_t *pos, const int64_t *slot_out,
+                          const int64_t *slot_in, int64_t *child_edges, int64_t *cedge)
+{
+    int64_t m = 3 * F;
+    int64_t *lo = (int64_t *)malloc((size_t)(m > 0 ? m : 1) * sizeof(int64_t));
+    int64_t *hi = (int64_t *)malloc((size_t)(m > 0 ? m : 1) * sizeof(int64_t));
+    int64_t *tmp = (int64_t *)malloc((size_t)(m > 0 ? m : 1) * sizeof(int64_t));
+    int64_t *order = (int64_t *)malloc((size_t)(m > 0 ? m : 1) * sizeof(int64_t));
+    int64_t *count = (int64_t *)malloc((size_t)(E + 1) * sizeof(int64_t));
+    int status = 0;
+    if (!lo || !hi || !tmp || !order || !count) {
+        status = -1;
+        goto done;
+    }
+    for (int64_t f = 0; f < F; ++f) {
+        const int64_t *e = ce + 3 * f;
+        for (int k = 0; k < 3; ++k) {
+            int64_t a = e[k], b = e[(k + 2) % 3];     /* outgoing and incoming edge */
+            lo[3 * f + k] = a < b ? a : b;
+            hi[3 * f + k] = a < b ? b : a;
+        }
+    }
+    ls_counting_pass(E, m, lo, hi, 0, NULL, tmp, count);     /* by hi, then by lo, stably */
+    ls_counting_pass(E, m, lo, hi, 1, tmp, order, count);
+    for (int64_t r = 1; r < m; ++r) {
+        if (lo[order[r]] == lo[order[r - 1]] && hi[order[r]] == hi[order[r - 1]]) {
+            status = 1;
+            goto done;
+        }
+    }
+    for (int64_t j = 0; j < 2 * E; ++j) {
+        child_edges[2 * j] = own_sorted[j];
+        child_edges[2 * j + 1] = n + edge_sorted[j];
+    }
+    for (int64_t r = 0; r < m; ++r) {
+        int64_t i = order[r];
+        child_edges[2 * (2 * E + r)] = n + lo[i];
+        child_edges[2 * (2 * E + r) + 1] = n + hi[i];
+        tmp[i] = 2 * E + r;                              /* inner[i]: the interior edge's index */
+    }
+    for (int64_t f = 0; f < F; ++f) {
+        int64_t *out = cedge + 12 * f;
+        const int64_t *inner = tmp + 3 * f;
+        for (int k = 0; k < 3; ++k) {
+            out[3 * k] = pos[slot_out[3 * f + k]];
+            out[3 * k + 1] = inner[k];
+            out[3 * k + 2] = pos[slot_in[3 * f + k]];
+        }
+        out[9] = inner[1];
+        out[10] = inner[2];
+        out[11] = inner[0];
+    }
+done:
+    free(lo);
+    free(hi);
+    free(tmp);
+    free(order);
+    free(count);
+    return status;
+}

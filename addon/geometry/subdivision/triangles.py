@@ -289,6 +289,11 @@ class _ChildEdges:
     def __call__(self):
         n, E, ce = self.n, self.E, self.ce
         F = ce.shape[0]
+        if self.loops:
+            return None
+        if native.available():   # the same arrays in one C call
+            return native.split_edges(n, E, ce, self.own_sorted, self.edge_sorted, self.pos, self.slot_out,
+                                      self.slot_in)
         cin = ce[:, [2, 0, 1]]                         # edge into corner k
         # interior edge of corner k joins the points of its outgoing and incoming edges
         lo_e = np.minimum(ce, cin).ravel()
@@ -297,7 +302,7 @@ class _ChildEdges:
         order = (side_order(E, lo_e, hi_e) if _native_sort(keys.size, E)
                  else radix_argsort(keys, max(E, 1) ** 2))
         sk = keys[order]
-        if (sk.size > 1 and np.any(sk[1:] == sk[:-1])) or self.loops:
+        if sk.size > 1 and np.any(sk[1:] == sk[:-1]):
             return None
         child_edges = np.empty((2 * E + 3 * F, 2), dtype=np.int64)
         child_edges[:2 * E, 0] = self.own_sorted
