@@ -193,6 +193,15 @@ def test_refined_uvs_are_bit_identical_through_the_c_topology(scheme):
         assert np.array_equal(uv_ref.apply(values)[uv_ref.corners], got[2].apply(got[1])[got[2].corners])
 
 
+def _through_numpy(fn):
+    """``fn()`` with the native kernels switched off."""
+    old = native.use_native(False)
+    try:
+        return fn()
+    finally:
+        native.use_native(old)
+
+
 def _split_cases():
     """Triangle meshes: closed, open with a boundary, noisy, and a two-triangle pillow whose
     corners at each vertex span the same two edges (the split would repeat an edge)."""
@@ -220,12 +229,7 @@ def test_split_edges_are_the_sorted_child_topology_through_c_and_numpy(case):
         child = split_topology(topo)
         return child.edges, child.corner_edge, child
 
-    got = split()
-    old = native.use_native(False)
-    try:
-        want = split()
-    finally:
-        native.use_native(old)
+    got, want = split(), _through_numpy(split)
     child = got[2]
     oracle = Topology(child.n_verts, child.offsets, child.corners)
     for e, ce, _ in (got, want):
