@@ -15,7 +15,7 @@ from __future__ import annotations
 import bpy
 import numpy as np
 
-from .bridge_attributes import _LAYOUT, _get, _read_attribute, _set, _set_elements, _store
+from .bridge_attributes import _LAYOUT, _get, _get_elements, _read_attribute, _set, _set_elements, _store
 from .bridge_curves import read_curves, read_splines, write_curves, write_splines
 from .bridge_keys import read_shape_keys, write_shape_keys
 from .geometry.mesh.arrays import FLAGS, Attribute, MeshArrays
@@ -37,7 +37,7 @@ def read_mesh(mesh, name=None, only=None):
     n, E, F, C = len(mesh.vertices), len(mesh.edges), len(mesh.polygons), len(mesh.loops)
     positions = _geometry_get(mesh, "positions", 3 * n).reshape(n, 3).astype(np.float64)
     offsets = np.empty(F + 1, dtype=np.int64)
-    offsets[:F] = _get(mesh.polygons, "loop_start", np.int32, F)
+    _get_elements(mesh.polygons, "loop_start", np.int32, F, offsets[:F])
     offsets[F] = C
     corners = _geometry_get(mesh, "corners", C).astype(np.int64)
     edges = _geometry_get(mesh, "edges", 2 * E).reshape(E, 2).astype(np.int64)

@@ -57,17 +57,19 @@ def _set(collection, prop, values, dtype):
         collection.foreach_set(prop, memoryview(np.ascontiguousarray(values, dtype=dtype).ravel()))
 
 
-def _element_buffer(collection, prop, dtype, count):
+def _element_buffer(collection, prop, dtype, count, write=True):
     """(count,) numpy view of the one packed array Blender keeps ``collection``'s ``prop`` in,
     or None where that can't be shown to hold.
 
     For a property Blender has no raw array for (``polygons.loop_start``: each element's getter
-    and setter), ``foreach_set`` calls the setter once per element (26-33 ns a face), where a
-    copy into the array itself is one pass. The view is handed out only when the elements'
-    addresses (``as_pointer``) step by the item size from the first to the last, and values
-    written through RNA at both ends are read back through the view; else None, and the caller
-    goes through ``foreach_set``. Only for a mesh just built here (its arrays are its own, not
-    shared with another mesh's), and never kept past the write.
+    and setter), ``foreach_set`` / ``foreach_get`` call the setter or getter once per element
+    (26-33 ns a face), where a copy of the array itself is one pass. The view is handed out
+    only when the elements' addresses (``as_pointer``) step by the item size from the first to
+    the last and, for ``write``, values written through RNA at both ends are read back through
+    the view (else the values RNA reads at both ends and in the middle are the view's); else
+    None, and the caller goes through ``foreach_set`` / ``foreach_get``. Writing: only for a
+    mesh just built here (its arrays are its own, not shared with another mesh's). The view is
+    never kept past the call.
     """
     dtype = np.dtype(dtype)
     if count < 2:
@@ -77,12 +79,25 @@ def _element_buffer(collection, prop, dtype, count):
     if not base or last.as_pointer() - base != dtype.itemsize * (count - 1):
         return None
     view = np.ctypeslib.as_array((ctypes.c_uint8 * (dtype.itemsize * count)).from_address(base)).view(dtype)
+    if not write:
+        middle = count // 2
+        same = (getattr(first, prop) == view[0] and getattr(last, prop) == view[-1]
+                and getattr(collection[middle], prop) == view[middle])
+        return view if same else None
     probe = (1234567, 7654321) if dtype.kind == "i" else (0.25, 0.75)
     setattr(first, prop, probe[0])
     setattr(last, prop, probe[1])
     if view[0] != probe[0] or view[-1] != probe[1]:
         return None
     return view
+
+
+def _get_elements(collection, prop, dtype, count, out):
+    """:func:`_get` of a per-element property into ``out`` ((count,), any numeric type) by one
+    copy of its array when Blender keeps one (:func:`_element_buffer`), else ``foreach_get``."""
+    view = _element_buffer(collection, prop, dtype, count, write=False) if count else None
+    out[:] = _get(collection, prop, dtype, count) if view is None else view
+    return out
 
 
 def _set_elements(collection, prop, values, dtype):

@@ -94,9 +94,10 @@ def test_every_attribute_type_round_trips(blender):
 
 
 def test_face_offsets_written_in_one_copy_equal_blender_per_face_setter(blender, monkeypatch):
-    """Faces of mixed sizes (1-6 corners' worth of polygons, and a 2-face mesh): the copy
-    into Blender's face-offset array (taken on this Blender) gives what ``foreach_set``
-    through each face's setter gives, and Blender's own face sizes and corner vertices agree."""
+    """Faces of mixed sizes (3-6 corners, and a cube): the copy into (and out of) Blender's
+    face-offset array, taken on this Blender, gives what ``foreach_set`` (``foreach_get``)
+    through each face's setter (getter) gives, and Blender's own face sizes and corner
+    vertices agree."""
     import bpy
     from advanced_graphics_toolkit.addon import bridge, bridge_attributes
     from advanced_graphics_toolkit.addon.geometry.mesh.arrays import MeshArrays
@@ -110,12 +111,14 @@ def test_face_offsets_written_in_one_copy_equal_blender_per_face_setter(blender,
     taken = []
     real = bridge_attributes._element_buffer
     monkeypatch.setattr(bridge_attributes, "_element_buffer",
-                        lambda *args: (lambda v: (taken.append(v is not None), v)[1])(real(*args)))
+                        lambda *args, **kw: (lambda v: (taken.append(v is not None), v)[1])(real(*args, **kw)))
     fast = [bridge.write_mesh(m) for m in (a, small)]
-    assert taken == [True, True]
-    monkeypatch.setattr(bridge_attributes, "_element_buffer", lambda *args: None)
+    fast_read = [bridge.read_mesh(f).offsets for f in fast]
+    assert taken == [True, True, True, True]   # written and read back in one copy
+    monkeypatch.setattr(bridge_attributes, "_element_buffer", lambda *args, **kw: None)
     slow = [bridge.write_mesh(m) for m in (a, small)]
-    for m, f, s in zip((a, small), fast, slow):
+    for m, f, s, offsets in zip((a, small), fast, slow, fast_read):
+        assert np.array_equal(offsets, m.offsets) and np.array_equal(bridge.read_mesh(s).offsets, m.offsets)
         F = len(m.offsets) - 1
         for mesh in (f, s):
             start, total = np.empty(F, np.int32), np.empty(F, np.int32)

@@ -125,7 +125,7 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
         name=name or arrays.name,
         shape_keys=shape_keys, key_settings=dict(arrays.key_settings),
     )
-    refined.flags = refine_flags(refined, ref.face_parent, arrays.flags)
+    refined.flags = refine_flags(refined, ref.face_parent, arrays.flags, face_edges=True)
     return refined, sorted(dropped), split
 
 
@@ -151,7 +151,7 @@ def refine_shape_keys(ref, keys, limit=None):
     return [ShapeKey(k.name, out[:, 3 * i:3 * i + 3], dict(k.settings)) for i, k in enumerate(keys)]
 
 
-def refine_flags(refined, face_parent, flags):
+def refine_flags(refined, face_parent, flags, face_edges=False):
     """Selection and hidden state of a refined mesh from its parent faces' (see module notes).
 
     Parameters
@@ -162,6 +162,9 @@ def refine_flags(refined, face_parent, flags):
         Parent face of every refined face (-1: none).
     flags : dict of str -> bool array
         The parent mesh's flags (:data:`~..mesh.arrays.FLAGS`); missing ones count as False.
+    face_edges : bool
+        ``refined.edges`` are its face topology's (every edge lies on a face), as
+        :func:`refine_mesh` builds them: with every face selected, so is every edge.
 
     Returns
     -------
@@ -179,9 +182,13 @@ def refine_flags(refined, face_parent, flags):
         # every child face, and every vertex and edge on one
         out = {}
         for kind, index, size in (("vert", refined.corners, refined.n_verts),
-                                  ("edge", refined.corner_edge_in_mesh_order(), len(refined.edges))):
-            selected = np.zeros(size, dtype=bool)
-            selected[index] = True
+                                  ("edge", None if face_edges else refined.corner_edge_in_mesh_order(),
+                                   len(refined.edges))):
+            if index is None:
+                selected = np.ones(size, dtype=bool)
+            else:
+                selected = np.zeros(size, dtype=bool)
+                selected[index] = True
             out[f"select_{kind}"], out[f"hide_{kind}"] = selected, np.zeros(size, dtype=bool)
         return {"select_face": np.ones(len(parent), dtype=bool), "hide_face": np.zeros(len(parent), dtype=bool),
                 **out}
