@@ -234,3 +234,15 @@ def test_split_edges_are_the_sorted_child_topology_through_c_and_numpy(case):
     oracle = Topology(child.n_verts, child.offsets, child.corners)
     for e, ce, _ in (got, want):
         assert np.array_equal(e, oracle.edges) and np.array_equal(ce, oracle.corner_edge)
+
+
+@pytest.mark.parametrize("size, w_opp", [(3, 0.0), (4, 1.0)])
+def test_ring_offsets_are_the_ring_sums_then_the_numpy_passes_bit_for_bit(size, w_opp):
+    rng = np.random.default_rng(size)
+    n, F = 500, 900
+    corners = rng.integers(0, n, size * F)
+    X, w_self, scale = rng.normal(size=(n, 3)), rng.random(n) * 6, rng.random(n)
+    want = native.ls_ring_sums(n, corners, size, X, 4.0, w_opp)
+    want -= w_self[:, None] * X
+    want *= scale[:, None]
+    assert np.array_equal(native.ls_ring_offsets(n, corners, size, X, 4.0, w_opp, w_self, scale), want)

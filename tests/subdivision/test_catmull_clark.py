@@ -379,7 +379,7 @@ def test_bad_input_is_refused():
 @pytest.mark.parametrize("name", ALL_SHAPES)
 def test_local_limit_offsets_equal_the_assembled_masks(name, ring_sums):
     # the error figure's fast path (summed over corners) against the CSR of the same limit masks,
-    # its ring sums in C (advgfx_ls_ring_sums) and in numpy
+    # its ring sums in C (advgfx_ls_ring_offsets) and in numpy
     from addon.geometry.subdivision.catmull_clark import _limit_offsets, _limit_operator
     m, topo, ec, vc = load_shape(name)
     ref = catmull_clark_refinement(len(m.V), m.offsets, m.corners, 2, ec, vc, cache=False)

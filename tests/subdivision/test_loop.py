@@ -408,7 +408,7 @@ def test_non_manifold_edges_are_sharp(name):
 @pytest.mark.parametrize("name", CLOSED + OPEN + NONMANIFOLD)
 def test_local_limit_offsets_equal_the_assembled_masks(name, ring_sums):
     # the error figure's fast path (summed over corners) against the CSR of the same limit masks,
-    # its ring sums in C (advgfx_ls_ring_sums) and in numpy
+    # its ring sums in C (advgfx_ls_ring_offsets) and in numpy
     from addon.geometry.subdivision.loop import _limit_offsets, _limit_operator
     V, o, c = _shape(name)
     ref = loop_refinement(len(V), o, c, 2, cache=False)

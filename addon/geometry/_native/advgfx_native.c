@@ -1980,3 +1980,21 @@ done:
     free(count);
     return status;
 }
+
+/* The limit error's offsets (#17, third round): advgfx_ls_ring_sums, then per vertex
+ * out[v] = scale[v] * (out[v] - w_self[v] x[v]), the numpy forms' ``out -= w_self[:, None] * X;
+ * out *= scale[:, None]`` (the same operations in the same order: no contraction, -std=c99). */
+void advgfx_ls_ring_offsets(int64_t n, int64_t F, int64_t size, int64_t k, const int64_t *corners,
+                            const double *X, double w_next, double w_opp, const double *w_self,
+                            const double *scale, double *out)
+{
+    advgfx_ls_ring_sums(n, F, size, k, corners, X, w_next, w_opp, out);
+    for (int64_t v = 0; v < n; ++v) {
+        double *o = out + v * k;
+        const double *x = X + v * k;
+        for (int64_t d = 0; d < k; ++d) {
+            double t = w_self[v] * x[d];
+            o[d] = (o[d] - t) * scale[v];
+        }
+    }
+}

@@ -189,9 +189,7 @@ def _limit_offsets(ref, V):
     # contiguous rows, not on rows of four)
     f = np.where(clean, 1.0 / (val * (val + 5.0)), 0.0)
     if native.available():   # the ring sums in one pass over the corners, all columns at once
-        out = native.ls_ring_sums(n, corners, 4, V, 4.0, 1.0)
-        out -= (5.0 * val)[:, None] * V
-        out *= f[:, None]
+        out = native.ls_ring_offsets(n, corners, 4, V, 4.0, 1.0, 5.0 * val, f)   # f (ring - 5 val V)
     else:
         slots = np.ascontiguousarray(corners.reshape(-1, 4).T)
         flat = slots.ravel()

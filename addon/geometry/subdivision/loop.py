@@ -190,9 +190,7 @@ def _limit_offsets(topo, es, vs, beta, manifold, V):
     val = np.maximum(topo.vertex_degree, 1).astype(np.float64)
     chi = np.where(clean, limit_chi(_BETA_FUNCTIONS[beta](val), val), 0.0)
     if native.available():   # the ring sums in one pass over the corners, all columns at once
-        out = native.ls_ring_sums(n, corners, 3, V, 1.0)
-        out -= val[:, None] * V
-        out *= chi[:, None]
+        out = native.ls_ring_offsets(n, corners, 3, V, 1.0, 0.0, val, chi)   # chi (ring - val V)
     else:   # corner slot by slot (whole contiguous rows; the next corner of slot j is slot j + 1)
         slots = np.ascontiguousarray(corners.reshape(-1, 3).T)
         nxt = np.ascontiguousarray(slots[[1, 2, 0]]).ravel()
