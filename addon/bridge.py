@@ -105,11 +105,15 @@ def _geometry_get(mesh, what, count):
     return _get(getattr(mesh, collection), element_prop, dtype, count)
 
 
-def _geometry_set(mesh, what, values):
+def _geometry_set(mesh, what, values, k=1):
+    """Write one of :data:`_GEOMETRY` (``k`` components an element) into a mesh just built
+    here: straight into its attribute's array where :func:`_set_elements` can show it is one."""
     name, prop, dtype, collection, element_prop = _GEOMETRY[what]
     attr = mesh.attributes.get(name)
-    _set(attr.data if attr is not None else getattr(mesh, collection), prop if attr is not None else element_prop,
-         values, dtype)
+    if attr is not None:
+        _set_elements(attr.data, prop, values, dtype, k)
+    else:
+        _set(getattr(mesh, collection), element_prop, values, dtype)
 
 
 def _flag_get(mesh, flag, count):
@@ -175,8 +179,8 @@ def write_mesh(arrays: MeshArrays, name=None, attributes=None, corner_edge=None)
         mesh.edges.add(len(arrays.edges))
         mesh.loops.add(len(arrays.corners))
         mesh.polygons.add(arrays.n_faces)
-        _geometry_set(mesh, "positions", arrays.positions)
-        _geometry_set(mesh, "edges", arrays.edges)
+        _geometry_set(mesh, "positions", arrays.positions, 3)
+        _geometry_set(mesh, "edges", arrays.edges, 2)
         _geometry_set(mesh, "corners", arrays.corners)
         _geometry_set(mesh, "corner_edges", corner_edge)
         # the face offsets: Blender's one array, written in one copy (measured at 327,680
@@ -202,7 +206,7 @@ def write_mesh(arrays: MeshArrays, name=None, attributes=None, corner_edge=None)
 def _write_attribute(mesh, arrays, attr_name):
     attr = arrays.attributes[attr_name]
     kind = "UV" if attr_name in arrays.uv_maps else "COLOR" if attr_name in arrays.color_attributes else None
-    _store(mesh, attr_name, attr, kind)
+    _store(mesh, attr_name, attr, kind, fresh=True)
 
 
 def set_attributes(mesh, attributes, colors=(), active_color=None):

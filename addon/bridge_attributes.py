@@ -26,6 +26,9 @@ _LAYOUT = {
     "FLOAT4X4": ("value", np.float32, 16),
 }
 _NUMPY_TYPE = {"INT8": np.int8, "INT16_2D": np.int16}
+# types whose layer holds the foreach buffer's own items (no byte or short storage, no sRGB
+# conversion), which :func:`_set_elements` may copy into directly (its checks are the proof)
+_PACKED = {"FLOAT", "INT", "FLOAT_VECTOR", "FLOAT2", "FLOAT_COLOR", "INT32_2D", "QUATERNION"}
 
 
 def _get(collection, prop, dtype, count):
@@ -57,36 +60,41 @@ def _set(collection, prop, values, dtype):
         collection.foreach_set(prop, memoryview(np.ascontiguousarray(values, dtype=dtype).ravel()))
 
 
-def _element_buffer(collection, prop, dtype, count, write=True):
-    """(count,) numpy view of the one packed array Blender keeps ``collection``'s ``prop`` in,
-    or None where that can't be shown to hold.
+def _element_buffer(collection, prop, dtype, count, write=True, k=1):
+    """(count * k,) numpy view of the one packed array Blender keeps ``collection``'s ``prop``
+    (``k`` components an element) in, or None where that can't be shown to hold.
 
     For a property Blender has no raw array for (``polygons.loop_start``: each element's getter
     and setter), ``foreach_set`` / ``foreach_get`` call the setter or getter once per element
-    (26-33 ns a face), where a copy of the array itself is one pass. The view is handed out
-    only when the elements' addresses (``as_pointer``) step by the item size from the first to
-    the last and, for ``write``, values written through RNA at both ends are read back through
-    the view (else the values RNA reads at both ends and in the middle are the view's); else
-    None, and the caller goes through ``foreach_set`` / ``foreach_get``. Writing: only for a
-    mesh just built here (its arrays are its own, not shared with another mesh's). The view is
-    never kept past the call.
+    (26-33 ns a face), where a copy of the array itself is one pass; for one it has, a copy
+    straight from float64 / int64 into it spares the float32 / int32 copy ``foreach_set``
+    takes. The view is handed out only when the elements' addresses (``as_pointer``) step by
+    the item size from the first to the last and, for ``write``, values written through RNA at
+    both ends are read back through the view (else the values RNA reads at both ends and in
+    the middle are the view's; ``k`` = 1); else None, and the caller goes through
+    ``foreach_set`` / ``foreach_get``. Writing: only for a mesh just built here (its arrays
+    are its own, not shared with another mesh's). The view is never kept past the call.
     """
     dtype = np.dtype(dtype)
-    if count < 2:
+    if count < 2 or dtype.kind not in "if" or not 1 <= k <= 4 or (k > 1 and not write):
         return None
     first, last = collection[0], collection[count - 1]
     base = first.as_pointer()
-    if not base or last.as_pointer() - base != dtype.itemsize * (count - 1):
+    itemsize = dtype.itemsize * k
+    if not base or last.as_pointer() - base != itemsize * (count - 1):
         return None
-    view = np.ctypeslib.as_array((ctypes.c_uint8 * (dtype.itemsize * count)).from_address(base)).view(dtype)
+    view = np.ctypeslib.as_array((ctypes.c_uint8 * (itemsize * count)).from_address(base)).view(dtype)
     if not write:
         middle = count // 2
         same = (getattr(first, prop) == view[0] and getattr(last, prop) == view[-1]
                 and getattr(collection[middle], prop) == view[middle])
         return view if same else None
     probe = (1234567, 7654321) if dtype.kind == "i" else (0.25, 0.75)
-    setattr(first, prop, probe[0])
-    setattr(last, prop, probe[1])
+    try:
+        setattr(first, prop, probe[0] if k == 1 else (probe[0],) * k)
+        setattr(last, prop, probe[1] if k == 1 else (probe[1],) * k)
+    except (TypeError, ValueError, AttributeError):   # not a plain number or vector property
+        return None
     if view[0] != probe[0] or view[-1] != probe[1]:
         return None
     return view
@@ -100,19 +108,21 @@ def _get_elements(collection, prop, dtype, count, out):
     return out
 
 
-def _set_elements(collection, prop, values, dtype):
-    """:func:`_set` of a per-element property by one copy into its array when Blender keeps one
-    (:func:`_element_buffer`), else through ``foreach_set``: the same values either way."""
+def _set_elements(collection, prop, values, dtype, k=1):
+    """:func:`_set` of a property (``k`` components an element) by one copy into its array when
+    Blender keeps one (:func:`_element_buffer`), else through ``foreach_set``: the same values
+    either way. Only for a mesh just built here."""
     values = np.asarray(values).ravel()
-    view = _element_buffer(collection, prop, dtype, len(values)) if len(values) else None
+    view = _element_buffer(collection, prop, dtype, len(values) // k, k=k) if len(values) else None
     if view is None:
         _set(collection, prop, values, dtype)
     else:
         np.copyto(view, values, casting="unsafe")   # (what astype(dtype) gives)
 
 
-def _store(mesh, name, attr, kind=None):
-    """Create (or retype) attribute ``name`` on ``mesh`` and fill it with ``attr.values``."""
+def _store(mesh, name, attr, kind=None, fresh=False):
+    """Create (or retype) attribute ``name`` on ``mesh`` and fill it with ``attr.values``
+    (``fresh``: a mesh just built here, written by :func:`_set_elements`)."""
     if attr.data_type not in _LAYOUT:
         raise ValueError(f"attribute '{name}' has unsupported type {attr.data_type}")
     existing = mesh.attributes.get(name)
@@ -127,5 +137,8 @@ def _store(mesh, name, attr, kind=None):
         target = mesh.color_attributes.new(name, attr.data_type, attr.domain)
     else:
         target = mesh.attributes.new(name, attr.data_type, attr.domain)
-    prop, dtype, _ = _LAYOUT[attr.data_type]
-    _set(target.data, prop, attr.values, dtype)
+    prop, dtype, k = _LAYOUT[attr.data_type]
+    if fresh and attr.data_type in _PACKED:
+        _set_elements(target.data, prop, attr.values, dtype, k)
+    else:
+        _set(target.data, prop, attr.values, dtype)

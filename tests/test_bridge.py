@@ -111,14 +111,18 @@ def test_face_offsets_written_in_one_copy_equal_blender_per_face_setter(blender,
     taken = []
     real = bridge_attributes._element_buffer
     monkeypatch.setattr(bridge_attributes, "_element_buffer",
-                        lambda *args, **kw: (lambda v: (taken.append(v is not None), v)[1])(real(*args, **kw)))
+                        lambda c, prop, *args, **kw: (lambda v: (taken.append((prop, v is not None)), v)[1])(
+                            real(c, prop, *args, **kw)))
     fast = [bridge.write_mesh(m) for m in (a, small)]
-    fast_read = [bridge.read_mesh(f).offsets for f in fast]
-    assert taken == [True, True, True, True]   # written and read back in one copy
+    fast_read = [bridge.read_mesh(f) for f in fast]
+    # written (positions, edges, corners, corner edges, face offsets) and read back in one copy
+    assert [p for p, _ in taken] == ["vector", "value", "value", "value", "loop_start"] * 2 + ["loop_start"] * 2
+    assert all(ok for _, ok in taken)
     monkeypatch.setattr(bridge_attributes, "_element_buffer", lambda *args, **kw: None)
     slow = [bridge.write_mesh(m) for m in (a, small)]
-    for m, f, s, offsets in zip((a, small), fast, slow, fast_read):
-        assert np.array_equal(offsets, m.offsets) and np.array_equal(bridge.read_mesh(s).offsets, m.offsets)
+    for m, f, s, got in zip((a, small), fast, slow, fast_read):
+        assert np.array_equal(got.offsets, m.offsets) and np.array_equal(got.positions, m.positions.astype(np.float32))
+        _same(got, bridge.read_mesh(s))
         F = len(m.offsets) - 1
         for mesh in (f, s):
             start, total = np.empty(F, np.int32), np.empty(F, np.int32)
