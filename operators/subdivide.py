@@ -320,8 +320,7 @@ class ADVGFX_OT_subdivide(bpy.types.Operator):
     error_figures: bpy.props.BoolProperty(
         name="Error Figures", default=True,
         description="Report the limit error (Catmull-Clark, Loop) or the level change (Butterfly); "
-                    "off saves their cost: up to ~15% of a Catmull-Clark level-1 run, a few percent elsewhere "
-                    "(scripts/bench_operators.py)")
+                    "off saves their cost: 5-20% of a click at levels 1-2 (scripts/bench_operators.py)")
 
     poll = classmethod(poll_selected_meshes)
 
