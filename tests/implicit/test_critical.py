@@ -90,23 +90,43 @@ def test_analytic_hessians_in_c_agree_with_numpy_differences(force):
         np.testing.assert_allclose(np.sort(w), np.sort(w0), rtol=1e-5)
 
 
-def test_every_narrow_point_is_a_lattice_point():
+def test_every_point_laid_through_is_a_lattice_point():
     f = _sixty()
     h = 0.25
     lo, hi = (np.asarray(b) for b in f.bounds())
     n = np.ceil((hi - lo) / h).astype(np.int64) + 2
-    axes, found, _ = poly._lattice_axes(f, lo - h, n, h)
     P, _, _ = _found(f, h)
-    assert found == len(P) >= 5
+    assert len(P) >= 5
+    axes = poly._lattice_axes(lo - h, n, h, None, P)
     for a in range(3):
         x = axes[a]
-        assert (np.diff(x) > 1e-3 * h).all() and x[0] == lo[a] - h
-        assert np.abs(x[-1] - (lo[a] - h + n[a] * h)) < 1e-12
-        assert np.abs(P[:, a][:, None] - x[None]).min(axis=1).max() <= 1e-3 * h
-        # every uniform plane is still there, or moved by at most a cell
         uniform = lo[a] - h + np.arange(n[a] + 1) * h
-        assert np.abs(uniform[:, None] - x[None]).min(axis=1).max() <= h + 1e-12
-        assert len(x) - len(uniform) <= 3  # planes added only where two points want one
+        assert (np.diff(x) > 1e-3 * h).all() and x[0] == uniform[0] and x[-1] == uniform[-1]
+        assert np.abs(P[:, a][:, None] - x[None]).min(axis=1).max() <= 1e-3 * h
+        # every uniform plane is still there or moved by at most a quarter cell; the cells
+        # between the planes are at most a cell and a quarter
+        assert np.abs(uniform[:, None] - x[None]).min(axis=1).max() <= 0.25 * h + 1e-12
+        assert np.diff(x).max() <= 1.25 * h + 1e-12
+
+
+def test_the_side_tests_are_the_winding_number():
+    import igl
+
+    f = _benchmark()
+    h = 0.2
+    p = polygonize(f, h, measure=False, flip=False)  # the marched mesh the check sees
+    V, faces = p.positions, p.corners.reshape(-1, 3)
+    rng = np.random.default_rng(4)
+    lo, hi = (np.asarray(b) for b in f.bounds())
+    Q = rng.uniform(lo, hi, (300, 3))
+    # and points right next to the surface, where the cells are mixed
+    Q = np.vstack([Q, V[rng.choice(len(V), 300)] + rng.normal(0, 0.02, (300, 3))])
+    w = igl.winding_number(V, faces, Q) > 0.5
+    assert 100 < w.sum() < 500
+    assert np.array_equal(poly._inside_mesh(V, faces, Q), w)
+    n = np.ceil((hi - lo) / h).astype(np.int64) + 2
+    side, _ = poly._mesh_side(f, V, faces, Q, lo - h, n, h, None)
+    assert np.array_equal(side, w)
 
 
 CASES = [  # (scene, cell) where the uniform lattice gets the topology wrong
@@ -127,7 +147,8 @@ def test_the_lattice_through_the_critical_points_has_the_fields_topology(make, h
     assert (inv.components, inv.euler) == expected
     assert p.critical_points > 0
     # the same polygonizer on the uniform lattice: wrong at these cells
-    monkeypatch.setattr(poly, "_lattice_axes", lambda *a: (None, 0, 0))
+    monkeypatch.setattr(poly, "_narrow_points",
+                        lambda *a: (np.zeros((0, 3)), np.zeros(0, bool), 0))
     u = polygonize(f, h, measure=False)
     iu = invariants(u.positions, u.offsets, u.corners)
     assert (iu.components, iu.euler) != expected

@@ -70,6 +70,7 @@ _MAX_AXIS = 1 << 19  # lattice ids * 8 must fit in int64
 _GRID_FRACTION = 0.5  # adaptive: above this share of the lattice, evaluate the whole grid
 _EDGE_STEPS = 60  # a cap: the edge root finder stops each vertex at F's rounding level
 _NATIVE_BLOCK = 4  # native marcher: interval test per block of 4^3 cells (measured: 4 < 8 < 2)
+_ALIGN_ROUNDS = 3  # re-marchings on planes through the critical points the mesh got wrong
 
 
 @dataclass
@@ -347,16 +348,40 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
         raise ValueError(f"cell size {h:g} needs {int(n.max())} cells along an axis (max "
                          f"{_MAX_AXIS}): use a larger resolution")
     origin = lo - h
-    axes, n_critical, evaluations = None, 0, 0
-    if method == "cubes":
-        axes, n_critical, evaluations = _lattice_axes(field, origin, n, h)
-        if axes is not None:
-            n = np.array([len(a) - 1 for a in axes], dtype=np.int64)
+    # marching cubes on the uniform lattice; then the mesh's side of T at each narrow critical
+    # point of the field, and where it is not the field's, once more on planes through them
+    axes, aligned, spent, candidates = None, 0, 0, None
+    for attempt in range(_ALIGN_ROUNDS + 1):
+        V, faces, F, G, counts = _march(field, n, origin, h, T, adaptive, newton_steps,
+                                        edge_steps, max_cells, method, axes)
+        if method != "cubes" or attempt == _ALIGN_ROUNDS:
+            break
+        if candidates is None:
+            candidates, inside, spent = _narrow_points(field, h)
+        if not len(candidates):
+            break
+        mesh_in, checked = _mesh_side(field, V, faces, candidates, origin, n, h, axes)
+        spent += checked
+        wrong = mesh_in != inside
+        if not wrong.any():
+            break
+        axes = _lattice_axes(origin, n, h, axes, candidates[wrong])
+        aligned += int(wrong.sum())
+    counts["field_evaluations"] += spent
+    return _result(field, V, faces, F, G, h, measure, start, flip=flip, method=method,
+                   critical_points=aligned, **counts)
+
+
+def _march(field, n, origin, h, T, adaptive, newton_steps, edge_steps, max_cells, method, axes):
+    """Marching cubes (or tetrahedra) of ``field`` on the lattice ``origin + i h`` (``n`` cells
+    per axis) or on the planes ``axes``: ``(V, faces, F, G, counts)``."""
+    if axes is not None:
+        n = np.array([len(a) - 1 for a in axes], dtype=np.int64)
     dims = n + 1  # lattice points per axis
+    evaluations = 0
     packed = field.native_arrays() if method == "cubes" and hasattr(field, "native_arrays") else None
     if packed is not None:
-        return _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells, measure,
-                           flip, start, axes, n_critical, evaluations)
+        return _march_native(packed, n, origin, h, T, adaptive, edge_steps, max_cells, axes)
 
     def pid(ijk):
         return ijk[..., 0] + dims[0] * (ijk[..., 1] + dims[1] * ijk[..., 2])
@@ -443,9 +468,8 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
     if newton_steps:
         V, F, G, spent = _newton(field, T, V, F, G, newton_steps, h, on_edges=bool(edge_steps))
         evaluations += spent
-    return _result(field, V, faces, F, G, h, measure, start, flip=flip, cells=int(n_leaf),
-                   octree_cells=int(tested), field_evaluations=int(evaluations), method=method,
-                   critical_points=n_critical)
+    return V, faces, F, G, dict(cells=int(n_leaf), octree_cells=int(tested),
+                                field_evaluations=int(evaluations), closed=False)
 
 
 def _result(field, V, faces, F, G, h, measure, start, closed=False, flip=True, **counts):
@@ -477,9 +501,8 @@ _EMPTY = ("the surface is empty at this resolution: the field never crosses the 
           "features are smaller than a cell)")
 
 
-def _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells, measure, flip,
-                start, axes=None, n_critical=0, evaluations=0):
-    """:func:`_run` for metaball fields in C (``native.mb_polygonize``): the same marching cubes,
+def _march_native(packed, n, origin, h, T, adaptive, edge_steps, max_cells, axes=None):
+    """:func:`_march` for metaball fields in C (``native.mb_polygonize``): the same marching cubes,
     face samples and edge roots, slab by slab, the field evaluated only in blocks of 4^3 cells
     whose interval bound holds ``T`` (the octree's last level; ``adaptive=False``: one block).
     The gradient Newton steps after the edge roots are left out: they move only vertices whose
@@ -493,57 +516,116 @@ def _run_native(field, packed, n, origin, h, T, adaptive, edge_steps, max_cells,
                                                  amb, table, count, axes)
     if not len(faces):
         raise ValueError(_EMPTY)
-    return _result(field, V, faces, F, G, h, measure, start, closed=True, flip=flip,
-                   cells=int(min(stats[6] * block ** 3, np.prod(n))), octree_cells=int(stats[5]),
-                   field_evaluations=int(stats[2] + stats[3] + stats[4] + evaluations),
-                   method="cubes", critical_points=n_critical)
+    return V, faces, F, G, dict(cells=int(min(stats[6] * block ** 3, np.prod(n))),
+                                octree_cells=int(stats[5]),
+                                field_evaluations=int(stats[2] + stats[3] + stats[4]), closed=True)
 
 
-def _lattice_axes(field, origin, n, h):
-    """The lattice's planes through the field's critical points with a neck or gap under 1.5
-    cells across.
-
-    Returns ``(axes, found, evaluations)``: ``axes`` None (the uniform lattice ``origin + i h``)
-    when the field has no such point (or no ``critical_seeds``), else three increasing arrays
-    of plane coordinates: the uniform planes, the nearest plane of each axis moved onto each
-    point (narrowest first), else the other plane of the cell around it (a moved plane stays
-    within a cell of its place, the planes in order), or a plane added at the point where both
-    are taken, so that every point is a lattice point
-    and marching cubes sees the field's own sign there (:mod:`.critical`). The margin planes
-    stay where they are; planes closer than 1e-3 of a cell are one.
-    """
+def _narrow_points(field, h):
+    """The field's critical points with a neck or gap under 1.5 cells across (:mod:`.critical`)
+    and whether each is inside (``F > T``); the evaluations spent. None found without
+    ``critical_seeds``."""
     seeds = getattr(field, "critical_seeds", None)
-    if seeds is None:
-        return None, 0, 0
-    S, scale = seeds()
+    S, scale = seeds() if seeds is not None else (np.zeros((0, 3)), 1.0)
     if not len(S):
-        return None, 0, 0
+        return np.zeros((0, 3)), np.zeros(0, bool), 0
     P, _, spent = critical_points(field, h, S, scale)
     if not len(P):
-        return None, 0, spent
-    X = [origin[a] + np.arange(n[a] + 1) * h for a in range(3)]
-    taken = [set(), set(), set()]
-    extra = [[], [], []]
-    gap = 1e-3 * h
-    for p in P:
-        for a in range(3):
-            u = (p[a] - origin[a]) / h
-            near = int(np.rint(u))
-            # the nearest plane, else the other one of the cell around the point (moved by at
-            # most a cell), as long as the planes stay in order; else one more plane
-            for k in (near, int(np.floor(u)) if near > u else int(np.ceil(u))):
-                if 0 < k < n[a] and k not in taken[a] and X[a][k - 1] + gap < p[a] < X[a][k + 1] - gap:
-                    taken[a].add(k)
-                    X[a][k] = p[a]
-                    break
-            else:
-                if 0 < near < n[a]:
-                    extra[a].append(p[a])
-    axes = []
+        return P, np.zeros(0, bool), spent
+    return P, field.values(P) > field.threshold, spent + len(P)
+
+
+def _mesh_side(field, V, faces, P, origin, n, h, axes):
+    """Is each point ``P`` inside the mesh marched on the lattice (``axes``, or uniform)? Its
+    lattice cell's corners are each on their own side of the mesh (its vertices lie strictly
+    between corners of both sides), so a point is on the side of the nearest corner of its
+    cell, crossed once more for each face between them (a cell with every corner on one side
+    has none). Also the field evaluations spent (the corners)."""
+    X = axes if axes is not None else [origin[a] + np.arange(n[a] + 1) * h for a in range(3)]
+    i = [np.clip(np.searchsorted(X[a], P[:, a], side="right") - 1, 0, len(X[a]) - 2)
+         for a in range(3)]
+    corner = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)])
+    C = np.stack([X[a][i[a][:, None] + corner[None, :, a]] for a in range(3)], axis=-1)
+    up = (field.values(C.reshape(-1, 3)) > field.threshold).reshape(-1, 8)
+    near = np.argmin(np.linalg.norm(C - P[:, None, :], axis=2), axis=1)
+    side = up[np.arange(len(P)), near]
+    mixed = np.flatnonzero(up.any(axis=1) & ~up.all(axis=1))
+    if len(mixed):
+        Q = C[mixed, near[mixed]]
+        side[mixed] ^= _crossings(V, faces, P[mixed], Q) % 2 == 1
+    return side, 8 * len(P)
+
+
+def _crossings(V, faces, P, Q):
+    """How many triangles each segment ``P``-``Q`` (m, 3) crosses (Moller-Trumbore, among the
+    triangles whose box meets the segment's)."""
+    # the triangles' boxes a coordinate at a time (numpy reduces short rows slowly)
+    col = [V[:, a].copy() for a in range(3)]
+    lo, hi = [], []
+    for x in col:
+        x0, x1, x2 = x[faces[:, 0]], x[faces[:, 1]], x[faces[:, 2]]
+        lo.append(np.minimum(np.minimum(x0, x1), x2))
+        hi.append(np.maximum(np.maximum(x0, x1), x2))
+    out = np.zeros(len(P), np.int64)
+    for k, (p, q) in enumerate(zip(P, Q)):
+        a, b = np.minimum(p, q), np.maximum(p, q)
+        hit = (lo[0] <= b[0]) & (hi[0] >= a[0])
+        for ax in (1, 2):
+            hit &= (lo[ax] <= b[ax]) & (hi[ax] >= a[ax])
+        c = np.flatnonzero(hit)
+        if not len(c):
+            continue
+        d = q - p
+        T0, T1, T2 = V[faces[c, 0]], V[faces[c, 1]], V[faces[c, 2]]
+        o, e1, e2 = T0, T1 - T0, T2 - T0
+        pv = np.cross(d, e2)
+        det = np.einsum("ij,ij->i", e1, pv)
+        ok = det != 0
+        inv = 1.0 / np.where(ok, det, 1.0)
+        sv = p - o
+        u = np.einsum("ij,ij->i", sv, pv) * inv
+        qv = np.cross(sv, e1)
+        v = (qv @ d) * inv
+        t = np.einsum("ij,ij->i", e2, qv) * inv
+        out[k] = int((ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < 1)).sum())
+    return out
+
+
+def _inside_mesh(V, faces, P):
+    """Is each point ``P`` (m, 3) inside the closed mesh ``V``, ``faces``? The parity of the
+    crossings of a segment from it to a point beyond the mesh (direction (1, a, b), a and b
+    small and irrational-looking, so that it runs through no edge of the lattice-aligned
+    mesh). For tests; the polygonizer asks :func:`_mesh_side`."""
+    d = np.array([1.0, 0.0123456789, 0.00987654321])
+    far = P + d * 2.0 * float(np.ptp(V, axis=0).max() + np.abs(P - V.mean(axis=0)).max())
+    return _crossings(V, faces, P, far) % 2 == 1
+
+
+def _lattice_axes(origin, n, h, axes, P):
+    """The planes ``axes`` (None: the uniform ``origin + i h``) laid through the points ``P``.
+
+    Each point becomes a lattice point: along each axis the nearest plane moves onto it where
+    that is at most a quarter cell, has not moved yet and keeps the planes in order (the cells
+    stay within 0.75-1.25 of the cell, so the facets stay as near the surface as they were),
+    else a plane is added there. The margin planes stay; planes closer than 1e-3 of a cell are
+    one. Returns three increasing arrays of plane coordinates."""
+    uniform = [origin[a] + np.arange(n[a] + 1) * h for a in range(3)]
+    X = [u.copy() for u in uniform] if axes is None else [x.copy() for x in axes]
     for a in range(3):
-        x = np.sort(np.concatenate([X[a], extra[a]]))
-        axes.append(x[np.r_[True, np.diff(x) > 1e-3 * h]])
-    return axes, len(P), spent
+        add = []
+        for c in P[:, a]:
+            if np.abs(X[a] - c).min() <= 1e-3 * h or not X[a][0] < c < X[a][-1]:
+                continue  # on a plane already
+            k = int(np.argmin(np.abs(X[a] - c)))
+            home = np.abs(uniform[a] - X[a][k]).min() == 0.0  # not moved yet
+            if (0 < k < len(X[a]) - 1 and home and abs(c - X[a][k]) <= 0.25 * h
+                    and X[a][k - 1] + 1e-3 * h < c < X[a][k + 1] - 1e-3 * h):
+                X[a][k] = c
+            else:
+                add.append(c)
+        x = np.sort(np.r_[X[a], add])
+        X[a] = x[np.r_[True, np.diff(x) > 1e-3 * h]]
+    return X
 
 
 def _lattice_points(ijk, origin, h, axes):
