@@ -133,14 +133,18 @@ class _Job:
         result, outputs = self.result
         out = []
         solved = result.summary()  # the scene's figures, the same in every receiver's report
-        for obj, (L, err, texels) in zip(self.receivers, outputs):
+        for obj, (L, err, texels, smoothed) in zip(self.receivers, outputs):
             extra = self._write_vertex(obj, L, err) if texels is None else self._write_image(obj, L, err, texels)
+            # points (vertices or texels) where some channel took its neighbours' fit
+            extra[f"{'vertices' if texels is None else 'texels'}_smoothed"] = (
+                0 if smoothed is None else int(smoothed.any(axis=1).sum()))
             report = reports.base_report(OP, obj.name, self.counts[obj.name], result.time_s)
             report.update(solved)
             report.update({"target": self.target.lower(), "samples": self.settings.samples,
                            "patch_samples": self.settings.patch_rays(),
                            "use_modifiers": self.use_modifiers,
                            "patch_size": self.settings.patch_size, "tolerance": self.settings.tolerance,
+                           "smoothing": self.settings.smoothing,
                            "receivers": len(self.receivers), "unsupported_materials": sorted(self.unsupported),
                            "left_out": dict(self.left_out),
                            "object_stderr_mean": float(err.mean()), "object_radiance_mean": float(L.mean())})
@@ -181,10 +185,11 @@ class _Job:
 
 
 def settings_from(samples=64, patch_size=0.0, tolerance=1e-4, max_iterations=1000, bounces=0, seed=0,
-                  engine="auto", two_sided=True, patch_samples=0):
+                  engine="auto", two_sided=True, patch_samples=0, smoothing=True):
     return RadiositySettings(patch_size=float(patch_size), samples=int(samples), tolerance=float(tolerance),
                              max_iterations=int(max_iterations), bounces=int(bounces), seed=int(seed),
-                             engine=engine, two_sided=bool(two_sided), patch_samples=int(patch_samples)).validate()
+                             engine=engine, two_sided=bool(two_sided), patch_samples=int(patch_samples),
+                             smoothing=bool(smoothing)).validate()
 
 
 def bake_radiosity_reports(receivers, settings=None, others="REFLECTORS", target="VERTEX", image_size=512,
@@ -245,6 +250,11 @@ class ADVGFX_OT_bake_radiosity(bpy.types.Operator):
     two_sided: bpy.props.BoolProperty(name="Two-Sided", default=True,
                                       description="Solve the back sides the light reaches (as Cycles shades both "
                                                   "sides); off: they are black and their light is reported lost")
+    smoothing: bpy.props.BoolProperty(
+        name="Smoothing", default=True,
+        description="Each vertex (texel) from a local quadratic fit of its neighbours on the same sheet (3 face "
+                    "rings; a 7 x 7 window of the same UV patch) where that has less noise and the residuals pass a "
+                    "chi-square check (shadow edges and corners keep their own values); off: each on its own rays")
     use_modifiers: bpy.props.BoolProperty(
         name="With Modifiers", default=False,
         description="Bake the receivers' evaluated surfaces (modifiers, shape key mix) into their vertices; "
@@ -254,7 +264,8 @@ class ADVGFX_OT_bake_radiosity(bpy.types.Operator):
 
     def _settings(self):
         return settings_from(self.samples, self.patch_size, self.tolerance, self.max_iterations, self.bounces,
-                             self.seed, two_sided=self.two_sided, patch_samples=self.patch_samples)
+                             self.seed, two_sided=self.two_sided, patch_samples=self.patch_samples,
+                             smoothing=self.smoothing)
 
     def _job(self, context, receivers):
         return _Job(receivers, self._settings(), self.others, self.target, self.image_size, self.margin,
@@ -351,7 +362,8 @@ PANEL = {
     "report_op": OP,
     "report_fields": (("patches", "Patches"), ("back_patches", "Back patches"), ("rays", "Rays"), ("iterations", "Iterations"),
                       ("residual", "Residual"), ("energy_balance", "Energy balance"),
-                      ("stderr_mean", "Std. error mean"), ("engine", "Engine")),
+                      ("stderr_mean", "Std. error mean"), ("vertices_smoothed", "Vertices smoothed"),
+                      ("texels_smoothed", "Texels smoothed"), ("engine", "Engine")),
 }
 
 
@@ -375,6 +387,8 @@ def cli_family():
                             help="do not solve back sides (their light is reported as lost_on_backs)")
         parser.add_argument("--modifiers", action="store_true",
                             help="vertex target: bake the evaluated surface (modifiers, shape key mix)")
+        parser.add_argument("--no-smoothing", action="store_true",
+                            help="each vertex or texel on its own rays (no fit of its neighbours)")
 
     done = {}
 
@@ -400,7 +414,8 @@ def cli_family():
 
             folder = str(Path(args.output or args.inputs[0]).resolve().parent)
             settings = settings_from(args.samples, args.patch_size, args.tolerance, args.max_iterations,
-                                     args.bounces, args.seed, args.engine, not args.one_sided, args.patch_samples)
+                                     args.bounces, args.seed, args.engine, not args.one_sided, args.patch_samples,
+                                     not args.no_smoothing)
             done.clear()
             key = uuid.uuid4().hex
             done[key] = {r["object"]: r for r in bake_radiosity_reports(

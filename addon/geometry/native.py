@@ -19,7 +19,8 @@ import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_polygonize", "mb_project", "mb_mesh_distance",
-           "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans"]
+           "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans",
+           "rs_smooth"]
 
 VERSION = 8  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -54,8 +55,11 @@ _SIGNATURES = {
     # and its topology steps (#17, ABI 8)
     "advgfx_ls_side_order": [_I64, _I64] + [_PTR] * 3,
     "advgfx_ls_vertex_fans": [_I64, _I64] + [_PTR] * 4,
+    # the radiosity vertex target's fit (#18, h_rad)
+    "advgfx_rs_smooth": [_I64, _PTR, _PTR, _I64, ctypes.c_double] + [_PTR] * 5 + [ctypes.c_double] + [_PTR] * 3,
 }
-_RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int}
+_RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int,
+             "advgfx_rs_smooth": ctypes.c_int}
 
 
 def _load():
@@ -438,3 +442,23 @@ def sm_smooth(size, radius, index, patch, y, s, var, G, ridge):
                              var.ctypes.data, G.ctypes.data, float(ridge), out_ao.ctypes.data,
                              out_var.ctypes.data, smoothed.ctypes.data)
     return out_ao, out_var, smoothed.view(bool)
+
+
+# --- the radiosity vertex target's fit (issue #18, h_rad) ----------------------------------------
+
+def rs_smooth(adj_ptr, adj, rings, cos_window, V, N, usable, y, s, ridge):
+    """``(est, fvar, kept)`` (n, 3) of ``radiosity.smoothing.smooth_vertices``' fit (see the C
+    source): the sheet's pairs as a CSR ``(adj_ptr, adj)``, positions ``V`` and unit normals
+    ``N`` (n, 3), ``usable`` (n,) bool, the incident light ``y`` and its variances ``s`` (n, 3)."""
+    adj_ptr, adj = (np.ascontiguousarray(a, dtype=np.int64) for a in (adj_ptr, adj))
+    V, N, y, s = (np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 3) for a in (V, N, y, s))
+    usable = np.ascontiguousarray(usable, dtype=np.int8)
+    n = len(V)
+    if not (len(adj_ptr) == n + 1 and len(N) == len(y) == len(s) == len(usable) == n and adj_ptr[-1] == len(adj)):
+        raise ValueError("vertex arrays of the wrong size")
+    est, fvar, kept = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3), dtype=np.int8)
+    if _load().advgfx_rs_smooth(n, adj_ptr.ctypes.data, adj.ctypes.data, int(rings), float(cos_window),
+                                V.ctypes.data, N.ctypes.data, usable.ctypes.data, y.ctypes.data, s.ctypes.data,
+                                float(ridge), est.ctypes.data, fvar.ctypes.data, kept.ctypes.data) != 0:
+        raise MemoryError("advgfx_rs_smooth: out of memory")
+    return est, fvar, kept.view(bool)

@@ -1900,3 +1900,129 @@ void advgfx_ls_vertex_fans(int64_t n, int64_t C, const int64_t *corners, const i
         if (x == c) fans[corners[c]]++;
     }
 }
+
+/* ======================================================================================== *
+ * Radiosity vertex target (#18, h_rad): every vertex from a local quadratic fit of its
+ * window on the same sheet (radiosity/smoothing.py, whose numpy form this follows step by
+ * step; the 6 x 6 inverse is the AO fit's). Everything of this section is prefixed advgfx_rs_.
+ * ======================================================================================== */
+
+/* n vertices; the sheet's joined pairs as a symmetric CSR (adj_ptr (n + 1), adj); a vertex's
+ * window: itself and the usable vertices within ``rings`` steps of it through adj, whose normals
+ * N (n, 3, unit) are within acos(cos_window) of its own. Per vertex (usable, >= 10 in its
+ * window): tangent coordinates (u, v) of the window in the frame of its normal (t1 = N x e_x,
+ * or N x e_y when |N_x| >= 0.9), scaled by their RMS length; the ordinary least-squares
+ * quadratic (monomials 1, u, v, u^2, uv, v^2; (X^T X + ridge I)^-1) of each of the 3 channels
+ * of y (n, 3), with variances s (n, 3). Out per vertex and channel: est (the fit at the vertex),
+ * fvar (sum w_j^2 s_j), kept (1 where the fit has >= 4 degrees of freedom, RSS <= (1 + 3
+ * sqrt(2 / dof)) sum (1 - h_jj) s_j, fvar < s of the vertex, weights summing to 1 within
+ * 1e-6; else 0, est and fvar then undefined). Returns 0, or -1 out of memory. */
+int advgfx_rs_smooth(int64_t n, const int64_t *adj_ptr, const int64_t *adj, int64_t rings, double cos_window,
+                     const double *V, const double *N, const int8_t *usable, const double *y, const double *s,
+                     double ridge, double *est, double *fvar, int8_t *kept)
+{
+    int64_t *mark = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
+    int64_t *win = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
+    double *xs = (double *)malloc(sizeof(double) * 6 * (size_t)(n > 0 ? n : 1));
+    if (!mark || !win || !xs) { free(mark); free(win); free(xs); return -1; }
+    for (int64_t i = 0; i < n; ++i) {
+        mark[i] = -1;
+        kept[3 * i] = kept[3 * i + 1] = kept[3 * i + 2] = 0;
+    }
+    for (int64_t i = 0; i < n; ++i) {
+        if (!usable[i]) continue;
+        /* the window: breadth first, ring by ring */
+        int64_t m = 0, lo = 0;
+        win[m++] = i;
+        mark[i] = i;
+        for (int64_t r = 0; r < rings; ++r) {
+            const int64_t hi = m;
+            for (int64_t q = lo; q < hi; ++q)
+                for (int64_t e = adj_ptr[win[q]]; e < adj_ptr[win[q] + 1]; ++e) {
+                    const int64_t b = adj[e];
+                    if (mark[b] == i || !usable[b]) continue;
+                    mark[b] = i;
+                    win[m++] = b;
+                }
+            lo = hi;
+        }
+        const double *ni = N + 3 * i;
+        int64_t k = 0;  /* the window kept: normals within the window's angle */
+        for (int64_t q = 0; q < m; ++q) {
+            const double *nj = N + 3 * win[q];
+            if (ni[0] * nj[0] + ni[1] * nj[1] + ni[2] * nj[2] >= cos_window) win[k++] = win[q];
+        }
+        if (k < 10) continue;
+        /* the tangent frame */
+        double t1[3];
+        if (fabs(ni[0]) < 0.9) { t1[0] = 0.0; t1[1] = ni[2]; t1[2] = -ni[1]; }   /* N x e_x */
+        else { t1[0] = -ni[2]; t1[1] = 0.0; t1[2] = ni[0]; }                      /* N x e_y */
+        double len = sqrt(t1[0] * t1[0] + t1[1] * t1[1] + t1[2] * t1[2]);
+        if (!(len > 1e-300)) continue;
+        t1[0] /= len; t1[1] /= len; t1[2] /= len;
+        const double t2[3] = {ni[1] * t1[2] - ni[2] * t1[1], ni[2] * t1[0] - ni[0] * t1[2],
+                              ni[0] * t1[1] - ni[1] * t1[0]};
+        double h2 = 0.0;
+        for (int64_t q = 0; q < k; ++q) {
+            const double *p = V + 3 * win[q], *c = V + 3 * i;
+            const double d[3] = {p[0] - c[0], p[1] - c[1], p[2] - c[2]};
+            double *x = xs + 6 * q;
+            x[1] = d[0] * t1[0] + d[1] * t1[1] + d[2] * t1[2];
+            x[2] = d[0] * t2[0] + d[1] * t2[1] + d[2] * t2[2];
+            h2 += x[1] * x[1] + x[2] * x[2];
+        }
+        double h = sqrt(h2 / (double)k);
+        if (!(h > 0.0)) h = 1.0;
+        double A[36] = {0}, b[18] = {0}, Ainv[36];
+        for (int64_t q = 0; q < k; ++q) {
+            double *x = xs + 6 * q;
+            x[0] = 1.0; x[1] /= h; x[2] /= h;
+            x[3] = x[1] * x[1]; x[4] = x[1] * x[2]; x[5] = x[2] * x[2];
+            const double *yj = y + 3 * win[q];
+            for (int a = 0; a < 6; ++a) {
+                for (int c = 0; c < 3; ++c) b[a * 3 + c] += x[a] * yj[c];
+                for (int e = a; e < 6; ++e) A[a * 6 + e] += x[a] * x[e];  /* the upper half */
+            }
+        }
+        for (int a = 0; a < 6; ++a) {
+            A[a * 6 + a] += ridge;
+            for (int e = 0; e < a; ++e) A[a * 6 + e] = A[e * 6 + a];
+        }
+        if (!advgfx_sm_inverse6(A, Ainv)) continue;
+        double beta[18];
+        for (int a = 0; a < 6; ++a)
+            for (int c = 0; c < 3; ++c) {
+                double t = 0.0;
+                for (int e = 0; e < 6; ++e) t += Ainv[a * 6 + e] * b[e * 3 + c];
+                beta[a * 3 + c] = t;
+            }
+        double wsum = 0.0, fv[3] = {0}, rss[3] = {0}, expected[3] = {0};
+        for (int64_t q = 0; q < k; ++q) {
+            const double *x = xs + 6 * q, *yj = y + 3 * win[q], *sj = s + 3 * win[q];
+            double w = 0.0, lev = 0.0;  /* x^T Ainv e_0 and x^T Ainv x (Ainv symmetric) */
+            for (int a = 0; a < 6; ++a) {
+                double t = 0.5 * Ainv[a * 6 + a] * x[a];
+                for (int e = a + 1; e < 6; ++e) t += Ainv[a * 6 + e] * x[e];
+                lev += 2.0 * x[a] * t;
+                w += x[a] * Ainv[a * 6];
+            }
+            wsum += w;
+            for (int c = 0; c < 3; ++c) {
+                double fit = 0.0;
+                for (int a = 0; a < 6; ++a) fit += x[a] * beta[a * 3 + c];
+                rss[c] += (yj[c] - fit) * (yj[c] - fit);
+                fv[c] += w * w * sj[c];
+                expected[c] += (1.0 - lev) * sj[c];
+            }
+        }
+        const double dof = (double)(k - 6);
+        for (int c = 0; c < 3; ++c) {
+            est[3 * i + c] = beta[c];
+            fvar[3 * i + c] = fv[c];
+            kept[3 * i + c] = dof >= 4 && rss[c] <= (1.0 + 3.0 * sqrt(2.0 / dof)) * expected[c] &&
+                              fv[c] < s[3 * i + c] && fabs(wsum - 1.0) < 1e-6;
+        }
+    }
+    free(mark); free(win); free(xs);
+    return 0;
+}

@@ -35,7 +35,7 @@ import numpy as np
 
 from .. import native
 
-__all__ = ["smooth_texels", "surface_patches"]
+__all__ = ["smooth_texels", "surface_patches", "fit_kept"]
 
 CHUNK = 1 << 15  # texels per batch (their windows are gathered: (CHUNK, 25) arrays)
 RIDGE = 1e-9
@@ -86,11 +86,14 @@ def _basis(radius):
     return o, np.stack([np.ones_like(x), x, y, x * x, x * y, y * y], axis=1)
 
 
-def _decide(ao_c, var_c, est, fvar, rss, expected, dof, wsum):
-    """Where the fit replaces the texel: better (less variance), fits (residuals within ~3
-    standard deviations of what the noise gives), enough neighbours, weights that sum to 1."""
+def fit_kept(var, fvar, rss, expected, dof, wsum):
+    """Where a local fit replaces the sample (texel, vertex): better (its variance ``fvar`` below
+    the sample's ``var``), fits (the residual sum of squares ``rss`` within ~3 standard
+    deviations of the chi-square ratio of what the noise gives, ``expected`` = sum (1 - h_jj)
+    s_j), enough neighbours (``dof`` = window - 6 >= 4), weights that sum to 1. Also the
+    radiosity vertex fit's rule (:mod:`..radiosity.smoothing`)."""
     fits = rss <= (1.0 + 3.0 * np.sqrt(2.0 / np.maximum(dof, 1))) * expected
-    return (dof >= 4) & fits & (fvar < var_c) & (np.abs(wsum - 1.0) < 1e-6)
+    return (dof >= 4) & fits & (fvar < var) & (np.abs(wsum - 1.0) < 1e-6)
 
 
 def smooth_texels(index, size, ao, var, patch, radius=None, samples=None):
@@ -173,7 +176,7 @@ def smooth_texels(index, size, ao, var, patch, radius=None, samples=None):
             est[p], fvar[p] = beta[:, 0], (w * w * Sp).sum(axis=1)
             rss[p], expected[p] = (resid * resid).sum(axis=1), ((1.0 - h) * Sp).sum(axis=1)
             dof[p], wsum[p] = Mf.sum(axis=1) - 6, w.sum(axis=1)
-        good = _decide(ao[i], floor[i], est, fvar, rss, expected, dof, wsum)
+        good = fit_kept(floor[i], fvar, rss, expected, dof, wsum)
         out_ao[i[good]], out_var[i[good]], smoothed[i[good]] = np.clip(est[good], 0, 1), fvar[good], True
     return out_ao, out_var, smoothed
 

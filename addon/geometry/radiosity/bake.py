@@ -91,6 +91,10 @@ class RadiositySettings:
     engine : str
     threads : int
         0: one per core.
+    smoothing : bool
+        The scene's outputs (:func:`.scene.scene_steps`: vertices, texels) each from a local fit
+        of its neighbours on the same sheet where that has less noise and fits
+        (:mod:`.smoothing`); the bare kernel has no mesh and never smooths.
     """
 
     patch_size: float = 0.0
@@ -106,6 +110,7 @@ class RadiositySettings:
     seed: int = 0
     engine: str = "auto"
     threads: int = 0
+    smoothing: bool = True
 
     def validate(self):
         checks = ((np.isfinite(self.patch_size) and self.patch_size >= 0, "patch size must be >= 0", self.patch_size),

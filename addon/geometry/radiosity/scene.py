@@ -8,13 +8,16 @@ texel of the receiver's UV map (``target='IMAGE'``, :mod:`addon.geometry.occlusi
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..occlusion.smoothing import surface_patches
 from ..occlusion.surface import corner_normals, normals_and_spacing
 from ..occlusion.texels import corner_triangles, rasterize_uv
 from .bake import radiosity_steps
+from .smoothing import smooth_texel_radiance, smooth_vertices
 from .solve import channel_sums
 
 __all__ = ["Surface", "SurfaceMaterial", "scene_steps", "sample_texture"]
@@ -86,9 +89,10 @@ def _corner_values(s, uv_at, face, what):
 def scene_steps(surfaces, settings, lights=(), target="VERTEX", image_size=512):
     """Generator: yields the fraction done, returns ``(result, outputs)``.
 
-    ``outputs`` has one entry per RECEIVER surface: ``(radiance (k, 3), stderr (k, 3), texels)``
-    with ``k`` its vertices (``texels`` None) or its covered texels (``texels`` a
-    :class:`~addon.geometry.occlusion.texels.Texels`).
+    ``outputs`` has one entry per RECEIVER surface: ``(radiance (k, 3), stderr (k, 3), texels,
+    smoothed)`` with ``k`` its vertices (``texels`` None) or its covered texels (``texels`` a
+    :class:`~addon.geometry.occlusion.texels.Texels`), ``smoothed`` (k, 3) bool where a channel
+    took its local fit (``settings.smoothing``: :mod:`.smoothing`), else None.
     """
     Vs, Ts, rhos, emits, refl, owners, uvs = [], [], [], [], [], [], []
     base = 0
@@ -131,11 +135,48 @@ def scene_steps(surfaces, settings, lights=(), target="VERTEX", image_size=512):
     result = yield from radiosity_steps(V, T, np.concatenate(rhos), np.concatenate(emits), settings,
                                         reflects=np.concatenate(refl), lights=lights, points=pts,
                                         reflectance=reflectance if any(s.textured for s in surfaces) else None)
-    outputs, start = [], 0
-    for (P, _N, _r, _e, texels), k in zip(points, slices):
-        outputs.append((result.radiance[start:start + k], result.stderr[start:start + k], texels))
-        start += k
+    t0 = time.perf_counter()
+    receivers = [s for s in surfaces if s.role == "RECEIVER"]
+    ends = np.cumsum([0] + slices)
+    smoothed = [None] * len(receivers)
+    if settings.smoothing:  # written back into the result, so that its summary says the same
+        smoothed = _smooth(receivers, points, ends, result)
+        result.phases["smoothing"] = time.perf_counter() - t0
+        result.time_s += result.phases["smoothing"]
+    outputs = [(result.radiance[a:b], result.stderr[a:b], p[4], sm)
+               for a, b, p, sm in zip(ends[:-1], ends[1:], points, smoothed)]
     return result, outputs
+
+
+def _smooth(receivers, points, ends, result):
+    """Every receiver's output through its neighbours' fit (:mod:`.smoothing`), in place in
+    ``result``; per receiver the (k, 3) bool of the channels that took it. The vertex targets
+    go in one call (their vertices never meet: every corner stays in its own mesh)."""
+    out = [None] * len(receivers)
+    vertex = [r for r, p in enumerate(points) if p[4] is None]
+    if vertex:
+        mine = [receivers[r] for r in vertex]
+        base = np.cumsum([0] + [len(m.V) for m in mine])  # each mesh's first vertex and corner
+        first = np.cumsum([0] + [len(m.corners) for m in mine])
+        cat = lambda xs: np.concatenate(list(xs))  # noqa: E731
+        offsets = cat([[0]] + [m.offsets[1:] - m.offsets[0] + c for m, c in zip(mine, first)])
+        corners = cat(m.corners + b for m, b in zip(mine, base))
+        rows = cat(np.arange(ends[r], ends[r + 1]) for r in vertex)
+        L, err, sm = smooth_vertices(cat(m.V for m in mine), offsets, corners,
+                                     cat(points[r][1] for r in vertex), result.radiance[rows], result.stderr[rows],
+                                     cat(points[r][2] for r in vertex), cat(points[r][3] for r in vertex))
+        result.radiance[rows], result.stderr[rows] = L, err
+        for k, r in enumerate(vertex):
+            out[r] = sm[base[k]:base[k + 1]]
+    for r, (s, p) in enumerate(zip(receivers, points)):
+        texels = p[4]
+        if texels is None:
+            continue
+        part = slice(ends[r], ends[r + 1])
+        patch = surface_patches(s.offsets, s.corners, s.uv, s.triangles(), s.sharp_faces)[texels.triangle]
+        result.radiance[part], result.stderr[part], out[r] = smooth_texel_radiance(
+            texels, patch, result.radiance[part], result.stderr[part], p[2], p[3])
+    return out
 
 
 def _points(s, CT, face, target, image_size):

@@ -1,0 +1,211 @@
+"""Vertex radiosity through its neighbours: a local quadratic fit over a patch of the same sheet.
+
+The AO image target's idea (:mod:`..occlusion.smoothing`, Savitzky and Golay's filter with a
+chi-square check) on a mesh instead of an image. A vertex's gathered radiance is Monte Carlo
+noise over a field that is smooth almost everywhere, and its neighbours were gathered with rays
+of their own, so the value at the vertex of a least-squares fit of its neighbourhood has less
+noise than the vertex alone. For each vertex:
+
+- what is fitted is the *incident* light ``(L - E) / ρ`` per channel (the gather's ``L = E + ρ
+  (...)``): the emission is exact and has steps (a lamp's border), the reflectance has steps
+  (a texture, a material boundary), the light arriving is continuous across both;
+- the neighbourhood: the vertices within ``rings`` face rings (vertices sharing a face), reached
+  through pairs of a face whose vertex normals agree within ``JOIN_ANGLE`` (one sheet: a crease
+  of a single mesh, whose vertices carry a mean normal and a different hemisphere, cuts it; other
+  objects are never reached), and whose normals are within 60 degrees of the vertex's (a curved
+  sheet does not fold into the window); vertices with a black channel take no part;
+- the fit: ``a + b u + c v + d u^2 + e uv + f v^2`` by ordinary least squares in the vertex's
+  tangent plane (coordinates scaled to the window's size), the estimate ``a = sum_j w_j y_j``;
+  kept per channel by :func:`..occlusion.smoothing.fit_kept` (less variance than the vertex,
+  residuals within about three standard deviations of the chi-square the noise explains, enough
+  degrees of freedom), so a step or a kink (a shadow's edge, the fall of the light into a room
+  corner) keeps the vertex's own value.
+
+Why equal weights, not the inverse of each vertex's variance: at 16-64 rays those variances are
+estimates with a spread of their own that grows with the value (a brighter vertex reports more
+noise), so inverse-variance weights pull the fit towards the darker neighbours (a bias), while
+the variances still enter where they are exact to first order: the fit's own variance
+``sum_j w_j^2 s_j`` (the reported standard error of a smoothed vertex) and the chi-square check.
+On a regular grid the 3-ring window is 7 x 7 vertices (``sum w^2 = 0.075``: the standard error
+0.27x the vertex's).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import scipy.sparse as sp
+
+from .. import native
+from ..occlusion.smoothing import RIDGE, fit_kept
+
+__all__ = ["smooth_vertices", "smooth_texel_radiance", "sheet_pairs", "RINGS"]
+
+RINGS = 3
+JOIN_ANGLE = 30.0  # degrees: the largest angle between the normals of two vertices of a sheet
+WINDOW_ANGLE = 60.0  # degrees: the largest angle between a vertex's normal and its window's
+
+
+def sheet_pairs(offsets, corners, normals, usable=None):
+    """CSR ``(indptr, indices)`` of the one-step neighbours of every vertex on its sheet: the
+    pairs of a face (consecutive corners and the ones after them: a quad's diagonals, so a face
+    ring of a quad grid is 3 x 3) whose vertex normals agree within ``JOIN_ANGLE``, both
+    ``usable``.
+
+    offsets : (F + 1,) int64, corners : (C,) int64 -- the polygons; normals : (n, 3) unit vertex
+    normals; usable : (n,) bool, the vertices that take part (default all)."""
+    offsets, corners = np.asarray(offsets, dtype=np.int64), np.asarray(corners, dtype=np.int64)
+    N = np.asarray(normals, dtype=np.float64)
+    n = len(N)
+    usable = np.ones(n, bool) if usable is None else np.asarray(usable, bool)
+    size = np.diff(offsets)
+    face = np.repeat(np.arange(len(size)), size)
+    nxt = np.arange(len(corners)) + 1
+    nxt = np.where(nxt == offsets[face + 1], offsets[face], nxt)  # the next corner of the face
+    a = np.concatenate([corners, corners])
+    b = np.concatenate([corners[nxt], corners[nxt[nxt]]])
+    keep = (a != b) & usable[a] & usable[b] & ((N[a] * N[b]).sum(axis=1) >= math.cos(math.radians(JOIN_ANGLE)))
+    key = np.unique(np.concatenate([a[keep] * n + b[keep], b[keep] * n + a[keep]]))  # both ways, once
+    return np.concatenate([[0], np.cumsum(np.bincount(key // n, minlength=n))]).astype(np.int64), key % n
+
+
+def _windows(indptr, adj, N, usable, rings):
+    """CSR ``(indptr, indices)`` of every usable vertex's window (itself included): the usable
+    vertices within ``rings`` steps through the sheet's pairs whose normals are within
+    ``WINDOW_ANGLE`` of its own (the numpy form of the C kernel's breadth-first walk)."""
+    n = len(N)
+    step = sp.csr_matrix((np.ones(len(adj)), adj, indptr), shape=(n, n)) + sp.diags(usable.astype(np.float64))
+    step = step.tocsr()
+    step.data[:] = 1.0
+    reach = step
+    for _ in range(int(rings) - 1):
+        reach = reach @ step
+        reach.data[:] = 1.0  # reachability, not path counts
+    reach = reach.tocoo()
+    i, j = reach.row, reach.col
+    keep = usable[i] & ((N[i] * N[j]).sum(axis=1) >= math.cos(math.radians(WINDOW_ANGLE)))
+    i, j = i[keep], j[keep]
+    order = np.lexsort((j, i))
+    return np.concatenate([[0], np.cumsum(np.bincount(i[order], minlength=n))]).astype(np.int64), j[order]
+
+
+def _fit(indptr, j, V, N, y, s):
+    """numpy form of ``advgfx_rs_smooth`` over the windows ``(indptr, j)``: (est, fvar, kept)."""
+    n = len(V)
+    count = np.diff(indptr)
+    i = np.repeat(np.arange(n), count)
+    # tangent coordinates of each neighbour in its centre's frame, scaled to the window's size
+    t1 = np.cross(N, np.where(np.abs(N[:, :1]) < 0.9, [[1.0, 0.0, 0.0]], [[0.0, 1.0, 0.0]]))
+    t1 /= np.maximum(np.linalg.norm(t1, axis=1, keepdims=True), 1e-300)
+    t2 = np.cross(N, t1)
+    d = V[j] - V[i]
+    u, v = (d * t1[i]).sum(axis=1), (d * t2[i]).sum(axis=1)
+    h = np.sqrt(np.bincount(i, weights=u * u + v * v, minlength=n) / np.maximum(count, 1))
+    h = np.where(h > 0, h, 1.0)[i]
+    u, v = u / h, v / h
+    X = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1)  # (nnz, 6)
+    rows = count > 0
+    start = indptr[:-1][rows]
+
+    def per_vertex(values):  # sums over each vertex's window
+        out = np.zeros((n,) + values.shape[1:])
+        if len(start):
+            out[rows] = np.add.reduceat(values, start, axis=0)
+        return out
+
+    A = per_vertex((X[:, :, None] * X[:, None, :]).reshape(-1, 36)).reshape(n, 6, 6) + RIDGE * np.eye(6)
+    fit = count >= 10
+    Ainv = np.zeros((n, 6, 6))
+    Ainv[fit] = np.linalg.inv(A[fit])
+    Ai = Ainv[i]
+    w = np.einsum("ck,ck->c", X, Ai[:, :, 0])  # the centre's weights: e0^T A^-1 x_j
+    lev = np.einsum("ck,ckl,cl->c", X, Ai, X)  # the hat matrix's diagonal
+    beta = np.einsum("vkl,vlc->vkc", Ainv, per_vertex(X[:, :, None] * y[j][:, None, :]))  # (n, 6, 3)
+    resid = y[j] - np.einsum("ck,ckm->cm", X, beta[i])
+    fvar = per_vertex(w[:, None] ** 2 * s[j])
+    kept = fit[:, None] & fit_kept(s, fvar, per_vertex(resid * resid), per_vertex((1.0 - lev)[:, None] * s[j]),
+                                   (count - 6.0)[:, None], per_vertex(w)[:, None])
+    return beta[:, 0, :], fvar, kept
+
+
+def smooth_vertices(V, offsets, corners, normals, radiance, stderr, rho, emission, rings=RINGS):
+    """The fitted radiance of every vertex (module docstring), per channel where it is kept.
+
+    Parameters
+    ----------
+    V : (n, 3) float64
+        Vertex positions.
+    offsets, corners : the polygons ((F + 1,), (C,) int64).
+    normals : (n, 3) float64
+        The vertex normals the gather used.
+    radiance, stderr : (n, 3) float64
+        The gathered outgoing radiance and its standard error.
+    rho, emission : (n, 3) float64
+        The vertex's reflectance and emitted radiance (as the gather's ``L = E + ρ (...)``).
+    rings : int
+
+    Returns
+    -------
+    radiance, stderr : (n, 3) float64
+        Fitted (its spread ``sqrt(sum w^2 s)``) where ``smoothed``, else the input.
+    smoothed : (n, 3) bool
+
+    The native kernel (``advgfx_rs_smooth``) walks the windows and fits them one vertex at a
+    time (~0.1 ms at 845 vertices); the numpy form builds them as sparse matrix powers.
+    """
+    V = np.asarray(V, dtype=np.float64)
+    L, err = np.asarray(radiance, dtype=np.float64), np.asarray(stderr, dtype=np.float64)
+    rho, E = np.asarray(rho, dtype=np.float64), np.asarray(emission, dtype=np.float64)
+    out_L, out_err, smoothed = L.copy(), err.copy(), np.zeros(L.shape, bool)
+    usable = (rho > 1e-6).all(axis=1) & np.isfinite(L).all(axis=1) & np.isfinite(err).all(axis=1)
+    if len(V) == 0 or int(rings) < 1 or not usable.any():
+        return out_L, out_err, smoothed
+    N = np.asarray(normals, dtype=np.float64)
+    N = N / np.maximum(np.linalg.norm(N, axis=1, keepdims=True), 1e-300)
+    indptr, adj = sheet_pairs(offsets, corners, N, usable)
+    rho_safe = np.where(usable[:, None], rho, 1.0)
+    y, s = (L - E) / rho_safe, (err / rho_safe) ** 2  # the incident light and its variance
+    if native.available():
+        est, fvar, kept = native.rs_smooth(indptr, adj, int(rings), math.cos(math.radians(WINDOW_ANGLE)), V, N,
+                                           usable, y, s, RIDGE)
+    else:
+        est, fvar, kept = _fit(*_windows(indptr, adj, N, usable, int(rings)), V, N, y, s)
+    kept &= usable[:, None]
+    fitted = E + rho * np.maximum(est, 0.0)
+    out_L[kept] = fitted[kept]
+    out_err[kept] = (rho * np.sqrt(np.maximum(fvar, 0.0)))[kept]
+    smoothed[kept] = True
+    return out_L, out_err, smoothed
+
+
+def smooth_texel_radiance(texels, patch, radiance, stderr, rho, emission):
+    """The image target's texels through the AO image target's fit (:func:`..occlusion.smoothing.
+    smooth_texels`: a 7 x 7 window of the same surface patch, its C kernel), per channel on the
+    incident light ``(L - E) / ρ`` as :func:`smooth_vertices`; returns (radiance, stderr,
+    smoothed (k, 3) bool).
+
+    That fit clips its value to [0, 1] (AO), so each channel goes in divided by its largest
+    texel (the fit is linear and its checks are scale free: the same fit, clipped to [0, max]);
+    a texel with a black channel is a patch of its own (never in a window)."""
+    from ..occlusion.smoothing import smooth_texels
+
+    L, err = np.asarray(radiance, dtype=np.float64), np.asarray(stderr, dtype=np.float64)
+    rho, E = np.asarray(rho, dtype=np.float64), np.asarray(emission, dtype=np.float64)
+    out_L, out_err, smoothed = L.copy(), err.copy(), np.zeros(L.shape, bool)
+    usable = (rho > 1e-6).all(axis=1) & np.isfinite(L).all(axis=1) & np.isfinite(err).all(axis=1)
+    if not usable.any():
+        return out_L, out_err, smoothed
+    label = np.where(usable, np.asarray(patch, dtype=np.int64), -2 - np.arange(len(L)))  # -1: not baked
+    rho_safe = np.where(usable[:, None], rho, 1.0)
+    y, s = (L - E) / rho_safe, (err / rho_safe) ** 2
+    for c in range(L.shape[1]):
+        top = float(np.abs(y[usable, c]).max())
+        if not top > 0:
+            continue
+        fit, fvar, kept = smooth_texels(texels.index, texels.size, y[:, c] / top, s[:, c] / top**2, label)
+        kept &= usable
+        out_L[kept, c] = E[kept, c] + rho[kept, c] * fit[kept] * top
+        out_err[kept, c] = rho[kept, c] * np.sqrt(fvar[kept]) * top
+        smoothed[kept, c] = True
+    return out_L, out_err, smoothed
