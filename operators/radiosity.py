@@ -252,7 +252,7 @@ class ADVGFX_OT_bake_radiosity(bpy.types.Operator):
                                                   "sides); off: they are black and their light is reported lost")
     smoothing: bpy.props.BoolProperty(
         name="Smoothing", default=True,
-        description="Each vertex (texel) from a local quadratic fit of its neighbours on the same sheet (3 face "
+        description="Each vertex (texel) from a local quadratic fit of its neighbours on the same sheet (2 face "
                     "rings; a 7 x 7 window of the same UV patch) where that has less noise and the residuals pass a "
                     "chi-square check (shadow edges and corners keep their own values); off: each on its own rays")
     use_modifiers: bpy.props.BoolProperty(

@@ -46,18 +46,20 @@ def _mod(blender):
     return importlib.import_module(blender.__name__ + ".operators.radiosity")
 
 
-def test_reported_stderr_on_the_cornell_box_against_the_spread_over_seeds(blender):
+@pytest.mark.parametrize("smoothing", [True, False])
+def test_reported_stderr_on_the_cornell_box_against_the_spread_over_seeds(blender, smoothing):
     # the bench's box (845 vertices, a lamp of 32 triangles) at 64 rays, 16 seeds through the
     # operator: the reported error (gather and light samples) against the spread of the runs,
     # per vertex and channel: mean 1.43x, median 1.47x, 0.60-3.35x measured; with the light
     # samples' plane fitted in the net's (u1, u2) the walls under the ceiling (lit at grazing
-    # angles) were reported up to 5.4x (mean 1.59x)
+    # angles) were reported up to 5.4x (mean 1.59x). Smoothed (the fit's own spread where it
+    # is kept): mean 1.32x, median 1.41x, 0.47-3.15x
     import bpy
 
     walls = _box(bpy, 12)
     runs, reported = [], []
     for seed in range(16):
-        _bake_selected(bpy, walls, samples=64, seed=seed)
+        _bake_selected(bpy, walls, samples=64, seed=seed, smoothing=smoothing)
         runs.append(_colours(walls, "radiosity"))
         reported.append(_colours(walls, "radiosity_stderr"))
     spread, reported = np.std(runs, axis=0, ddof=1), np.mean(reported, axis=0)
@@ -227,6 +229,12 @@ def test_cli_bake_radiosity(tmp_path, blender):
     assert lines[0]["patch_size"] == 0.2 and out.is_file() and lines[0]["residual"] <= 0.01
     assert lines[0]["samples"] == 16 and lines[0]["patch_samples"] == 8
     assert lines[0]["rays"] >= lines[0]["patches"] * 8 + sum(r["V"] for r in lines) * 16
+    assert lines[0]["smoothing"] and sum(r["vertices_smoothed"] for r in lines) > 0
+    plain = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "16", "--no-smoothing",
+                            "-o", str(tmp_path / "plain.blend")], capture_output=True, text=True, timeout=120)
+    assert plain.returncode == 0, plain.stderr
+    lines = [json.loads(s) for s in plain.stdout.strip().splitlines()]
+    assert all(not r["smoothing"] and r["vertices_smoothed"] == 0 and "smoothing" not in r["phases_s"] for r in lines)
     bad = subprocess.run([sys.executable, str(CLI), "bake-radiosity", str(src), "--samples", "0"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and "samples" in bad.stderr

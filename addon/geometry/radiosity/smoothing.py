@@ -26,8 +26,11 @@ estimates with a spread of their own that grows with the value (a brighter verte
 noise), so inverse-variance weights pull the fit towards the darker neighbours (a bias), while
 the variances still enter where they are exact to first order: the fit's own variance
 ``sum_j w_j^2 s_j`` (the reported standard error of a smoothed vertex) and the chi-square check.
-On a regular grid the 3-ring window is 7 x 7 vertices (``sum w^2 = 0.075``: the standard error
-0.27x the vertex's).
+On a quad grid the 2-ring window is 5 x 5 vertices (``sum w^2 = 0.154``: the standard error
+0.39x the vertex's). Wider windows fit worse on the bench's Cornell box (13 x 13 vertices a
+wall): 3 rings (7 x 7) are kept at fewer vertices and leave more error (0.0034 against 0.0032 at
+16 rays, 0.0017 against 0.0015 at 64), 3 rings where they fit and 2 elsewhere no better at 16
+rays and worse above (a window that passes the check by chance carries its bias).
 """
 
 from __future__ import annotations
@@ -42,7 +45,7 @@ from ..occlusion.smoothing import RIDGE, fit_kept
 
 __all__ = ["smooth_vertices", "smooth_texel_radiance", "sheet_pairs", "RINGS"]
 
-RINGS = 3
+RINGS = 2  # face rings: 5 x 5 vertices on a quad grid (module docstring: why not wider)
 JOIN_ANGLE = 30.0  # degrees: the largest angle between the normals of two vertices of a sheet
 WINDOW_ANGLE = 60.0  # degrees: the largest angle between a vertex's normal and its window's
 
