@@ -69,7 +69,8 @@ def sheet_pairs(offsets, corners, normals, usable=None):
     a = np.concatenate([corners, corners])
     b = np.concatenate([corners[nxt], corners[nxt[nxt]]])
     keep = (a != b) & usable[a] & usable[b] & ((N[a] * N[b]).sum(axis=1) >= math.cos(math.radians(JOIN_ANGLE)))
-    key = np.unique(np.concatenate([a[keep] * n + b[keep], b[keep] * n + a[keep]]))  # both ways, once
+    key = np.sort(np.concatenate([a[keep] * n + b[keep], b[keep] * n + a[keep]]))  # both ways
+    key = key[np.concatenate([[True], key[1:] != key[:-1]])] if len(key) else key  # once (np.unique: 5x slower)
     return np.concatenate([[0], np.cumsum(np.bincount(key // n, minlength=n))]).astype(np.int64), key % n
 
 
