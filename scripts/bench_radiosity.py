@@ -126,7 +126,7 @@ def _colours(objects, name):
     return np.concatenate(out)
 
 
-def ours(bpy, pkg, objects, samples, patch_size):
+def ours(bpy, pkg, objects, samples, patch_size, smoothing=True):
     """What the user clicks: ``bpy.ops.advgfx.bake_radiosity`` on the selected walls (the
     package registered); (seconds, values, stderr, the first wall's report)."""
     import importlib
@@ -137,7 +137,7 @@ def ours(bpy, pkg, objects, samples, patch_size):
         o.select_set(True)
     bpy.context.view_layer.objects.active = objects[0]
     t = time.perf_counter()
-    got = bpy.ops.advgfx.bake_radiosity(samples=samples, patch_size=patch_size, tolerance=1e-4)
+    got = bpy.ops.advgfx.bake_radiosity(samples=samples, patch_size=patch_size, tolerance=1e-4, smoothing=smoothing)
     dt = time.perf_counter() - t
     if got != {"FINISHED"}:
         raise RuntimeError(f"bake_radiosity returned {got}")
@@ -369,10 +369,11 @@ def main():
         o.data.color_attributes.new("cycles_reference", "FLOAT_COLOR", "POINT").data.foreach_set("color", buf)
     print(f"reference: Cycles {ref_samples} samples, {t_ref:.1f} s, mean {ref.mean():.4f}", file=sys.stderr)
     cycles_counts = (16, 64) if args.quick else (16, 32, 64, 128, 256, 1024)
-    ours_rows = [(patch, s) for patch, counts in ((0.0, (16, 32, 64, 256, 1024)), (0.04, (16, 64, 256)))
-                 for s in ((16, 64) if args.quick else counts)]
+    # smoothing on (the default) at every row; off beside it at 16 and 64 rays (what it buys)
+    ours_rows = [(patch, s, True) for patch, counts in ((0.0, (16, 32, 64, 256, 1024)), (0.04, (16, 64, 256)))
+                 for s in ((16, 64) if args.quick else counts)] + [(0.0, 16, False), (0.0, 64, False)]
     got, loads = interleaved(
-        [(("ours", p, s), lambda p=p, s=s: ours(bpy, pkg, objects, s, p)) for p, s in ours_rows],
+        [(("ours", p, s, sm), lambda p=p, s=s, sm=sm: ours(bpy, pkg, objects, s, p, sm)) for p, s, sm in ours_rows],
         [(("cycles", None, s), lambda s=s: cycles_bake(bpy, objects, s)) for s in cycles_counts], args.rounds)
     loads.append(os.getloadavg()[0])
     rows = []
@@ -381,9 +382,9 @@ def main():
         rows.append(dict(method="cycles", samples=s, patch=None, time=dt, error=float(np.abs(values - ref).mean()),
                          stderr=None, times=times))
     cycles_rows = list(rows)
-    for patch, s in ours_rows:
-        (dt, values, err, rep), times = got[("ours", patch, s)]
-        rows.append(dict(method="ours", samples=s, patch=patch, time=dt, error=float(np.abs(values - ref).mean()),
+    for patch, s, sm in ours_rows:
+        (dt, values, err, rep), times = got[("ours", patch, s, sm)]
+        rows.append(dict(method="ours" if sm else "ours, no smoothing", samples=s, patch=patch, time=dt, error=float(np.abs(values - ref).mean()),
                          stderr=float(err.mean()), patches=rep["patches"], rays=rep["rays"],
                          iterations=rep["iterations"], residual=rep["residual"],
                          energy_balance=rep["energy_balance"], phases=rep["phases_s"], times=times))

@@ -56,7 +56,8 @@ _SIGNATURES = {
     "advgfx_ls_side_order": [_I64, _I64] + [_PTR] * 3,
     "advgfx_ls_vertex_fans": [_I64, _I64] + [_PTR] * 4,
     # the radiosity vertex target's fit (#18, h_rad)
-    "advgfx_rs_smooth": [_I64, _PTR, _PTR, _I64, ctypes.c_double] + [_PTR] * 5 + [ctypes.c_double] + [_PTR] * 3,
+    "advgfx_rs_smooth": [_I64, _PTR, _PTR, _I64, ctypes.c_double, ctypes.c_double] + [_PTR] * 5 + [ctypes.c_double]
+    + [_PTR] * 3,
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int,
              "advgfx_rs_smooth": ctypes.c_int}
@@ -446,7 +447,7 @@ def sm_smooth(size, radius, index, patch, y, s, var, G, ridge):
 
 # --- the radiosity vertex target's fit (issue #18, h_rad) ----------------------------------------
 
-def rs_smooth(adj_ptr, adj, rings, cos_window, V, N, usable, y, s, ridge):
+def rs_smooth(adj_ptr, adj, rings, cos_window, max_offset, V, N, usable, y, s, ridge):
     """``(est, fvar, kept)`` (n, 3) of ``radiosity.smoothing.smooth_vertices``' fit (see the C
     source): the sheet's pairs as a CSR ``(adj_ptr, adj)``, positions ``V`` and unit normals
     ``N`` (n, 3), ``usable`` (n,) bool, the incident light ``y`` and its variances ``s`` (n, 3)."""
@@ -458,7 +459,7 @@ def rs_smooth(adj_ptr, adj, rings, cos_window, V, N, usable, y, s, ridge):
         raise ValueError("vertex arrays of the wrong size")
     est, fvar, kept = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3), dtype=np.int8)
     if _load().advgfx_rs_smooth(n, adj_ptr.ctypes.data, adj.ctypes.data, int(rings), float(cos_window),
-                                V.ctypes.data, N.ctypes.data, usable.ctypes.data, y.ctypes.data, s.ctypes.data,
+                                float(max_offset), V.ctypes.data, N.ctypes.data, usable.ctypes.data, y.ctypes.data, s.ctypes.data,
                                 float(ridge), est.ctypes.data, fvar.ctypes.data, kept.ctypes.data) != 0:
         raise MemoryError("advgfx_rs_smooth: out of memory")
     return est, fvar, kept.view(bool)

@@ -1911,15 +1911,17 @@ void advgfx_ls_vertex_fans(int64_t n, int64_t C, const int64_t *corners, const i
  * window: itself and the usable vertices within ``rings`` steps of it through adj, whose normals
  * N (n, 3, unit) are within acos(cos_window) of its own. Per vertex (usable, >= 10 in its
  * window): tangent coordinates (u, v) of the window in the frame of its normal (t1 = N x e_x,
- * or N x e_y when |N_x| >= 0.9), scaled by their RMS length; the ordinary least-squares
+ * or N x e_y when |N_x| >= 0.9), scaled by their RMS length (a window whose mean lies farther
+ * than max_offset from the vertex is one-sided: not fitted); the ordinary least-squares
  * quadratic (monomials 1, u, v, u^2, uv, v^2; (X^T X + ridge I)^-1) of each of the 3 channels
  * of y (n, 3), with variances s (n, 3). Out per vertex and channel: est (the fit at the vertex),
- * fvar (sum w_j^2 s_j), kept (1 where the fit has >= 4 degrees of freedom, RSS <= (1 + 3
- * sqrt(2 / dof)) sum (1 - h_jj) s_j, fvar < s of the vertex, weights summing to 1 within
- * 1e-6; else 0, est and fvar then undefined). Returns 0, or -1 out of memory. */
+ * fvar (sum w_j^2 s_j, times RSS / sum (1 - h_jj) s_j where that is above 1), kept (1 where the
+ * fit has >= 4 degrees of freedom, RSS <= (1 + 3 sqrt(2 / dof)) sum (1 - h_jj) s_j, fvar < s
+ * of the vertex, weights summing to 1 within 1e-6; else 0, est and fvar then undefined).
+ * Returns 0, or -1 out of memory. */
 int advgfx_rs_smooth(int64_t n, const int64_t *adj_ptr, const int64_t *adj, int64_t rings, double cos_window,
-                     const double *V, const double *N, const int8_t *usable, const double *y, const double *s,
-                     double ridge, double *est, double *fvar, int8_t *kept)
+                     double max_offset, const double *V, const double *N, const int8_t *usable, const double *y,
+                     const double *s, double ridge, double *est, double *fvar, int8_t *kept)
 {
     int64_t *mark = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
     int64_t *win = (int64_t *)malloc(sizeof(int64_t) * (size_t)(n > 0 ? n : 1));
@@ -1973,10 +1975,11 @@ int advgfx_rs_smooth(int64_t n, const int64_t *adj_ptr, const int64_t *adj, int6
         }
         double h = sqrt(h2 / (double)k);
         if (!(h > 0.0)) h = 1.0;
-        double A[36] = {0}, b[18] = {0}, Ainv[36];
+        double A[36] = {0}, b[18] = {0}, Ainv[36], mu = 0.0, mv = 0.0;
         for (int64_t q = 0; q < k; ++q) {
             double *x = xs + 6 * q;
             x[0] = 1.0; x[1] /= h; x[2] /= h;
+            mu += x[1]; mv += x[2];
             x[3] = x[1] * x[1]; x[4] = x[1] * x[2]; x[5] = x[2] * x[2];
             const double *yj = y + 3 * win[q];
             for (int a = 0; a < 6; ++a) {
@@ -1984,6 +1987,7 @@ int advgfx_rs_smooth(int64_t n, const int64_t *adj_ptr, const int64_t *adj, int6
                 for (int e = a; e < 6; ++e) A[a * 6 + e] += x[a] * x[e];  /* the upper half */
             }
         }
+        if (sqrt(mu * mu + mv * mv) > max_offset * (double)k) continue;  /* one-sided: it would extrapolate */
         for (int a = 0; a < 6; ++a) {
             A[a * 6 + a] += ridge;
             for (int e = 0; e < a; ++e) A[a * 6 + e] = A[e * 6 + a];
@@ -2017,10 +2021,12 @@ int advgfx_rs_smooth(int64_t n, const int64_t *adj_ptr, const int64_t *adj, int6
         }
         const double dof = (double)(k - 6);
         for (int c = 0; c < 3; ++c) {
+            /* the fit's variance scaled by its residuals' excess over the noise (Birge's ratio) */
+            const double v = rss[c] > expected[c] ? fv[c] * rss[c] / expected[c] : fv[c];
             est[3 * i + c] = beta[c];
-            fvar[3 * i + c] = fv[c];
+            fvar[3 * i + c] = v;
             kept[3 * i + c] = dof >= 4 && rss[c] <= (1.0 + 3.0 * sqrt(2.0 / dof)) * expected[c] &&
-                              fv[c] < s[3 * i + c] && fabs(wsum - 1.0) < 1e-6;
+                              v < s[3 * i + c] && fabs(wsum - 1.0) < 1e-6;
         }
     }
     free(mark); free(win); free(xs);

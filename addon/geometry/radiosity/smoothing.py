@@ -47,7 +47,10 @@ __all__ = ["smooth_vertices", "smooth_texel_radiance", "sheet_pairs", "RINGS"]
 
 RINGS = 2  # face rings: 5 x 5 vertices on a quad grid (module docstring: why not wider)
 JOIN_ANGLE = 30.0  # degrees: the largest angle between the normals of two vertices of a sheet
-WINDOW_ANGLE = 60.0  # degrees: the largest angle between a vertex's normal and its window's
+WINDOW_ANGLE = 60.0
+# the largest distance of a window's mean from its vertex, in the window's RMS radius: beyond it
+# the window lies on one side (a sheet's border: a room corner, where the light bends fastest)
+MAX_OFFSET = 0.5  # degrees: the largest angle between a vertex's normal and its window's
 
 
 def sheet_pairs(offsets, corners, normals, usable=None):
@@ -119,7 +122,8 @@ def _fit(indptr, j, V, N, y, s):
         return out
 
     A = per_vertex((X[:, :, None] * X[:, None, :]).reshape(-1, 36)).reshape(n, 6, 6) + RIDGE * np.eye(6)
-    fit = count >= 10
+    off = np.hypot(np.bincount(i, weights=u, minlength=n), np.bincount(i, weights=v, minlength=n))
+    fit = (count >= 10) & (off <= MAX_OFFSET * count)  # one-sided windows would extrapolate
     Ainv = np.zeros((n, 6, 6))
     Ainv[fit] = np.linalg.inv(A[fit])
     Ai = Ainv[i]
@@ -127,9 +131,11 @@ def _fit(indptr, j, V, N, y, s):
     lev = np.einsum("ck,ckl,cl->c", X, Ai, X)  # the hat matrix's diagonal
     beta = np.einsum("vkl,vlc->vkc", Ainv, per_vertex(X[:, :, None] * y[j][:, None, :]))  # (n, 6, 3)
     resid = y[j] - np.einsum("ck,ckm->cm", X, beta[i])
-    fvar = per_vertex(w[:, None] ** 2 * s[j])
-    kept = fit[:, None] & fit_kept(s, fvar, per_vertex(resid * resid), per_vertex((1.0 - lev)[:, None] * s[j]),
-                                   (count - 6.0)[:, None], per_vertex(w)[:, None])
+    rss, expected = per_vertex(resid * resid), per_vertex((1.0 - lev)[:, None] * s[j])
+    # the fit's variance, scaled by its residuals' excess over the noise (Birge's ratio)
+    fvar = per_vertex(w[:, None] ** 2 * s[j]) * np.maximum(np.divide(rss, expected, out=np.ones_like(rss),
+                                                                     where=expected > 0), 1.0)
+    kept = fit[:, None] & fit_kept(s, fvar, rss, expected, (count - 6.0)[:, None], per_vertex(w)[:, None])
     return beta[:, 0, :], fvar, kept
 
 
@@ -152,7 +158,8 @@ def smooth_vertices(V, offsets, corners, normals, radiance, stderr, rho, emissio
     Returns
     -------
     radiance, stderr : (n, 3) float64
-        Fitted (its spread ``sqrt(sum w^2 s)``) where ``smoothed``, else the input.
+        Fitted (its spread ``sqrt(sum w^2 s)``, scaled by Birge's ratio where the residuals exceed
+        the noise) where ``smoothed``, else the input.
     smoothed : (n, 3) bool
 
     The native kernel (``advgfx_rs_smooth``) walks the windows and fits them one vertex at a
@@ -171,8 +178,8 @@ def smooth_vertices(V, offsets, corners, normals, radiance, stderr, rho, emissio
     rho_safe = np.where(usable[:, None], rho, 1.0)
     y, s = (L - E) / rho_safe, (err / rho_safe) ** 2  # the incident light and its variance
     if native.available():
-        est, fvar, kept = native.rs_smooth(indptr, adj, int(rings), math.cos(math.radians(WINDOW_ANGLE)), V, N,
-                                           usable, y, s, RIDGE)
+        est, fvar, kept = native.rs_smooth(indptr, adj, int(rings), math.cos(math.radians(WINDOW_ANGLE)), MAX_OFFSET,
+                                           V, N, usable, y, s, RIDGE)
     else:
         est, fvar, kept = _fit(*_windows(indptr, adj, N, usable, int(rings)), V, N, y, s)
     kept &= usable[:, None]
