@@ -18,8 +18,15 @@ noise than the vertex alone. For each vertex:
   tangent plane (coordinates scaled to the window's size), the estimate ``a = sum_j w_j y_j``;
   kept per channel by :func:`..occlusion.smoothing.fit_kept` (less variance than the vertex,
   residuals within about three standard deviations of the chi-square the noise explains, enough
-  degrees of freedom), so a step or a kink (a shadow's edge, the fall of the light into a room
-  corner) keeps the vertex's own value.
+  degrees of freedom), so a step or a kink (a shadow's edge) keeps the vertex's own value;
+  its variance is scaled by Birge's ratio ``RSS / sum (1 - h_jj) s_j`` where that is above 1
+  (the misfit the check let through counts in the reported error);
+- a vertex whose window lies on one side of it (its mean farther than ``MAX_OFFSET`` of the
+  window's radius: a sheet's border, e.g. a wall's edge along a room's crease) keeps its own
+  value: the fit would extrapolate there, where the light into a corner bends fastest and
+  not as a quadratic. Before this rule the Cornell box's border vertices came out biased
+  beyond their reported error against Cycles (``z^2`` 1.51 at 64 rays, 3% over 9; after,
+  1.11 and 1.1%; unsmoothed 0.92 and 0.6%).
 
 Why equal weights, not the inverse of each vertex's variance: at 16-64 rays those variances are
 estimates with a spread of their own that grows with the value (a brighter vertex reports more
@@ -28,9 +35,18 @@ the variances still enter where they are exact to first order: the fit's own var
 ``sum_j w_j^2 s_j`` (the reported standard error of a smoothed vertex) and the chi-square check.
 On a quad grid the 2-ring window is 5 x 5 vertices (``sum w^2 = 0.154``: the standard error
 0.39x the vertex's). Wider windows fit worse on the bench's Cornell box (13 x 13 vertices a
-wall): 3 rings (7 x 7) are kept at fewer vertices and leave more error (0.0034 against 0.0032 at
-16 rays, 0.0017 against 0.0015 at 64), 3 rings where they fit and 2 elsewhere no better at 16
-rays and worse above (a window that passes the check by chance carries its bias).
+wall; measured before the one-sided rule): 3 rings (7 x 7) are kept at fewer vertices and leave
+more error (0.0034 against 0.0032 at 16 rays, 0.0017 against 0.0015 at 64), 3 rings where they
+fit and 2 elsewhere no better at 16 rays and worse above (a window that passes the check by
+chance carries its bias). On that box (4 seeds, against a 2,048-sample Cycles bake) the error
+falls 0.0056 -> 0.0036 at 16 rays, 0.0034 -> 0.0024 at 32, 0.0021 -> 0.0016 at 64 (600 / 579 /
+478 of the 845 vertices smoothed); 2.5 ms at 845 vertices with the C kernel, linear (0.35 s at
+102k).
+
+What it leaves in the error: the noise of the patches the gathers read is shared by neighbours
+and not averaged out, and is not in the vertices' reported error either (it was not before:
+the gather's stratified estimate overstates its own part, ~1.4x on the Cornell box, which
+covers it; counting it apart over-reported the smoothed vertices, median 1.8x).
 """
 
 from __future__ import annotations
@@ -47,10 +63,10 @@ __all__ = ["smooth_vertices", "smooth_texel_radiance", "sheet_pairs", "RINGS"]
 
 RINGS = 2  # face rings: 5 x 5 vertices on a quad grid (module docstring: why not wider)
 JOIN_ANGLE = 30.0  # degrees: the largest angle between the normals of two vertices of a sheet
-WINDOW_ANGLE = 60.0
+WINDOW_ANGLE = 60.0  # degrees: the largest angle between a vertex's normal and its window's
 # the largest distance of a window's mean from its vertex, in the window's RMS radius: beyond it
-# the window lies on one side (a sheet's border: a room corner, where the light bends fastest)
-MAX_OFFSET = 0.5  # degrees: the largest angle between a vertex's normal and its window's
+# the window lies on one side (a sheet's border: a room's crease, where the light bends fastest)
+MAX_OFFSET = 0.5
 
 
 def sheet_pairs(offsets, corners, normals, usable=None):
