@@ -53,7 +53,7 @@ def test_reported_stderr_on_the_cornell_box_against_the_spread_over_seeds(blende
     # per vertex and channel: mean 1.43x, median 1.47x, 0.60-3.35x measured; with the light
     # samples' plane fitted in the net's (u1, u2) the walls under the ceiling (lit at grazing
     # angles) were reported up to 5.4x (mean 1.59x). Smoothed (the fit's own spread where it
-    # is kept): mean 1.32x, median 1.41x, 0.47-3.15x
+    # is kept, Birge-scaled): mean 1.36x, median 1.44x, 0.60-3.35x (at 16 rays 1.28x, 0.47-2.90x)
     import bpy
 
     walls = _box(bpy, 12)
@@ -115,7 +115,8 @@ def test_cornell_box_within_the_reported_error_of_cycles(blender):
     # the mean square comes to ~1 for an honest error and no bias (above 1 if ours were biased
     # or its reported error too small; below if too large). Measured: 0.92 (1% of them over 3
     # errors); the flat patches' bias left in (near=0) 7.3 on the faces, 2.8 at half their
-    # size; our reported error halved 2.4
+    # size; our reported error halved 2.4. Smoothed (the default): 1.11 (1.1% over 9);
+    # smoothing the wall's border vertices too (one-sided windows) gave 1.51 (3%)
     import bpy
 
     from bench_radiosity import cycles_bake
@@ -205,6 +206,7 @@ def test_image_target_and_cancel(blender):
     rep = mod.bake_radiosity_reports([floor], mod.settings_from(samples=16), target="IMAGE", image_size=32)[0]
     img = bpy.data.images[floor.name + "_radiosity"]
     assert rep["texels"] > 900 and img.is_float and tuple(img.size) == (32, 32)
+    assert rep["smoothing"] and rep["texels_smoothed"] > 0 and "vertices_smoothed" not in rep
     px = np.empty(32 * 32 * 4, np.float32)
     img.pixels.foreach_get(px)
     centre = px.reshape(32, 32, 4)[16, 16, :3]
