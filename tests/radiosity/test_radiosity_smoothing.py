@@ -192,3 +192,16 @@ def test_the_scene_bake_smooths_both_targets_against_the_closed_form(target):
         errors[smoothing] = np.mean(e)
         assert (np.mean(counts) > 0.5) if smoothing else (np.mean(counts) == 0)
     assert errors[True] < 0.7 * errors[False], errors
+
+
+def test_the_fit_is_the_same_at_every_scale():
+    # the window's coordinates are scaled to its own size: a mesh at 1e-9 or 1e9 smooths alike
+    V, offsets, corners, N, _crease = _folded()
+    rng = np.random.default_rng(2)
+    L = 0.5 + 0.01 * rng.standard_normal((len(V), 3))
+    args = (np.full(L.shape, 0.01), np.ones_like(L), np.zeros_like(L))
+    unit = smooth_vertices(V, offsets, corners, N, L, *args)
+    assert unit[2].any()
+    for s in (1e-9, 1e9):
+        got = smooth_vertices(V * s, offsets, corners, N, L, *args)
+        assert np.array_equal(got[2], unit[2]) and np.allclose(got[0], unit[0], rtol=0, atol=1e-12)
