@@ -207,12 +207,14 @@ def bake_radiosity_reports(receivers, settings=None, others="REFLECTORS", target
 def summary(report):
     lost = report["lost_on_backs"] / report["emitted"] if report["emitted"] > 0 else 0.0
     backs = (f", {report['back_patches']:,} of them back sides" if report.get("back_patches") else "")
+    kind = "vertices" if "vertices_smoothed" in report else "texels"
+    smoothed = (f", {report[kind + '_smoothed']:,} {kind} smoothed" if report.get("smoothing") else "")
     warn = (f"; {lost:.0%} of the light met back faces that are not solved (two-sided off, or "
             f"reached only by back sides): they are black there, Cycles shades them" if lost > 0.01 else "")
     return (f"{report['object']}: radiance mean {report['object_radiance_mean']:.4g} (stderr "
             f"{report['object_stderr_mean']:.2g}), {report['patches']:,} patches{backs}, {report['rays']:,} rays, "
             f"{report['iterations']} iterations, residual {report['residual']:.1e}, energy balance "
-            f"{report['energy_balance']:.1e} ({report['engine']}), {reports.format_time(report['time_s'])}{warn}"
+            f"{report['energy_balance']:.1e} ({report['engine']}){smoothed}, {reports.format_time(report['time_s'])}{warn}"
             f"{left_out_note(report)}")
 
 
