@@ -348,17 +348,29 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
         raise ValueError(f"cell size {h:g} needs {int(n.max())} cells along an axis (max "
                          f"{_MAX_AXIS}): use a larger resolution")
     origin = lo - h
-    # marching cubes on the uniform lattice; then the mesh's side of T at each narrow critical
-    # point of the field, and where it is not the field's, once more on planes through them
-    axes, aligned, spent, candidates = None, 0, 0, None
+    # marching cubes on the uniform lattice, except through the narrow critical points of the
+    # field whose side of T a mesh marched there would get wrong: known before marching where
+    # the point's cell has every corner on one side (so has the mesh there), likely where the
+    # trilinear interpolation of the corners is on the other side; the rest checked on the
+    # mesh, which is marched once more where it is wrong
+    axes, aligned, spent = None, 0, 0
+    candidates, inside = np.zeros((0, 3)), np.zeros(0, bool)
+    if method == "cubes":
+        candidates, inside, spent = _narrow_points(field, h)
+    if len(candidates):
+        up, C, F = _corner_sides(field, candidates, origin, n, h, None, values=True)
+        spent += up.size
+        t = (candidates - C[:, 0]) / (C[:, 7] - C[:, 0])
+        corner = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)])
+        w = np.prod(np.where(corner[None] == 1, t[:, None, :], 1.0 - t[:, None, :]), axis=2)
+        wrong = ((w * F).sum(axis=1) > T) != inside
+        if wrong.any():
+            axes = _lattice_axes(origin, n, h, None, candidates[wrong])
+            aligned = int(wrong.sum())
     for attempt in range(_ALIGN_ROUNDS + 1):
         V, faces, F, G, counts = _march(field, n, origin, h, T, adaptive, newton_steps,
                                         edge_steps, max_cells, method, axes)
-        if method != "cubes" or attempt == _ALIGN_ROUNDS:
-            break
-        if candidates is None:
-            candidates, inside, spent = _narrow_points(field, h)
-        if not len(candidates):
+        if not len(candidates) or attempt == _ALIGN_ROUNDS:
             break
         mesh_in, checked = _mesh_side(field, V, faces, candidates, origin, n, h, axes)
         spent += checked
@@ -541,12 +553,7 @@ def _mesh_side(field, V, faces, P, origin, n, h, axes):
     between corners of both sides), so a point is on the side of the nearest corner of its
     cell, crossed once more for each face between them (a cell with every corner on one side
     has none). Also the field evaluations spent (the corners)."""
-    X = axes if axes is not None else [origin[a] + np.arange(n[a] + 1) * h for a in range(3)]
-    i = [np.clip(np.searchsorted(X[a], P[:, a], side="right") - 1, 0, len(X[a]) - 2)
-         for a in range(3)]
-    corner = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)])
-    C = np.stack([X[a][i[a][:, None] + corner[None, :, a]] for a in range(3)], axis=-1)
-    up = (field.values(C.reshape(-1, 3)) > field.threshold).reshape(-1, 8)
+    up, C = _corner_sides(field, P, origin, n, h, axes)
     near = np.argmin(np.linalg.norm(C - P[:, None, :], axis=2), axis=1)
     side = up[np.arange(len(P)), near]
     mixed = np.flatnonzero(up.any(axis=1) & ~up.all(axis=1))
@@ -554,6 +561,18 @@ def _mesh_side(field, V, faces, P, origin, n, h, axes):
         Q = C[mixed, near[mixed]]
         side[mixed] ^= _crossings(V, faces, P[mixed], Q) % 2 == 1
     return side, 8 * len(P)
+
+
+def _corner_sides(field, P, origin, n, h, axes, values=False):
+    """Whether each corner of each point's lattice cell is inside (m, 8), the corners (m, 8, 3)
+    and (``values``) the field there."""
+    X = axes if axes is not None else [origin[a] + np.arange(n[a] + 1) * h for a in range(3)]
+    i = [np.clip(np.searchsorted(X[a], P[:, a], side="right") - 1, 0, len(X[a]) - 2)
+         for a in range(3)]
+    corner = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)])
+    C = np.stack([X[a][i[a][:, None] + corner[None, :, a]] for a in range(3)], axis=-1)
+    F = field.values(C.reshape(-1, 3)).reshape(-1, 8)
+    return (F > field.threshold, C, F) if values else (F > field.threshold, C)
 
 
 def _crossings(V, faces, P, Q):
