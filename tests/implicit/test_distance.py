@@ -130,10 +130,14 @@ def _reference_distance(field, h_ref):
     return lambda P: np.sqrt(igl.point_mesh_squared_distance(np.ascontiguousarray(P), V, Fc)[0])
 
 
-@pytest.mark.parametrize("centers, negative", [
+# scenes where gradient lines turn: saddles, negative elements (also test_refine's)
+near_saddles = pytest.mark.parametrize("centers, negative", [
     ([[x, y, z] for x in (0, 2.0) for y in (0, 2.0) for z in (0, 2.0)], None),
     (np.random.default_rng(1).uniform(0, 5, (12, 3)), [True, True] + [False] * 10)],
     ids=["cube of 8 (saddles)", "12 balls, 2 negative"])
+
+
+@near_saddles
 def test_reported_maximum_is_the_true_maximum_near_saddles(centers, negative):
     # where gradient lines turn (saddles, negative elements) the line distance overshoots and a
     # line may miss the surface within a cell: the reported maximum must still be the distance

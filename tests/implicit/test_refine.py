@@ -13,7 +13,7 @@ from addon.geometry.implicit.metaballs import metaball_field
 from addon.geometry.implicit.polygonize import polygonize
 from addon.geometry.implicit.sdf import Torus, sdf_field
 from addon.geometry.mesh.invariants import invariants
-from test_distance import _dense_points, _reference_distance, _within_2x
+from test_distance import _dense_points, _reference_distance, _within_2x, near_saddles
 from test_native_marching import _both
 from test_topology import CATALOGUE
 
@@ -72,10 +72,7 @@ def test_reported_distance_against_the_analytic_torus():
     _within_2x(p.error["mean_abs"], d.mean())
 
 
-@pytest.mark.parametrize("centers, negative", [
-    ([[x, y, z] for x in (0, 2.0) for y in (0, 2.0) for z in (0, 2.0)], None),
-    (np.random.default_rng(1).uniform(0, 5, (12, 3)), [True, True] + [False] * 10)],
-    ids=["cube of 8 (saddles)", "12 balls, 2 negative"])
+@near_saddles
 def test_reported_distance_against_a_fine_reference_mesh(centers, negative):
     f = metaball_field(centers, radius=1.5, stiffness=2.0, negative=negative, threshold=0.6)
     p = polygonize(f, target_error=TARGET)
