@@ -109,7 +109,7 @@ def test_every_point_laid_through_is_a_lattice_point():
         assert np.diff(x).max() <= 1.25 * h + 1e-12
 
 
-def test_the_side_tests_are_the_winding_number():
+def test_the_side_test_is_the_winding_number():
     import igl
 
     f = _benchmark()
@@ -123,9 +123,8 @@ def test_the_side_tests_are_the_winding_number():
     Q = np.vstack([Q, V[rng.choice(len(V), 300)] + rng.normal(0, 0.02, (300, 3))])
     w = igl.winding_number(V, faces, Q) > 0.5
     assert 100 < w.sum() < 500
-    assert np.array_equal(poly._inside_mesh(V, faces, Q), w)
     n = np.ceil((hi - lo) / h).astype(np.int64) + 2
-    side, _ = poly._mesh_side(f, V, faces, Q, lo - h, n, h, None)
+    side, _ = poly._mesh_side(f, V, faces, Q, poly._planes(lo - h, n, h, None))
     assert np.array_equal(side, w)
 
 

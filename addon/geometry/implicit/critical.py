@@ -135,12 +135,8 @@ def critical_points(field, h, seeds, scale):
     packed = field.native_arrays() if hasattr(field, "native_arrays") else None
     if packed is not None:  # the same Newton in C, with the analytic Hessian
         out, spent = native.mb_critical(packed, x, T, h, scale, cap, _BAND, _ITERATIONS)
-        out = out[np.isfinite(out[:, 0])]
-        P, excess, lam = out[:, :3], out[:, 3], out[:, 4]
-        key = np.round(P / (1e-7 * scale)).astype(np.int64)
-        _, first = np.unique(key, axis=0, return_index=True)
-        first = np.sort(first)
-        return _narrow(P[first], excess[first], lam[first], h, T, spent)
+        out = _distinct(out[np.isfinite(out[:, 0])], scale)
+        return _narrow(out[:, :3], out[:, 3], out[:, 4], h, T, spent)
     F, G = field.values_and_gradients(x)
     spent = len(x)
     x = x[F != 0]  # outside every support: no feature there
@@ -165,21 +161,23 @@ def critical_points(field, h, seeds, scale):
         go = ok & ~done
         s = step[go] * np.minimum(1.0, cap / length[go])[:, None]
         x = x[go] + s
-        if len(x) > 1:  # seeds running into one point go on as one
-            _, first = np.unique(np.round(x / (1e-4 * scale)).astype(np.int64), axis=0,
-                                 return_index=True)
-            x = x[np.sort(first)]
+        x = _distinct(x, scale, 1e-4)  # seeds running into one point go on as one
     P = np.concatenate(found) if found else np.zeros((0, 3))
     if not len(P):
         return np.zeros((0, 3)), np.zeros(0), spent
-    key = np.round(P / (1e-7 * scale)).astype(np.int64)
-    _, first = np.unique(key, axis=0, return_index=True)
-    P = P[np.sort(first)]
+    P = _distinct(P, scale)
     F, _ = field.values_and_gradients(P)
     H = _hessians(field, P, eps)
     spent += 7 * len(P)
     lam = np.abs(np.linalg.eigvalsh(H)).max(axis=1)
     return _narrow(P, F - T, lam, h, T, spent)
+
+
+def _distinct(rows, scale, tol=1e-7):
+    """``rows`` whose points (the first 3 columns) are more than ~``tol scale`` apart, in order."""
+    key = np.round(rows[:, :3] / (tol * scale)).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    return rows[np.sort(first)]
 
 
 def _narrow(P, excess, lam, h, T, spent):

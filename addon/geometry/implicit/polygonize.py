@@ -54,6 +54,7 @@ import numpy as np
 
 from .. import native
 from ..mesh.bounds import row_norms
+from ..occlusion.raycast import ray_triangle
 from .critical import critical_points
 from .closed_mesh import closed_topology
 from .cubes import extract_cubes, whole_table
@@ -358,12 +359,11 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
     if method == "cubes":
         candidates, inside, spent = _narrow_points(field, h)
     if len(candidates):
-        up, C, F = _corner_sides(field, candidates, origin, n, h, None, values=True)
-        spent += up.size
+        F, C = _cell_corners(field, candidates, _planes(origin, n, h, None))
+        spent += F.size
         t = (candidates - C[:, 0]) / (C[:, 7] - C[:, 0])
-        corner = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)])
-        w = np.prod(np.where(corner[None] == 1, t[:, None, :], 1.0 - t[:, None, :]), axis=2)
-        wrong = ((w * F).sum(axis=1) > T) != inside
+        w = np.prod(np.where(_CORNER[None] == 1, t[:, None, :], 1.0 - t[:, None, :]), axis=2)
+        wrong = ((w * F).sum(axis=1) > T) != inside  # the trilinear value's side
         if wrong.any():
             axes = _lattice_axes(origin, n, h, None, candidates[wrong])
             aligned = int(wrong.sum())
@@ -372,7 +372,7 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
                                         edge_steps, max_cells, method, axes)
         if not len(candidates) or attempt == _ALIGN_ROUNDS:
             break
-        mesh_in, checked = _mesh_side(field, V, faces, candidates, origin, n, h, axes)
+        mesh_in, checked = _mesh_side(field, V, faces, candidates, _planes(origin, n, h, axes))
         spent += checked
         wrong = mesh_in != inside
         if not wrong.any():
@@ -547,13 +547,14 @@ def _narrow_points(field, h):
     return P, field.values(P) > field.threshold, spent + len(P)
 
 
-def _mesh_side(field, V, faces, P, origin, n, h, axes):
-    """Is each point ``P`` inside the mesh marched on the lattice (``axes``, or uniform)? Its
+def _mesh_side(field, V, faces, P, X):
+    """Is each point ``P`` inside the mesh marched on the lattice of planes ``X``? Its
     lattice cell's corners are each on their own side of the mesh (its vertices lie strictly
     between corners of both sides), so a point is on the side of the nearest corner of its
     cell, crossed once more for each face between them (a cell with every corner on one side
     has none). Also the field evaluations spent (the corners)."""
-    up, C = _corner_sides(field, P, origin, n, h, axes)
+    F, C = _cell_corners(field, P, X)
+    up = F > field.threshold
     near = np.argmin(np.linalg.norm(C - P[:, None, :], axis=2), axis=1)
     side = up[np.arange(len(P)), near]
     mixed = np.flatnonzero(up.any(axis=1) & ~up.all(axis=1))
@@ -563,16 +564,17 @@ def _mesh_side(field, V, faces, P, origin, n, h, axes):
     return side, 8 * len(P)
 
 
-def _corner_sides(field, P, origin, n, h, axes, values=False):
-    """Whether each corner of each point's lattice cell is inside (m, 8), the corners (m, 8, 3)
-    and (``values``) the field there."""
-    X = axes if axes is not None else [origin[a] + np.arange(n[a] + 1) * h for a in range(3)]
+def _planes(origin, n, h, axes):
+    """The lattice's plane coordinates along each axis: ``axes``, or the uniform ``origin + i h``."""
+    return axes if axes is not None else [origin[a] + np.arange(n[a] + 1) * h for a in range(3)]
+
+
+def _cell_corners(field, P, X):
+    """The field (m, 8) at the corners (m, 8, 3) of each point's cell of the planes ``X``."""
     i = [np.clip(np.searchsorted(X[a], P[:, a], side="right") - 1, 0, len(X[a]) - 2)
          for a in range(3)]
-    corner = np.array([[c & 1, (c >> 1) & 1, (c >> 2) & 1] for c in range(8)])
-    C = np.stack([X[a][i[a][:, None] + corner[None, :, a]] for a in range(3)], axis=-1)
-    F = field.values(C.reshape(-1, 3)).reshape(-1, 8)
-    return (F > field.threshold, C, F) if values else (F > field.threshold, C)
+    C = np.stack([X[a][i[a][:, None] + _CORNER[None, :, a]] for a in range(3)], axis=-1)
+    return field.values(C.reshape(-1, 3)).reshape(-1, 8), C
 
 
 def _crossings(V, faces, P, Q):
@@ -594,30 +596,10 @@ def _crossings(V, faces, P, Q):
         c = np.flatnonzero(hit)
         if not len(c):
             continue
-        d = q - p
-        T0, T1, T2 = V[faces[c, 0]], V[faces[c, 1]], V[faces[c, 2]]
-        o, e1, e2 = T0, T1 - T0, T2 - T0
-        pv = np.cross(d, e2)
-        det = np.einsum("ij,ij->i", e1, pv)
-        ok = det != 0
-        inv = 1.0 / np.where(ok, det, 1.0)
-        sv = p - o
-        u = np.einsum("ij,ij->i", sv, pv) * inv
-        qv = np.cross(sv, e1)
-        v = (qv @ d) * inv
-        t = np.einsum("ij,ij->i", e2, qv) * inv
-        out[k] = int((ok & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < 1)).sum())
+        T0 = V[faces[c, 0]]
+        u, v, t, det = ray_triangle(p, q - p, T0, V[faces[c, 1]] - T0, V[faces[c, 2]] - T0)
+        out[k] = int(((det != 0) & (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & (t < 1)).sum())
     return out
-
-
-def _inside_mesh(V, faces, P):
-    """Is each point ``P`` (m, 3) inside the closed mesh ``V``, ``faces``? The parity of the
-    crossings of a segment from it to a point beyond the mesh (direction (1, a, b), a and b
-    small and irrational-looking, so that it runs through no edge of the lattice-aligned
-    mesh). For tests; the polygonizer asks :func:`_mesh_side`."""
-    d = np.array([1.0, 0.0123456789, 0.00987654321])
-    far = P + d * 2.0 * float(np.ptp(V, axis=0).max() + np.abs(P - V.mean(axis=0)).max())
-    return _crossings(V, faces, P, far) % 2 == 1
 
 
 def _lattice_axes(origin, n, h, axes, P):
@@ -628,8 +610,8 @@ def _lattice_axes(origin, n, h, axes, P):
     stay within 0.75-1.25 of the cell, so the facets stay as near the surface as they were),
     else a plane is added there. The margin planes stay; planes closer than 1e-3 of a cell are
     one. Returns three increasing arrays of plane coordinates."""
-    uniform = [origin[a] + np.arange(n[a] + 1) * h for a in range(3)]
-    X = [u.copy() for u in uniform] if axes is None else [x.copy() for x in axes]
+    uniform = _planes(origin, n, h, None)
+    X = [x.copy() for x in _planes(origin, n, h, axes)]
     for a in range(3):
         add = []
         for c in P[:, a]:

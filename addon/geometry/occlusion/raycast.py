@@ -44,7 +44,7 @@ import numpy as np
 
 from .. import native
 
-__all__ = ["make_engine", "available_engines", "clear_engine_cache", "ENGINES"]
+__all__ = ["make_engine", "available_engines", "clear_engine_cache", "ray_triangle", "ENGINES"]
 
 ENGINES = ("auto", "embree", "bvhtree", "numpy")
 WAVE = 1 << 15  # rays traversed together by the numpy engine
@@ -583,17 +583,8 @@ class _NumpyBVH(_Engine):
     def _leaf_t(self, leaf, o, d, tfar):
         """((k, LEAF) distances, inf where missed; (k, LEAF) triangles) of the rays in their leaves."""
         tri = self.leaf_tri[leaf - self.first_leaf]  # (k, LEAF)
-        e1, e2 = self.E1[tri], self.E2[tri]
-        dd = d[:, None, :]
-        p = np.cross(dd, e2)
-        det = np.einsum("ijk,ijk->ij", e1, p)
-        s = o[:, None, :] - self.A[tri]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            inv = 1.0 / det
-            u = np.einsum("ijk,ijk->ij", s, p) * inv
-            q = np.cross(s, e1)
-            v = np.einsum("ijk,ijk->ij", dd, q) * inv
-            t = np.einsum("ijk,ijk->ij", e2, q) * inv
+        u, v, t, det = ray_triangle(o[:, None, :], d[:, None, :], self.A[tri], self.E1[tri],
+                                    self.E2[tri])
         ok = (u >= 0) & (v >= 0) & (u + v <= 1) & (t > 0) & (t <= tfar[:, None])
         # det > 0 <=> the ray meets the triangle's front (d . normal < 0)
         ok &= (det > 0) if not self.back_faces else (det != 0)
@@ -642,6 +633,23 @@ class _NumpyBVH(_Engine):
             if not keep.all():
                 ray, stack, sp = ray[keep], stack[keep], sp[keep]
         return hit
+
+
+def ray_triangle(o, d, a, e1, e2):
+    """Moller-Trumbore for rays ``o + t d`` against triangles ``a, a + e1, a + e2`` (arrays
+    broadcasting over their leading axes, 3 coordinates last): ``(u, v, t, det)``, the hit's
+    barycentric coordinates and distance (NaN or inf where ``det`` is 0) and the determinant
+    (> 0: the ray meets the triangle's front). A ray hits where ``u, v >= 0``, ``u + v <= 1``."""
+    p = np.cross(d, e2)
+    det = np.einsum("...k,...k->...", e1, p)
+    s = o - a
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inv = 1.0 / det
+        u = np.einsum("...k,...k->...", s, p) * inv
+        q = np.cross(s, e1)
+        v = np.einsum("...k,...k->...", np.broadcast_to(d, q.shape), q) * inv
+        t = np.einsum("...k,...k->...", e2, q) * inv
+    return u, v, t, det
 
 
 def _morton_order(X):
