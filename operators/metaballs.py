@@ -100,7 +100,7 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
         vertex_error_max_abs=result.vertex_error["max_abs"],
         target_error=float(target_error) if target_error else None,
         measure_time_s=round(result.measure_time_s, 6), cells=result.cells, flips=result.flips,
-        # critical points of the field narrower than a cell that the lattice passes through
+        # narrow critical points of the field the uniform lattice got wrong, laid through
         critical_points=int(result.critical_points),
         components=int(topo.n_components), manifold=bool(topo.is_manifold),
         oriented=bool(topo.is_oriented),

@@ -12,9 +12,10 @@ between the vertices (:mod:`.distance`); the vertex residual is ``vertex_error``
 
 The lattice: planes ``origin + i h`` along each axis, except that the field's critical points
 with a neck or gap under 1.5 cells across (:mod:`.critical`: where a thin neck, gap or ring
-could be joined or split by where the planes fall) are made lattice points, the nearest plane
-of each axis moved onto them or a plane added (``_lattice_axes``): still one rectilinear grid,
-crack-free, and each such point is sampled with the field's own sign.
+could be joined or split by where the planes fall) that a mesh marched there would put on the
+wrong side of ``T`` are made lattice points, the nearest plane of each axis moved onto them or
+a plane added (``_lattice_axes``; see ``_run`` for how a point is found wrong): still one
+rectilinear grid, crack-free, and each such point is sampled with the field's own sign.
 
 Why no cracks: the octree (the lecture's adaptive scheme) subdivides only cells whose
 conservative field interval contains the threshold (``field.interval``, an interval or
@@ -103,8 +104,9 @@ class Polygonization:
     flips : int
         Creased edges flipped to the other diagonal of their quad (:mod:`.flips`).
     critical_points : int
-        Critical points of the field with a neck or gap under 1.5 cells across, which the
-        lattice passes through (:mod:`.critical`, ``_lattice_axes``; marching cubes only).
+        Critical points of the field with a neck or gap under 1.5 cells across that the
+        uniform lattice got wrong, through which the lattice was laid (:mod:`.critical`,
+        ``_lattice_axes``; marching cubes only).
     refine : dict
         With ``target_error`` (adaptive refinement, :mod:`.refine`): ``rounds``, ``splits``
         (edges split: new vertices), ``refined_faces`` (faces cut), ``blocked``, ``flips``,
