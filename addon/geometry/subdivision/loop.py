@@ -42,7 +42,7 @@ import numpy as np
 from .. import native
 from .sharpness import INFINITE_SHARPNESS, blend_coefficients, crease_to_sharpness, decrement_sharpness
 from .refine import (LevelStencil, Refinement, check_crease_shapes, check_creases, check_scheme_args, exact_limit_operator,
-                     limit_distance, refine_positions, scheme_refinement)
+                     limit_distance, ragged_arange, refine_positions, scheme_refinement)
 from .sharpness import _CREASE, _SMOOTH, sharpen_topological as _sharpen_topological
 from .sharpness import vertex_rules as _rules
 from .sparse import CSR, LazyChain, Masks, OperatorChain
@@ -308,7 +308,18 @@ def _refine_level(topo, es, vs, beta, stencil=True, lazy=False, csr=True):
         clean_e = has_opp & (t == 0.0)
         fix = np.concatenate([np.flatnonzero(~clean_v), n + np.flatnonzero(~clean_e)])
     S = None
-    if csr or fix is None or fix.size:
+    creased = a_c.any()
+
+    def end_weights(own, e):
+        # vertex-row weight of the edge end at ``own`` of edges ``e``
+        w = a_s[own] * b[own]
+        if creased:
+            # the crease mask follows the parent's sharp edges where the parent is a crease, else the child's
+            sharp = np.where(p_rule[own] == _CREASE, es[e] > 0, ces[e] > 0)
+            w = w + a_c[own] * CREASE_VERTEX_WEIGHTS[1] * sharp
+        return w
+
+    if csr or fix is None:
         # rows: vertex v at vstart[v] (self, then its ends), edge e at n + 2E + 4e
         nnz = n + 6 * E
         ind = np.empty(nnz, dtype=np.int64)
@@ -316,16 +327,11 @@ def _refine_level(topo, es, vs, beta, stencil=True, lazy=False, csr=True):
         vstart = h.start[:-1] + np.arange(n, dtype=np.int64)
         ind[vstart] = np.arange(n, dtype=np.int64)
         dat[vstart] = self_w
-        creased = a_c.any()
+        every = np.arange(E, dtype=np.int64)
         for own, other, pos in ((lo, hi, h.pos_lo), (hi, lo, h.pos_hi)):
             slot = pos + own + 1
             ind[slot] = other
-            w = a_s[own] * b[own]
-            if creased:
-                # the crease mask follows the parent's sharp edges where the parent is a crease, else the child's
-                sharp = np.where(p_rule[own] == _CREASE, es > 0, ces > 0)
-                w = w + a_c[own] * CREASE_VERTEX_WEIGHTS[1] * sharp
-            dat[slot] = w
+            dat[slot] = end_weights(own, every)
         eb = ind[n + 2 * E:].reshape(E, 4)
         ed = dat[n + 2 * E:].reshape(E, 4)
         eb[:, 0], eb[:, 1], eb[:, 2], eb[:, 3] = lo, hi, opp_c[:, 0], opp_c[:, 1]
@@ -338,9 +344,13 @@ def _refine_level(topo, es, vs, beta, stencil=True, lazy=False, csr=True):
 
     st = None
     if stencil:
+        if S is not None:
+            fix_csr = S.take_rows(fix)
+        else:   # the same rows laid out alone (no operator assembled)
+            fix_csr = _fix_rows(h, lo, hi, opp_c, self_w, w_end, w_opp, end_weights, fix[fix < n],
+                                fix[fix >= n] - n, n)
         st = _Stencil(n, E, lo, hi, opp_c, np.where(clean_v, 1.0 - val * b, 0.0),
-                      np.where(clean_v, 8.0 * b, 0.0), fix,
-                      S.take_rows(fix) if S is not None else CSR(np.zeros(1, np.int64), fix, np.zeros(0), (0, n)))
+                      np.where(clean_v, 8.0 * b, 0.0), fix, fix_csr)
 
     child = split_topology(topo, h, slots, lazy=lazy)
     # child sharpness: halves of a parent edge inherit s - 1; face-interior edges are smooth
@@ -357,6 +367,34 @@ def _refine_level(topo, es, vs, beta, stencil=True, lazy=False, csr=True):
     # the point of an edge from a vertex to itself coincides with that vertex: pin it too
     child_vs[n + np.flatnonzero(lo == hi)] = INFINITE_SHARPNESS
     return S, child, child_es, child_vs, st
+
+
+def _fix_rows(h, lo, hi, opp, self_w, w_end, w_opp, end_weights, vrows, erows, n):
+    """Rows ``vrows`` (vertices) then ``n + erows`` (edges) of a level's CSR, as
+    :func:`_refine_level` lays the whole operator out and ``take_rows`` takes them from it (the
+    same entries, weights and order), without laying out the others: a vertex row is itself,
+    then its edge ends in (vertex, edge) order; an edge row its two ends and two opposite
+    vertices; zero weights dropped."""
+    deg = h.valence[vrows]
+    ends = ragged_arange(h.start[vrows], deg)        # (vertex, edge)-sorted end positions
+    e = h.edge_sorted[ends]
+    own = h.own_sorted[ends]
+    row_of_end = np.repeat(np.arange(vrows.size, dtype=np.int64), deg)
+    nv = vrows.size + ends.size
+    ind = np.empty(nv + 4 * erows.size, dtype=np.int64)
+    dat = np.empty(ind.size)
+    first = np.cumsum(deg) - deg + np.arange(vrows.size, dtype=np.int64)
+    ind[first] = vrows
+    dat[first] = self_w[vrows]
+    slot = np.arange(ends.size, dtype=np.int64) + row_of_end + 1
+    ind[slot] = lo[e] + hi[e] - own                  # the other end
+    dat[slot] = end_weights(own, e)
+    eb, ed = ind[nv:].reshape(-1, 4), dat[nv:].reshape(-1, 4)
+    eb[:, 0], eb[:, 1], eb[:, 2], eb[:, 3] = lo[erows], hi[erows], opp[erows, 0], opp[erows, 1]
+    ed[:, 0] = ed[:, 1] = w_end[erows]
+    ed[:, 2] = ed[:, 3] = w_opp[erows]
+    row_len = np.concatenate([deg + 1, np.full(erows.size, 4, dtype=np.int64)])
+    return _compressed(row_len, ind, dat, (vrows.size + erows.size, n))
 
 
 class _Stencil(LevelStencil):
