@@ -118,6 +118,8 @@ def triangle_edges(n, corners):
     order : (C,) int64 corners sorted by edge (stably: ``Topology.edge_corners``)
     """
     C = corners.size
+    if _native_sort(C, n):   # the same arrays in one C call
+        return native.triangle_edges(n, corners)
     t = corners.reshape(-1, 3)
     a = corners
     b = t[:, [1, 2, 0]].ravel()
