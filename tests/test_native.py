@@ -130,7 +130,7 @@ def test_side_order_is_numpys_stable_argsort(n, m):
 
 
 @pytest.mark.parametrize("n, F", [(1, 0), (3, 1), (7, 1000), (50, 700), (3000, 9000)])
-def test_triangle_edges_are_numpys_unique_sides(n, F):
+def test_side_edges_are_numpys_unique_sides(n, F):
     # the oracle: numpy's stable argsort and unique of the sides' (min, max) keys (repeated
     # vertices, repeated and non-manifold edges included at the small vertex counts)
     rng = np.random.default_rng(n + F)
@@ -138,10 +138,12 @@ def test_triangle_edges_are_numpys_unique_sides(n, F):
     a, b = corners, corners.reshape(-1, 3)[:, [1, 2, 0]].ravel()
     keys = np.minimum(a, b) * n + np.maximum(a, b)
     uniq, inverse, counts = np.unique(keys, return_inverse=True, return_counts=True)
-    edges, corner_edge, efc, order = native.triangle_edges(n, corners)
+    edges, corner_edge, efc, order = native.side_edges(n, corners)
     assert np.array_equal(order, np.argsort(keys, kind="stable"))
     assert np.array_equal(edges, np.stack([uniq // n, uniq % n], axis=1).reshape(-1, 2))
     assert np.array_equal(corner_edge, inverse) and np.array_equal(efc, counts)
+    # the same sides given as two arrays
+    assert all(np.array_equal(x, y) for x, y in zip(native.side_edges(n, a, b), (edges, corner_edge, efc, order)))
 
 
 def _topology_fields(V, offsets, corners, fans=True):

@@ -20,7 +20,7 @@ import numpy as np
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_critical", "mb_polygonize", "mb_project", "mb_mesh_distance",
            "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans",
-           "split_edges", "ls_ring_offsets", "rs_smooth", "triangle_edges"]
+           "split_edges", "ls_ring_offsets", "rs_smooth", "side_edges"]
 
 VERSION = 9  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -59,14 +59,14 @@ _SIGNATURES = {
     # and the 1-to-4 split's child edges (#17, third round)
     "advgfx_ls_split_edges": [_I64] * 3 + [_PTR] * 8,
     "advgfx_ls_ring_offsets": [_I64] * 4 + [_PTR] * 2 + [ctypes.c_double] * 2 + [_PTR] * 3,
-    "advgfx_ls_triangle_edges": [_I64] * 2 + [_PTR] * 5,
+    "advgfx_ls_side_edges": [_I64] * 2 + [_PTR] * 6,
     # the radiosity vertex target's fit (#18, ABI 9)
     "advgfx_rs_smooth": [_I64, _PTR, _PTR, _I64, ctypes.c_double, ctypes.c_double] + [_PTR] * 5 + [ctypes.c_double]
     + [_PTR] * 3,
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int,
              "advgfx_ls_split_edges": ctypes.c_int, "advgfx_rs_smooth": ctypes.c_int,
-             "advgfx_ls_triangle_edges": ctypes.c_int64}
+             "advgfx_ls_side_edges": ctypes.c_int64}
 
 
 def _load():
@@ -188,22 +188,26 @@ def split_edges(n, E, ce, own_sorted, edge_sorted, pos, slot_out, slot_in):
     return None if status else (child_edges, cedge)
 
 
-def triangle_edges(n, corners):
-    """``(edges (E, 2), corner_edge (C,), edge_face_count (E,), order (C,))`` of the triangles
-    ``corners`` (C,) with vertices in ``[0, n)``: what :func:`..subdivision.triangles.
-    triangle_edges` computes (the same arrays), in one call; ``edges`` and ``edge_face_count``
-    are the first E rows of (C,)-row buffers."""
-    corners = np.ascontiguousarray(corners, dtype=np.int64)
-    C = corners.size
-    if C % 3:
-        raise ValueError("triangle_edges: corners must fill whole triangles")
-    order, corner_edge = np.empty(C, dtype=np.int64), np.empty(C, dtype=np.int64)
-    edges, efc = np.empty((C, 2), dtype=np.int64), np.empty(C, dtype=np.int64)
-    E = _load().advgfx_ls_triangle_edges(int(n), C, _ptr(corners, np.int64), _ptr(order, np.int64),
-                                         _ptr(corner_edge, np.int64), _ptr(edges, np.int64), _ptr(efc, np.int64))
+def side_edges(n, a, b=None):
+    """``(edges (E, 2), side_edge (m,), count (E,), order (m,))`` of the sides ``(a[i], b[i])``
+    with ends in ``[0, n)``: the distinct ``(min, max)`` sorted, every side's among them, how
+    many sides each has, and ``np.argsort(min * n + max, kind="stable")``, in one call (the
+    arrays :class:`..mesh.topology.Topology` and :func:`..subdivision.triangles.triangle_edges`
+    compute). Without ``b``, ``a`` holds triangles, side ``i`` running from corner ``i`` to the
+    next of its face. ``edges`` and ``count`` are the first E rows of (m,)-row buffers."""
+    a = np.ascontiguousarray(a, dtype=np.int64)
+    b = None if b is None else np.ascontiguousarray(b, dtype=np.int64)
+    m = a.size
+    if a.ndim != 1 or (b is None and m % 3) or (b is not None and b.shape != a.shape):
+        raise ValueError("side_edges: a and b must be (m,) arrays of one length (without b: whole triangles)")
+    order, side_edge = np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64)
+    edges, count = np.empty((m, 2), dtype=np.int64), np.empty(m, dtype=np.int64)
+    E = _load().advgfx_ls_side_edges(int(n), m, _ptr(a, np.int64), None if b is None else _ptr(b, np.int64),
+                                     _ptr(order, np.int64), _ptr(side_edge, np.int64), _ptr(edges, np.int64),
+                                     _ptr(count, np.int64))
     if E < 0:
-        raise MemoryError("advgfx_ls_triangle_edges: out of memory")
-    return edges[:E], corner_edge, efc[:E], order
+        raise MemoryError("advgfx_ls_side_edges: out of memory")
+    return edges[:E], side_edge, count[:E], order
 
 
 def vertex_fans(n, corners, succ):

@@ -2196,56 +2196,58 @@ void advgfx_ls_ring_offsets(int64_t n, int64_t F, int64_t size, int64_t k, const
 }
 
 /* ======================================================================================== *
- * The edges of a triangle mesh (#17, h_ops, fourth round): subdivision.triangles.
- * triangle_edges, whose numpy form (the side keys, a counting sort, a dozen whole-array
- * passes over fresh arrays) is a third of Loop's and Butterfly's topology step, in one call.
- * Prefixed advgfx_ls_ as the sections above.
+ * The edges of a mesh (#17, h_ops, fourth round): mesh.topology.Topology's edges and
+ * subdivision.triangles.triangle_edges, whose numpy forms (the side keys, a counting sort, a
+ * dozen whole-array passes over fresh arrays) are a third of Loop's and Butterfly's topology
+ * step and most of a refined Doo-Sabin mesh's edges, in one call. Prefixed advgfx_ls_ as the
+ * sections above.
  * ======================================================================================== */
 
-/* The sides of C / 3 triangles (corners laid out face by face; side i runs from corner i to
- * the next corner of its face) sorted stably by (min, max) of their ends: order (C,), equal to
- * np.argsort(min * n + max, kind="stable"); corner_edge (C,) the rank of every side's (min,
- * max) among the distinct ones; edges (C, 2) and efc (C,) in their first E rows: the distinct
- * (min, max) in that order and how many sides each has. Returns E, or -1 when out of memory. */
-int64_t advgfx_ls_triangle_edges(int64_t n, int64_t C, const int64_t *corners, int64_t *order,
-                                 int64_t *corner_edge, int64_t *edges, int64_t *efc)
+/* The m sides (a[i], b[i]) sorted stably by (min, max) of their ends, every end in [0, n);
+ * with b NULL, a holds triangles (m corners laid out face by face) and side i runs from
+ * corner i to the next corner of its face. Writes order (m,), equal to np.argsort(min * n +
+ * max, kind="stable"); side_edge (m,) the rank of every side's (min, max) among the distinct
+ * ones; edges (m, 2) and count (m,) in their first E rows: the distinct (min, max) in that
+ * order and how many sides each has. Returns E, or -1 when out of memory. */
+int64_t advgfx_ls_side_edges(int64_t n, int64_t m, const int64_t *a, const int64_t *b, int64_t *order,
+                             int64_t *side_edge, int64_t *edges, int64_t *count)
 {
-#define LS_NEXT(i) ((i) % 3 == 2 ? (i) - 2 : (i) + 1)
-#define LS_LO(i) (corners[i] < corners[LS_NEXT(i)] ? corners[i] : corners[LS_NEXT(i)])
-#define LS_HI(i) (corners[i] < corners[LS_NEXT(i)] ? corners[LS_NEXT(i)] : corners[i])
-    int64_t *count = (int64_t *)malloc((size_t)(n + 1) * sizeof(int64_t));
-    int64_t *tmp = (int64_t *)malloc((size_t)(C > 0 ? C : 1) * sizeof(int64_t));
+#define LS_OTHER(i) (b ? b[i] : a[(i) % 3 == 2 ? (i) - 2 : (i) + 1])
+#define LS_LO(i) (a[i] < LS_OTHER(i) ? a[i] : LS_OTHER(i))
+#define LS_HI(i) (a[i] < LS_OTHER(i) ? LS_OTHER(i) : a[i])
+    int64_t *slot = (int64_t *)malloc((size_t)(n + 1) * sizeof(int64_t));
+    int64_t *tmp = (int64_t *)malloc((size_t)(m > 0 ? m : 1) * sizeof(int64_t));
     int64_t E = 0;
-    if (!count || !tmp) {
-        free(count);
+    if (!slot || !tmp) {
+        free(slot);
         free(tmp);
         return -1;
     }
-    memset(count, 0, (size_t)(n + 1) * sizeof(int64_t));       /* by the larger end */
-    for (int64_t i = 0; i < C; ++i) count[LS_HI(i) + 1]++;
-    for (int64_t v = 0; v < n; ++v) count[v + 1] += count[v];
-    for (int64_t i = 0; i < C; ++i) tmp[count[LS_HI(i)]++] = i;
-    memset(count, 0, (size_t)(n + 1) * sizeof(int64_t));       /* then the smaller, stably */
-    for (int64_t i = 0; i < C; ++i) count[LS_LO(i) + 1]++;
-    for (int64_t v = 0; v < n; ++v) count[v + 1] += count[v];
-    for (int64_t j = 0; j < C; ++j) {
+    memset(slot, 0, (size_t)(n + 1) * sizeof(int64_t));       /* by the larger end */
+    for (int64_t i = 0; i < m; ++i) slot[LS_HI(i) + 1]++;
+    for (int64_t v = 0; v < n; ++v) slot[v + 1] += slot[v];
+    for (int64_t i = 0; i < m; ++i) tmp[slot[LS_HI(i)]++] = i;
+    memset(slot, 0, (size_t)(n + 1) * sizeof(int64_t));       /* then the smaller, stably */
+    for (int64_t i = 0; i < m; ++i) slot[LS_LO(i) + 1]++;
+    for (int64_t v = 0; v < n; ++v) slot[v + 1] += slot[v];
+    for (int64_t j = 0; j < m; ++j) {
         int64_t i = tmp[j];
-        order[count[LS_LO(i)]++] = i;
+        order[slot[LS_LO(i)]++] = i;
     }
-    for (int64_t r = 0; r < C; ++r) {
+    for (int64_t r = 0; r < m; ++r) {
         int64_t i = order[r], lo = LS_LO(i), hi = LS_HI(i);
         if (!E || edges[2 * (E - 1)] != lo || edges[2 * (E - 1) + 1] != hi) {
             edges[2 * E] = lo;
             edges[2 * E + 1] = hi;
-            efc[E++] = 0;
+            count[E++] = 0;
         }
-        efc[E - 1]++;
-        corner_edge[i] = E - 1;
+        count[E - 1]++;
+        side_edge[i] = E - 1;
     }
-    free(count);
+    free(slot);
     free(tmp);
     return E;
-#undef LS_NEXT
+#undef LS_OTHER
 #undef LS_LO
 #undef LS_HI
 }

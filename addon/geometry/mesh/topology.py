@@ -219,6 +219,15 @@ class Topology:
     def _edges_and_corner_edge(self):
         a = self.corners
         b = self.corners[self.corner_next]
+        if not self.extra_edges.size and _native_sort(a.size, self.n_verts):
+            # the same arrays in one C call
+            edges, corner_edge, count, order = native.side_edges(self.n_verts, a, b)
+            self.__dict__.setdefault("edge_face_count", count)
+            if "edge_corners" not in self.__dict__:
+                offs = np.zeros(len(edges) + 1, dtype=np.int64)
+                np.cumsum(count, out=offs[1:])
+                self.__dict__["edge_corners"] = (offs, order)
+            return edges, corner_edge
         if self.extra_edges.size:
             a = np.concatenate([a, self.extra_edges[:, 0]])
             b = np.concatenate([b, self.extra_edges[:, 1]])

@@ -119,7 +119,7 @@ def triangle_edges(n, corners):
     """
     C = corners.size
     if _native_sort(C, n):   # the same arrays in one C call
-        return native.triangle_edges(n, corners)
+        return native.side_edges(n, corners)
     t = corners.reshape(-1, 3)
     a = corners
     b = t[:, [1, 2, 0]].ravel()
