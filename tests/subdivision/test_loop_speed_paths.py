@@ -12,6 +12,7 @@ pymeshlab, trimesh and igl in test_loop.py.
 """
 
 import glob
+import itertools
 import os
 
 import numpy as np
@@ -187,3 +188,25 @@ def test_butterfly_stencils_equal_csr(rules):
     check_paths(ref, V)
     np.testing.assert_array_equal(ref.apply(V)[: len(V)], V)   # interpolating, bit for bit
     assert done >= 10
+
+
+def test_lazy_split_knows_its_degrees_and_corner_counts():
+    # a lazily split level's vertex degrees and corner counts, taken from the parent's, are
+    # those of a topology that sorts the child's own corners (before and after its edges are
+    # derived; with and without the parent's corner counts known)
+    from addon.geometry.subdivision.triangles import split_topology, triangulate_faces
+
+    V, offsets, corners = meshes.grid(4)
+    tris, _ = triangulate_faces(offsets, corners)
+    cases = [meshes.icosphere(2), meshes.torus(6, 5, triangles=True), (V, np.arange(0, tris.size + 1, 3), tris.ravel())]
+    for (V, offsets, corners), known in itertools.product(cases, (False, True)):
+        topo, _ = triangle_topology(len(V), offsets, corners)
+        if known:
+            topo.vertex_corner_count
+        for derive_first in (False, True):
+            child = split_topology(topo, lazy=True)
+            if derive_first:
+                child.edges
+            oracle = Topology(child.n_verts, child.offsets, child.corners)
+            np.testing.assert_array_equal(child.vertex_degree, oracle.vertex_degree)
+            np.testing.assert_array_equal(child.vertex_corner_count, np.bincount(child.corners, minlength=child.n_verts))

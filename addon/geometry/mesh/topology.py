@@ -306,6 +306,11 @@ class Topology:
         """(n,) number of edges at each vertex."""
         return np.bincount(self.edges.ravel(), minlength=self.n_verts)
 
+    @cached_property
+    def vertex_corner_count(self):
+        """(n,) number of corners at each vertex (its faces, counted with repeats)."""
+        return np.bincount(self.corners, minlength=self.n_verts)
+
     # -- manifold pairs and orientation -------------------------------------------------
     @cached_property
     def _manifold_pairs(self):

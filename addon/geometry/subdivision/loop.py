@@ -182,7 +182,7 @@ def _limit_offsets(topo, es, vs, beta, manifold, V):
     if topo.n_faces and np.any(topo.face_sizes != 3):   # (refined levels are triangles)
         return _limit_operator(topo, es, vs, beta, local=True) @ V - V
     rule = _rules(topo, es, vs)
-    clean = (rule == _SMOOTH) & (np.bincount(corners, minlength=n) == topo.vertex_degree)
+    clean = (rule == _SMOOTH) & (topo.vertex_corner_count == topo.vertex_degree)
     if not manifold:
         edges, ce = topo.edges, topo.corner_edge
         side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
@@ -294,7 +294,7 @@ def _refine_level(topo, es, vs, beta, stencil=True, lazy=False, csr=True):
     ces = decrement_sharpness(es)
     cvs = decrement_sharpness(vs)
     a_s, a_c, a_k, p_rule = _vertex_coefficients(topo, es, vs, ces, cvs, valence)
-    n_faces_at = np.bincount(topo.corners, minlength=n)
+    n_faces_at = topo.vertex_corner_count
     if np.any((a_s > 0) & (n_faces_at != valence)):
         raise RuntimeError("internal: smooth rule on a boundary or non-manifold vertex")
     val = np.maximum(valence, 1).astype(np.float64)

@@ -270,7 +270,9 @@ def split_topology(topo, halves=None, slots=None, lazy=False):
     offsets = np.arange(0, 12 * F + 1, 3, dtype=np.int64)
     derive = _ChildEdges(n, E, ce, h, slot_out, slot_in)
     if lazy:
-        return _SplitTopology(n + E, offsets, tris, derive)
+        # (the parent's counts, not the parent: a cached refinement holds its last level only)
+        return _SplitTopology(n + E, offsets, tris, derive,
+                              (h.valence, topo.__dict__.get("vertex_corner_count"), topo.edge_face_count))
     edges = derive()
     if edges is None:
         # two faces sharing two edges at one vertex: derive those rare meshes' edges by sorting
@@ -326,18 +328,38 @@ class _ChildEdges:
 
 
 class _SplitTopology(Topology):
-    """A split's :class:`Topology` whose edges are derived from the parent's on first use."""
+    """A split's :class:`Topology` whose edges are derived from the parent's on first use, and
+    whose vertex degrees and corner counts are known from the parent's ``counts`` (its vertex
+    degrees, corner counts or None, edge face counts): a parent vertex keeps one half of each
+    of its edges and one corner per parent corner; an edge point has its two halves and, per
+    face on the edge, two face-interior edges and three corners."""
 
-    def __init__(self, n_verts, offsets, corners, derive):
+    def __init__(self, n_verts, offsets, corners, derive, counts):
         super().__init__(n_verts, offsets, corners)
         self._derive = derive
+        self._counts = counts
 
     @cached_property
     def _edges_and_corner_edge(self):
         derived, self._derive = self._derive(), None
         if derived is None:   # not reachable under split_topology's ``lazy`` precondition
+            self._counts = None
             return Topology(self.n_verts, self.offsets, self.corners)._edges_and_corner_edge
         return derived
+
+    @cached_property
+    def vertex_degree(self):
+        if self._counts is None:
+            return np.bincount(self.edges.ravel(), minlength=self.n_verts)
+        degree, _, efc = self._counts
+        return np.concatenate([degree, 2 + 2 * efc])
+
+    @cached_property
+    def vertex_corner_count(self):
+        if self._counts is None or self._counts[1] is None:
+            return np.bincount(self.corners, minlength=self.n_verts)
+        _, count, efc = self._counts
+        return np.concatenate([count, 3 * efc])
 
     @property
     def n_edges(self):
