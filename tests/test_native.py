@@ -146,6 +146,23 @@ def test_side_edges_are_numpys_unique_sides(n, F):
     assert all(np.array_equal(x, y) for x, y in zip(native.side_edges(n, a, b), (edges, corner_edge, efc, order)))
 
 
+@pytest.mark.parametrize("n, m, k", [(1, 0, 3), (5, 3, 1), (200, 150, 3), (40, 30, 5)])
+def test_midpoint_moves_are_the_numpy_expressions_bit_for_bit(n, m, k):
+    from addon.geometry.mesh.bounds import largest_row_norm
+
+    rng = np.random.default_rng(n + m + k)
+    X = rng.normal(size=(n, k)) * 10.0 ** rng.integers(-9, 10, (n, 1))    # 1e-9 .. 1e9 scales
+    a, b = rng.integers(0, n, m), rng.integers(0, n, m)
+    first = n - m
+    move, top = native.midpoint_moves(X, first, a, b)
+    assert move == largest_row_norm(X[first:first + m] - 0.5 * (X[a] + X[b]))
+    assert top == np.abs(X).max(initial=0.0)
+    assert native.midpoint_moves(X, first, a, b, largest=False) == (move, 0.0)
+    if m:
+        X[first] = np.nan
+        assert np.isnan(native.midpoint_moves(X, first, a, b)).all()
+
+
 def _topology_fields(V, offsets, corners, fans=True):
     from addon.geometry.subdivision.sharpness import _vertex_fans_by_walking
 

@@ -20,7 +20,7 @@ import numpy as np
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_critical", "mb_polygonize", "mb_project", "mb_mesh_distance",
            "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans",
-           "split_edges", "ls_ring_offsets", "rs_smooth", "side_edges"]
+           "split_edges", "ls_ring_offsets", "rs_smooth", "side_edges", "midpoint_moves"]
 
 VERSION = 9  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -60,13 +60,15 @@ _SIGNATURES = {
     "advgfx_ls_split_edges": [_I64] * 3 + [_PTR] * 8,
     "advgfx_ls_ring_offsets": [_I64] * 4 + [_PTR] * 2 + [ctypes.c_double] * 2 + [_PTR] * 3,
     "advgfx_ls_side_edges": [_I64] * 2 + [_PTR] * 6,
+    "advgfx_ls_midpoint_moves": [_I64] * 3 + [_PTR] * 2 + [_I64] + [_PTR] * 2,
     # the radiosity vertex target's fit (#18, ABI 9)
     "advgfx_rs_smooth": [_I64, _PTR, _PTR, _I64, ctypes.c_double, ctypes.c_double] + [_PTR] * 5 + [ctypes.c_double]
     + [_PTR] * 3,
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int,
              "advgfx_ls_split_edges": ctypes.c_int, "advgfx_rs_smooth": ctypes.c_int,
-             "advgfx_ls_side_edges": ctypes.c_int64}
+             "advgfx_ls_side_edges": ctypes.c_int64,
+             "advgfx_ls_midpoint_moves": ctypes.c_double}
 
 
 def _load():
@@ -208,6 +210,24 @@ def side_edges(n, a, b=None):
     if E < 0:
         raise MemoryError("advgfx_ls_side_edges: out of memory")
     return edges[:E], side_edge, count[:E], order
+
+
+def midpoint_moves(X, first, a, b, largest=True):
+    """``(largest_row_norm(X[first:first + m] - 0.5 * (X[a] + X[b])), np.abs(X).max(initial=0.0))``
+    of the (n, k) values ``X`` and the (m,) ends ``a``, ``b`` (the same numbers: the same
+    operations in the same order, without the temporaries; NaN where numpy's would be);
+    without ``largest`` the second is 0.0 (not computed)."""
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    a = np.ascontiguousarray(a, dtype=np.int64)
+    b = np.ascontiguousarray(b, dtype=np.int64)
+    if X.ndim != 2 or a.shape != b.shape or a.ndim != 1 or first + a.size > len(X) or first < 0:
+        raise ValueError("midpoint_moves: X must be (n, k) with rows first .. first + m and a, b (m,)")
+    if a.size and (min(a.min(), b.min()) < 0 or max(a.max(), b.max()) >= len(X)):
+        raise ValueError("midpoint_moves: ends out of range")
+    top = ctypes.c_double()
+    sq = _load().advgfx_ls_midpoint_moves(a.size, X.shape[1], int(first), _ptr(a, np.int64), _ptr(b, np.int64),
+                                          len(X) if largest else 0, _ptr(X, np.float64), ctypes.addressof(top))
+    return float(np.sqrt(sq)), float(top.value)
 
 
 def vertex_fans(n, corners, succ):

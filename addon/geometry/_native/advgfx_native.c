@@ -2252,6 +2252,36 @@ int64_t advgfx_ls_side_edges(int64_t n, int64_t m, const int64_t *a, const int64
 #undef LS_HI
 }
 
+/* Butterfly's level-change estimate (#17, fourth round): the largest squared length over
+ * r < m of X[first + r] - 0.5 (X[a[r]] + X[b[r]]) (k columns; the squares summed column by
+ * column from 0, as mesh.bounds.largest_row_norm does; NaN if any is NaN), and in *abs_max
+ * the largest |x| of the first n rows of X (0 when there are none): the numpy form's
+ * whole-array temporaries, without them (the same operations in the same order). */
+double advgfx_ls_midpoint_moves(int64_t m, int64_t k, int64_t first, const int64_t *a, const int64_t *b,
+                                int64_t n, const double *X, double *abs_max)
+{
+    double best = 0.0, top = 0.0;
+    int nan = 0;
+    for (int64_t r = 0; r < m; ++r) {
+        const double *xa = X + a[r] * k, *xb = X + b[r] * k, *xe = X + (first + r) * k;
+        double sq = 0.0;
+        for (int64_t d = 0; d < k; ++d) {
+            double mid = 0.5 * (xa[d] + xb[d]);
+            double t = xe[d] - mid;
+            sq += t * t;
+        }
+        if (sq != sq) nan = 1;
+        else if (sq > best) best = sq;
+    }
+    for (int64_t i = 0; i < n * k; ++i) {
+        double v = fabs(X[i]);
+        if (v != v) nan = 1;
+        else if (v > top) top = v;
+    }
+    *abs_max = nan ? NAN : top;
+    return nan ? NAN : best;
+}
+
 /* ======================================================================================== *
  * Radiosity vertex target (#18, h_rad): every vertex from a local quadratic fit of its
  * window on the same sheet (radiosity/smoothing.py, whose numpy form this follows step by

@@ -43,6 +43,7 @@ import numpy as np
 
 from .triangles import (_compressed, _corner_slots, _Halves, opposite_vertices, split_topology,
                         triangle_topology)
+from .. import native
 from .refine import LevelStencil, Refinement, check_scheme_args, refine_positions, scheme_refinement
 from .sparse import CSR, OperatorChain
 from ..mesh.bounds import bounding_box_diagonal, largest_row_norm
@@ -228,9 +229,16 @@ def level_change_estimate(V_refined, ref, diagonal=None):
     stencils = ref.stencils or []
     if diagonal is None:
         diagonal = bounding_box_diagonal(X)
-    moves = [largest_row_norm(X[st.n:st.n + st.E] - 0.5 * (X[st.cols[0]] + X[st.cols[1]]))
-             for st in stencils[-2:]]
-    scale = max(float(diagonal), float(np.abs(X).max(initial=0.0)))
+    if native.available() and X.ndim == 2:   # the same numbers without the temporaries
+        last = stencils[-2:]
+        found = [native.midpoint_moves(X, st.n, st.cols[0], st.cols[1], st is last[-1]) for st in last]
+        moves = [move for move, _ in found]
+        top = found[-1][1] if found else float(np.abs(X).max(initial=0.0))
+    else:
+        moves = [largest_row_norm(X[st.n:st.n + st.E] - 0.5 * (X[st.cols[0]] + X[st.cols[1]]))
+                 for st in stencils[-2:]]
+        top = float(np.abs(X).max(initial=0.0))
+    scale = max(float(diagonal), top)
     if not moves or moves[-1] <= 1e-12 * scale:
         return level_change(X, ref, diagonal)
     rate = 2.0 if len(moves) < 2 else min(max(moves[0] / moves[1], 2.0), 4.0)
