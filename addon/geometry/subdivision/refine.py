@@ -502,4 +502,4 @@ def refine_corner_values(refiner, offsets, corners, values, split_fans=False, **
     """
     vertex_values, value_index, _ = corner_topology(offsets, corners, values, split_fans)
     ref = refiner(len(vertex_values), offsets, value_index, **options)
-    return ref.apply(vertex_values)[ref.corners]
+    return np.take(ref.apply(vertex_values), ref.corners, axis=0)   # (faster than fancy indexing)

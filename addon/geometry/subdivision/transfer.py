@@ -101,7 +101,8 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
             vertex_values, value_index, n_split = corner_topology(arrays.offsets, arrays.corners, flat,
                                                                   split_fans)
             corner_ref = corner_refiner(len(vertex_values), arrays.offsets, value_index)
-            values = corner_ref.apply(vertex_values)[corner_ref.corners]
+            # (np.take: numpy's row gather by fancy indexing is ~10x slower on (C', 2) values)
+            values = np.take(corner_ref.apply(vertex_values), corner_ref.corners, axis=0)
             if n_split:
                 split[attr_name] = n_split
         elif corner_ops.ops:
