@@ -428,7 +428,7 @@ def corner_topology(offsets, corners, values, split_fans=False):
             fan = value_topo.corner_fan   # one label per (value vertex, fan), 0..k-1
             parent = np.empty(int(fan.max()) + 1, dtype=np.int64)
             parent[fan] = value_index
-            vertex_values, value_index = vertex_values[parent], fan
+            vertex_values, value_index = np.take(vertex_values, parent, axis=0), fan
     return vertex_values, value_index, split
 
 
@@ -455,7 +455,7 @@ def _weld(corners, values):
         differs |= column != column[rep]
     other = np.flatnonzero(differs)
     value_index = vertex_id[corners]
-    vertex_values = values[representative[used]]
+    vertex_values = np.take(values, representative[used], axis=0)   # (np.take: faster than fancy indexing)
     if other.size:
         keyed = np.concatenate([corners[other, None].astype(np.float64), values[other]], axis=1)
         uniq, inverse = _unique_rows(keyed)
