@@ -210,3 +210,26 @@ def test_lazy_split_knows_its_degrees_and_corner_counts():
             oracle = Topology(child.n_verts, child.offsets, child.corners)
             np.testing.assert_array_equal(child.vertex_degree, oracle.vertex_degree)
             np.testing.assert_array_equal(child.vertex_corner_count, np.bincount(child.corners, minlength=child.n_verts))
+
+
+@pytest.mark.parametrize("name", ALL_SHAPES)
+def test_fix_rows_alone_are_the_whole_operators_rows(name):
+    # without an assembled operator a level lays out only its stencil's fix rows: the very
+    # rows (entries, weights, order) the whole CSR gives through take_rows
+    from addon.geometry.subdivision.loop import _refine_level
+    from addon.geometry.subdivision.sharpness import crease_to_sharpness, sharpen_topological
+
+    V, offsets, corners, ec, vc = load_shape(name)
+    if not np.all(np.diff(offsets) == 3):
+        return
+    topo, _ = triangle_topology(len(V), offsets, corners)
+    es = crease_to_sharpness(ec) if ec is not None else np.zeros(topo.n_edges)
+    vs = crease_to_sharpness(vc) if vc is not None else np.zeros(len(V))
+    for boundary in ("ALL", "PRESERVE_CORNERS"):
+        e, v = sharpen_topological(topo, es, vs, boundary)
+        for beta in ("LOOP", "WARREN"):
+            whole = _refine_level(topo, e, v, beta, csr=True)[4].fix
+            alone = _refine_level(topo, e, v, beta, csr=False)[4].fix
+            assert whole.shape == alone.shape
+            for field in ("indptr", "indices", "data"):
+                np.testing.assert_array_equal(getattr(whole, field), getattr(alone, field))
