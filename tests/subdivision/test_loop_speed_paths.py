@@ -198,7 +198,8 @@ def test_lazy_split_knows_its_degrees_and_corner_counts():
 
     V, offsets, corners = meshes.grid(4)
     tris, _ = triangulate_faces(offsets, corners)
-    cases = [meshes.icosphere(2), meshes.torus(6, 5, triangles=True), (V, np.arange(0, tris.size + 1, 3), tris.ravel())]
+    cases = [meshes.icosphere(2), meshes.torus(6, 5, triangles=True),
+             (V, np.arange(0, tris.size + 1, 3), tris.ravel())]
     for (V, offsets, corners), known in itertools.product(cases, (False, True)):
         topo, _ = triangle_topology(len(V), offsets, corners)
         if known:
@@ -209,7 +210,8 @@ def test_lazy_split_knows_its_degrees_and_corner_counts():
                 child.edges
             oracle = Topology(child.n_verts, child.offsets, child.corners)
             np.testing.assert_array_equal(child.vertex_degree, oracle.vertex_degree)
-            np.testing.assert_array_equal(child.vertex_corner_count, np.bincount(child.corners, minlength=child.n_verts))
+            np.testing.assert_array_equal(child.vertex_corner_count,
+                                          np.bincount(child.corners, minlength=child.n_verts))
 
 
 @pytest.mark.parametrize("name", ALL_SHAPES)
