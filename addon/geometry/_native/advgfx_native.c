@@ -2196,6 +2196,93 @@ void advgfx_ls_ring_offsets(int64_t n, int64_t F, int64_t size, int64_t k, const
 }
 
 /* ======================================================================================== *
+ * The edges of a mesh (#17, h_ops, fourth round): mesh.topology.Topology's edges and
+ * subdivision.triangles.triangle_edges, whose numpy forms (the side keys, a counting sort, a
+ * dozen whole-array passes over fresh arrays) are a third of Loop's and Butterfly's topology
+ * step and most of a refined Doo-Sabin mesh's edges, in one call. Prefixed advgfx_ls_ as the
+ * sections above.
+ * ======================================================================================== */
+
+/* The m sides (a[i], b[i]) sorted stably by (min, max) of their ends, every end in [0, n);
+ * with b NULL, a holds triangles (m corners laid out face by face) and side i runs from
+ * corner i to the next corner of its face. Writes order (m,), equal to np.argsort(min * n +
+ * max, kind="stable"); side_edge (m,) the rank of every side's (min, max) among the distinct
+ * ones; edges (m, 2) and count (m,) in their first E rows: the distinct (min, max) in that
+ * order and how many sides each has. Returns E, or -1 when out of memory. */
+int64_t advgfx_ls_side_edges(int64_t n, int64_t m, const int64_t *a, const int64_t *b, int64_t *order,
+                             int64_t *side_edge, int64_t *edges, int64_t *count)
+{
+#define LS_OTHER(i) (b ? b[i] : a[(i) % 3 == 2 ? (i) - 2 : (i) + 1])
+#define LS_LO(i) (a[i] < LS_OTHER(i) ? a[i] : LS_OTHER(i))
+#define LS_HI(i) (a[i] < LS_OTHER(i) ? LS_OTHER(i) : a[i])
+    int64_t *slot = (int64_t *)malloc((size_t)(n + 1) * sizeof(int64_t));
+    int64_t *tmp = (int64_t *)malloc((size_t)(m > 0 ? m : 1) * sizeof(int64_t));
+    int64_t E = 0;
+    if (!slot || !tmp) {
+        free(slot);
+        free(tmp);
+        return -1;
+    }
+    memset(slot, 0, (size_t)(n + 1) * sizeof(int64_t));       /* by the larger end */
+    for (int64_t i = 0; i < m; ++i) slot[LS_HI(i) + 1]++;
+    for (int64_t v = 0; v < n; ++v) slot[v + 1] += slot[v];
+    for (int64_t i = 0; i < m; ++i) tmp[slot[LS_HI(i)]++] = i;
+    memset(slot, 0, (size_t)(n + 1) * sizeof(int64_t));       /* then the smaller, stably */
+    for (int64_t i = 0; i < m; ++i) slot[LS_LO(i) + 1]++;
+    for (int64_t v = 0; v < n; ++v) slot[v + 1] += slot[v];
+    for (int64_t j = 0; j < m; ++j) {
+        int64_t i = tmp[j];
+        order[slot[LS_LO(i)]++] = i;
+    }
+    for (int64_t r = 0; r < m; ++r) {
+        int64_t i = order[r], lo = LS_LO(i), hi = LS_HI(i);
+        if (!E || edges[2 * (E - 1)] != lo || edges[2 * (E - 1) + 1] != hi) {
+            edges[2 * E] = lo;
+            edges[2 * E + 1] = hi;
+            count[E++] = 0;
+        }
+        count[E - 1]++;
+        side_edge[i] = E - 1;
+    }
+    free(slot);
+    free(tmp);
+    return E;
+#undef LS_OTHER
+#undef LS_LO
+#undef LS_HI
+}
+
+/* Butterfly's level-change estimate (#17, fourth round): the largest squared length over
+ * r < m of X[first + r] - 0.5 (X[a[r]] + X[b[r]]) (k columns; the squares summed column by
+ * column from 0, as mesh.bounds.largest_row_norm does; NaN if any is NaN), and in *abs_max
+ * the largest |x| of the first n rows of X (0 when there are none): the numpy form's
+ * whole-array temporaries, without them (the same operations in the same order). */
+double advgfx_ls_midpoint_moves(int64_t m, int64_t k, int64_t first, const int64_t *a, const int64_t *b,
+                                int64_t n, const double *X, double *abs_max)
+{
+    double best = 0.0, top = 0.0;
+    int nan = 0;
+    for (int64_t r = 0; r < m; ++r) {
+        const double *xa = X + a[r] * k, *xb = X + b[r] * k, *xe = X + (first + r) * k;
+        double sq = 0.0;
+        for (int64_t d = 0; d < k; ++d) {
+            double mid = 0.5 * (xa[d] + xb[d]);
+            double t = xe[d] - mid;
+            sq += t * t;
+        }
+        if (sq != sq) nan = 1;
+        else if (sq > best) best = sq;
+    }
+    for (int64_t i = 0; i < n * k; ++i) {
+        double v = fabs(X[i]);
+        if (v != v) nan = 1;
+        else if (v > top) top = v;
+    }
+    *abs_max = nan ? NAN : top;
+    return nan ? NAN : best;
+}
+
+/* ======================================================================================== *
  * Radiosity vertex target (#18, h_rad): every vertex from a local quadratic fit of its
  * window on the same sheet (radiosity/smoothing.py, whose numpy form this follows step by
  * step; the 6 x 6 inverse is the AO fit's). Everything of this section is prefixed advgfx_rs_.
