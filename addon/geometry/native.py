@@ -48,6 +48,7 @@ _SIGNATURES = {
                                         ctypes.c_double, _I64, _PTR, _PTR],
     "advgfx_mb_mesh_distance_n": [_PTR] * 7 + [_I64, _PTR, _I64, _PTR, _PTR, _I64, _I64, _PTR, _PTR],
     "advgfx_mb_closed_topology": [_I64, _I64] + [_PTR] * 4,
+    "advgfx_mb_crossings": [_PTR, _I64, _PTR, _I64, _PTR, _PTR, _PTR],
     "advgfx_mb_flip_creases": [_PTR] * 7 + [_I64, _I64, _PTR, _PTR, _I64, _PTR],
     # the AO image target's texel fit (#21, ABI 7)
     "advgfx_sm_smooth": [_I64, _I64, _I64] + [_PTR] * 6 + [ctypes.c_double] + [_PTR] * 3,
@@ -64,7 +65,8 @@ _SIGNATURES = {
     + [_PTR] * 3,
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int,
-             "advgfx_ls_split_edges": ctypes.c_int, "advgfx_rs_smooth": ctypes.c_int}
+             "advgfx_ls_split_edges": ctypes.c_int, "advgfx_rs_smooth": ctypes.c_int,
+             "advgfx_mb_crossings": ctypes.c_int64}
 
 
 def _load():
@@ -468,6 +470,20 @@ def mb_closed_topology(n, tri):
     if stats[0] < 0:
         raise MemoryError("advgfx_mb_closed_topology: out of memory")
     return (edges, corner_edge, int(stats[1])) if stats[0] == 1 else None
+
+
+def mb_crossings(V, tri, P, Q):
+    """``implicit.polygonize._crossings`` in C: how many triangles ``tri`` (F, 3) of ``V`` each
+    segment ``P``-``Q`` (m, 3) crosses, (m,) int64."""
+    V = np.ascontiguousarray(V, dtype=np.float64).reshape(-1, 3)
+    tri = np.ascontiguousarray(tri, dtype=np.int64).reshape(-1, 3)
+    P = np.ascontiguousarray(P, dtype=np.float64).reshape(-1, 3)
+    Q = np.ascontiguousarray(Q, dtype=np.float64).reshape(-1, 3)
+    out = np.zeros(len(P), dtype=np.int64)
+    if _load().advgfx_mb_crossings(V.ctypes.data, len(tri), tri.ctypes.data, len(P),
+                                   P.ctypes.data, Q.ctypes.data, out.ctypes.data) < 0:
+        raise MemoryError("advgfx_mb_crossings: out of memory")
+    return out
 
 
 def mb_flip_creases(packed, V, tri, normals, T, min_dot, gain, rounds):

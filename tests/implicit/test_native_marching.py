@@ -158,3 +158,21 @@ def test_crease_flips_in_c_are_the_numpy_flips():
                                                   p.normals))
     assert fast[1] == slow[1] > 0 and fast[2] == slow[2]
     np.testing.assert_array_equal(fast[0], slow[0])
+
+
+def test_segment_crossings_in_c_are_the_numpy_counts():
+    from addon.geometry.implicit.polygonize import _crossings
+
+    rng = np.random.default_rng(2)
+    f = metaball_field(rng.uniform(0, 5, (14, 3)), radius=1.5, stiffness=2.0, threshold=0.6,
+                       negative=[True, True] + [False] * 12)
+    p = polygonize(f, 0.2, measure=False)  # flipped: triangles no longer in slab order
+    V, tri = p.positions, p.corners.reshape(-1, 3)
+    P = V[rng.integers(0, len(V), 400)] + rng.normal(0, 0.15, (400, 3))
+    Q = P + rng.normal(0, 0.2, (400, 3))
+    Q[:5] = P[:5]  # empty segments
+    P[5:10], Q[5:10] = -50.0, -49.0  # far below the mesh
+    P[10:30], Q[10:30] = rng.uniform(-2, 7, (20, 3)), rng.uniform(-2, 7, (20, 3))  # long ones
+    fast, slow = _both(lambda: _crossings(V, tri, P, Q))
+    np.testing.assert_array_equal(fast, slow)
+    assert (slow > 0).sum() > 50 and (slow > 1).any() and (slow[:10] == 0).all()

@@ -1839,6 +1839,94 @@ done:
     free(off); free(out); free(twin);
 }
 
+/* ---- #16: the mesh-side test of the critical-point check (polygonize._crossings) ---------- */
+
+/* the crossing of segment p-q with triangle (A, B, C): occlusion.raycast.ray_triangle's
+ * Moller-Trumbore arithmetic, a crossing where det != 0, u, v >= 0, u + v <= 1, 0 < t < 1;
+ * only for a triangle whose box meets the segment's */
+static int mb_segment_crosses(const double *p, const double *q, const double *A, const double *B,
+                              const double *C)
+{
+    for (int a = 0; a < 3; ++a) {
+        double lo = A[a] < B[a] ? A[a] : B[a], hi = A[a] > B[a] ? A[a] : B[a];
+        lo = C[a] < lo ? C[a] : lo;
+        hi = C[a] > hi ? C[a] : hi;
+        if (lo > (p[a] > q[a] ? p[a] : q[a]) || hi < (p[a] < q[a] ? p[a] : q[a])) return 0;
+    }
+    const double d[3] = {q[0] - p[0], q[1] - p[1], q[2] - p[2]};
+    const double e1[3] = {B[0] - A[0], B[1] - A[1], B[2] - A[2]};
+    const double e2[3] = {C[0] - A[0], C[1] - A[1], C[2] - A[2]};
+    const double pv[3] = {d[1] * e2[2] - d[2] * e2[1], d[2] * e2[0] - d[0] * e2[2],
+                          d[0] * e2[1] - d[1] * e2[0]};
+    const double det = e1[0] * pv[0] + e1[1] * pv[1] + e1[2] * pv[2];
+    if (det == 0.0) return 0;
+    const double inv = 1.0 / det, s[3] = {p[0] - A[0], p[1] - A[1], p[2] - A[2]};
+    const double u = (s[0] * pv[0] + s[1] * pv[1] + s[2] * pv[2]) * inv;
+    const double qv[3] = {s[1] * e1[2] - s[2] * e1[1], s[2] * e1[0] - s[0] * e1[2],
+                          s[0] * e1[1] - s[1] * e1[0]};
+    const double v = (d[0] * qv[0] + d[1] * qv[1] + d[2] * qv[2]) * inv;
+    const double t = (e2[0] * qv[0] + e2[1] * qv[1] + e2[2] * qv[2]) * inv;
+    return u >= 0.0 && v >= 0.0 && u + v <= 1.0 && t > 0.0 && t < 1.0;
+}
+
+/* How many triangles tri (nt, 3) of V each segment P[i]-Q[i] (m, 3) crosses, into out (m,):
+ * the triangles binned by their z range into 64 slabs of the mesh's height (counting sort),
+ * each segment tests those of the slabs its own z range meets, each triangle once. Returns 0,
+ * or -1 when out of memory. */
+int64_t advgfx_mb_crossings(const double *V, int64_t nt, const int64_t *tri, int64_t m,
+                            const double *P, const double *Q, int64_t *out)
+{
+    enum { NB = 64 };
+    for (int64_t k = 0; k < m; ++k) out[k] = 0;
+    if (nt <= 0 || m <= 0) return 0;
+    int32_t *span = malloc((size_t)(2 * nt) * sizeof(int32_t)), *list = NULL;
+    double *zr = malloc((size_t)(2 * nt) * sizeof(double));
+    int64_t start[NB + 1] = {0};
+    if (!span || !zr) { free(span); free(zr); return -1; }
+    double z0 = INFINITY, z1 = -INFINITY;
+    for (int64_t f = 0; f < nt; ++f) {
+        const double a = V[3 * tri[3 * f] + 2], b = V[3 * tri[3 * f + 1] + 2], c = V[3 * tri[3 * f + 2] + 2];
+        double lo = a < b ? a : b, hi = a > b ? a : b;
+        lo = c < lo ? c : lo;
+        hi = c > hi ? c : hi;
+        zr[2 * f] = lo; zr[2 * f + 1] = hi;
+        z0 = lo < z0 ? lo : z0;
+        z1 = hi > z1 ? hi : z1;
+    }
+    const double inv = z1 > z0 ? NB / (z1 - z0) : 0.0;
+#define MB_SLAB(z) ((z) <= z0 ? 0 : ((z) >= z1 ? NB - 1 : ((int32_t)(((z) - z0) * inv) < NB ? (int32_t)(((z) - z0) * inv) : NB - 1)))
+    for (int64_t f = 0; f < nt; ++f) {
+        span[2 * f] = MB_SLAB(zr[2 * f]); span[2 * f + 1] = MB_SLAB(zr[2 * f + 1]);
+        for (int32_t b = span[2 * f]; b <= span[2 * f + 1]; ++b) ++start[b + 1];
+    }
+    free(zr);
+    for (int b = 0; b < NB; ++b) start[b + 1] += start[b];
+    list = malloc((size_t)(start[NB] > 0 ? start[NB] : 1) * sizeof(int32_t));
+    if (!list) { free(span); return -1; }
+    int64_t fill[NB];
+    memcpy(fill, start, sizeof(fill));
+    for (int64_t f = 0; f < nt; ++f)
+        for (int32_t b = span[2 * f]; b <= span[2 * f + 1]; ++b) list[fill[b]++] = (int32_t)f;
+    for (int64_t k = 0; k < m; ++k) {
+        const double *p = P + 3 * k, *q = Q + 3 * k;
+        const double za = p[2] < q[2] ? p[2] : q[2], zb = p[2] > q[2] ? p[2] : q[2];
+        if (zb < z0 || za > z1) continue;
+        const int32_t ba = MB_SLAB(za), bb = MB_SLAB(zb);
+        int64_t count = 0;
+        for (int32_t b = ba; b <= bb; ++b)
+            for (int64_t j = start[b]; j < start[b + 1]; ++j) {
+                const int64_t f = list[j];
+                if ((span[2 * f] > ba ? span[2 * f] : ba) != b) continue;  /* met in an earlier slab */
+                count += mb_segment_crosses(p, q, V + 3 * tri[3 * f], V + 3 * tri[3 * f + 1],
+                                            V + 3 * tri[3 * f + 2]);
+            }
+        out[k] = count;
+    }
+#undef MB_SLAB
+    free(span); free(list);
+    return 0;
+}
+
 /* ======================================================================================== *
  * AO image target (#21): every texel from a local quadratic fit of its window of the same
  * surface patch (occlusion/smoothing.py, whose numpy form this follows step by step).

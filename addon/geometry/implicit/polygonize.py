@@ -581,7 +581,9 @@ def _cell_corners(field, P, X):
 
 def _crossings(V, faces, P, Q):
     """How many triangles each segment ``P``-``Q`` (m, 3) crosses (Moller-Trumbore, among the
-    triangles whose box meets the segment's)."""
+    triangles whose box meets the segment's; in C with the library, ``native.mb_crossings``)."""
+    if native.available():
+        return native.mb_crossings(V, faces, P, Q)
     # the triangles' boxes a coordinate at a time (numpy reduces short rows slowly)
     col = [V[:, a].copy() for a in range(3)]
     lo, hi = [], []
