@@ -19,11 +19,12 @@ import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_critical", "mb_polygonize", "mb_project", "mb_mesh_distance",
-           "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans",
-           "split_edges", "ls_ring_offsets", "rs_smooth"]
+           "mb_closed_topology", "mb_flip_creases", "mb_crossings", "threads", "set_threads", "beside",
+           "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans", "split_edges", "ls_ring_offsets",
+           "rs_smooth"]
 
 VERSION = 9  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
-_STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
+_STATE = {"lib": None, "loaded": False, "on": True, "why": "", "threads": None, "pool": None}
 
 # every entry point and its C signature: a library that lacks one is refused whole
 _I64, _PTR = ctypes.c_int64, ctypes.c_void_p
@@ -43,6 +44,11 @@ _SIGNATURES = {
     "advgfx_mb_eval": [_PTR] * 5 + [_I64] + [_PTR] * 3,
     "advgfx_mb_polygonize": [_PTR] * 12,  # + the lattice's plane coordinates (ABI 9)
     "advgfx_mb_take": [_PTR] * 4,
+    "advgfx_mb_march_new": [_PTR] * 11,
+    "advgfx_mb_march_blocks": [_PTR, _I64, _I64, _I64],
+    "advgfx_mb_march_split": [_PTR],
+    "advgfx_mb_march_slabs": [_PTR, _I64, _I64, _I64],
+    "advgfx_mb_march_finish": [_PTR, _PTR],
     "advgfx_mb_critical": [_PTR] * 5 + [_I64, _PTR, _PTR, _I64, _PTR, _PTR],  # ABI 9
     "advgfx_mb_project": [_PTR] * 5 + [_I64, _PTR, ctypes.c_double, ctypes.c_double,
                                         ctypes.c_double, _I64, _PTR, _PTR],
@@ -66,7 +72,9 @@ _SIGNATURES = {
 }
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int,
              "advgfx_ls_split_edges": ctypes.c_int, "advgfx_rs_smooth": ctypes.c_int,
-             "advgfx_mb_crossings": ctypes.c_int64}
+             "advgfx_mb_crossings": ctypes.c_int64, "advgfx_mb_march_new": ctypes.c_void_p,
+             "advgfx_mb_march_blocks": ctypes.c_int64, "advgfx_mb_march_split": ctypes.c_int64,
+             "advgfx_mb_march_slabs": ctypes.c_int64, "advgfx_mb_march_finish": ctypes.c_int64}
 
 
 def _load():
@@ -99,6 +107,47 @@ def _load():
 def available():
     """Whether the native kernels are loaded and switched on."""
     return _STATE["on"] and _load() is not None
+
+
+def threads():
+    """Threads the marcher uses: 2 where this process may run on two or more cores, else 1
+    (:func:`set_threads` overrides)."""
+    if _STATE["threads"] is None:
+        import os
+
+        try:
+            cores = len(os.sched_getaffinity(0))
+        except (AttributeError, OSError):
+            cores = os.cpu_count() or 1
+        _STATE["threads"] = 2 if cores >= 2 else 1
+    return _STATE["threads"]
+
+
+def set_threads(n):
+    """Use ``n`` (1 or 2) threads in the marcher (tests, benchmarks); returns the old number."""
+    if n not in (1, 2):
+        raise ValueError(f"threads must be 1 or 2 (got {n})")
+    old = threads()
+    _STATE["threads"] = n
+    return old
+
+
+def beside(first, second):
+    """``first()`` here and ``second()`` on one worker thread at the same time where
+    :func:`threads` is 2 (the C calls release the GIL: ctypes), else one after the other;
+    both results. Two independent computations, so the results do not depend on it."""
+    if threads() < 2:
+        return first(), second()
+    if _STATE["pool"] is None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        _STATE["pool"] = ThreadPoolExecutor(max_workers=1, thread_name_prefix="advgfx_native")
+    later = _STATE["pool"].submit(second)
+    try:
+        here = first()
+    finally:
+        there = later.result()
+    return here, there
 
 
 def use_native(flag):
@@ -387,6 +436,9 @@ def mb_critical(packed, seeds, T, h, scale, cap, band, iterations):
     return out, int(stats[1])
 
 
+_TWO_THREAD_CELLS = 1 << 15  # smaller lattices: one thread (a thread's start is ~0.1 ms)
+
+
 def mb_polygonize(packed, origin, h, T, n, block, edge_steps, amb, table, count, axes=None):
     """Marching cubes of a metaball field on the lattice ``origin + (i, j, l) h`` (``n`` (3,) cells
     per axis), or on the planes ``axes`` (three increasing arrays of ``n[a] + 1`` coordinates,
@@ -404,11 +456,32 @@ def mb_polygonize(packed, origin, h, T, n, block, edge_steps, amb, table, count,
             raise ValueError("lattice axes do not fit the cell counts")
         planes = np.ascontiguousarray(np.concatenate(axes), dtype=np.float64)
     lib = _load()
-    handle = lib.advgfx_mb_polygonize(*_field_args(packed), gpar.ctypes.data, gi.ctypes.data,
-                                      _ptr(amb, np.int64), _ptr(table, np.int8),
-                                      _ptr(count, np.int64),
-                                      None if planes is None else planes.ctypes.data,
-                                      stats.ctypes.data)
+    args = (*_field_args(packed), gpar.ctypes.data, gi.ctypes.data, _ptr(amb, np.int64),
+            _ptr(table, np.int8), _ptr(count, np.int64),
+            None if planes is None else planes.ctypes.data)
+    B = int(block)
+    rows = -(-int(n[2]) // B)
+    if threads() == 2 and rows >= 2 and int(np.prod(n)) >= _TWO_THREAD_CELLS and B <= 8:
+        # two parts along z at the same time: the block rows' interval tests, then the slabs
+        # cut where the kept blocks are halved; the mesh is the one-part mesh
+        handle = lib.advgfx_mb_march_new(*args)
+        if not handle:
+            raise MemoryError("advgfx_mb_march_new: out of memory")
+        try:
+            half = rows // 2
+            ok = beside(lambda: lib.advgfx_mb_march_blocks(handle, 0, 0, half),
+                         lambda: lib.advgfx_mb_march_blocks(handle, 1, half, rows))
+            if min(ok) == 0:
+                cut = int(lib.advgfx_mb_march_split(handle)) * B
+                ok = beside(lambda: lib.advgfx_mb_march_slabs(handle, 0, 0, cut),
+                             lambda: lib.advgfx_mb_march_slabs(handle, 1, cut, int(n[2])))
+            if min(ok) < 0 or lib.advgfx_mb_march_finish(handle, stats.ctypes.data) < 0:
+                raise MemoryError("advgfx_mb_march: out of memory")
+        except BaseException:
+            lib.advgfx_mb_take(handle, None, None, None)
+            raise
+    else:
+        handle = lib.advgfx_mb_polygonize(*args, stats.ctypes.data)
     if not handle:
         raise MemoryError("advgfx_mb_polygonize: out of memory")
     V, FG = np.empty((stats[0], 3)), np.empty((stats[0], 4))

@@ -176,3 +176,33 @@ def test_segment_crossings_in_c_are_the_numpy_counts():
     fast, slow = _both(lambda: _crossings(V, tri, P, Q))
     np.testing.assert_array_equal(fast, slow)
     assert (slow > 0).sum() > 50 and (slow > 1).any() and (slow[:10] == 0).all()
+
+
+@pytest.mark.parametrize("jitter", [False, True])
+def test_two_thread_marching_is_the_one_thread_mesh(jitter):
+    from addon.geometry.implicit.cubes import whole_table
+
+    rng = np.random.default_rng(4)
+    f = metaball_field(rng.uniform(0, 5, (30, 3)), radius=1.2, stiffness=2.0, threshold=0.6,
+                       negative=[True] * 3 + [False] * 27)
+    lo, hi = (np.asarray(b) for b in f.bounds())
+    h = 0.1
+    n = np.ceil((hi - lo) / h).astype(np.int64) + 2
+    axes = None
+    if jitter:  # planes moved as through critical points, and one added
+        axes = [lo[a] - h + np.arange(n[a] + 1) * h for a in range(3)]
+        for a in range(3):
+            axes[a][1:-1] += rng.uniform(-0.2, 0.2, n[a] - 1) * h
+        axes[2] = np.sort(np.r_[axes[2], axes[2][n[2] // 2] + 0.4 * h])
+        n = np.array([len(x) - 1 for x in axes], dtype=np.int64)
+    runs = []
+    for threads in (1, 2):
+        old = native.set_threads(threads)
+        try:
+            runs.append(native.mb_polygonize(f.native_arrays(), lo - h, h, f.threshold, n, 4, 60,
+                                             *whole_table(), axes))
+        finally:
+            native.set_threads(old)
+    assert np.prod(n) >= native._TWO_THREAD_CELLS and len(runs[0][0]) > 10_000
+    for one, two in zip(*runs):
+        np.testing.assert_array_equal(one, two)  # vertices, F, gradients, triangles, counts

@@ -859,65 +859,138 @@ static int mb_grow(void **p, int64_t *cap, int64_t need, size_t item)
 static const int mb_edge_a[12] = {0, 2, 4, 6, 0, 1, 4, 5, 0, 1, 2, 3};
 static const int mb_edge_k[12] = {0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2};
 
+/* One part of a marching (advgfx_mb_march_*): a run of block rows for the interval tests and
+ * a run of slabs for the cells, with its own buffers, elements pool and mesh. */
+typedef struct {
+    mb_mesh m;
+    const double **pool;            /* the elements of the kept blocks of its rows, one run each */
+    int64_t pool_n, pool_cap, stats[8];
+    int64_t *stamp, *ids, *bnd, nbnd, capbnd, l0, l1;
+    double *val;
+    uint8_t *need, *ins;
+    mb_local local;
+} mb_part;
+
+/* A marching cut into up to two parts along z (advgfx_mb_march_new; the parts may run at the
+ * same time, each on its own rows and slabs): the interval tests of block rows [z0, z1) of
+ * each part (advgfx_mb_march_blocks), then the cells of slabs [l0, l1) (advgfx_mb_march_slabs;
+ * the second part starts at a block row's first slab). The vertices on the plane between the
+ * parts' slabs belong to the first part's; the second recomputes them (its own edge roots,
+ * the same arithmetic as the one-part marching) and drops its copies where the first has the
+ * vertex (advgfx_mb_march_finish), so the mesh, its vertex order and the counts are those of
+ * one part over the whole lattice. */
+typedef struct {
+    mb_field fd;
+    double o[3], h, T;
+    mb_lattice lat;
+    int64_t nx, ny, nz, B, steps, bx, by, bz, nparts, nv, nt;
+    const int64_t *amb, *count;
+    const int8_t *table;
+    uint8_t *flag, *row_part;
+    int64_t *blk_start, *blk_n, *remap;
+    int pooled;
+    mb_part part[2];
+} mb_march;
+
+static void mb_part_free(mb_part *p)
+{
+    free(p->m.V); free(p->m.N); free(p->m.tri); free(p->pool); free(p->stamp); free(p->ids);
+    free(p->bnd); free(p->val); free(p->need); free(p->ins); free(p->local.e);
+    memset(p, 0, sizeof(*p));
+}
+
+/* free a marching (or a mesh handle of advgfx_mb_polygonize) */
+static void mb_march_free(mb_march *M)
+{
+    if (!M) return;
+    for (int i = 0; i < 2; ++i) mb_part_free(&M->part[i]);
+    free(M->flag); free(M->row_part); free(M->blk_start); free(M->blk_n); free(M->remap);
+    free(M);
+}
+
 /* Marching cubes (cubes.extract_cubes + polygonize._edge_roots) on the lattice
  * origin + (i, j, l) h, cells 0 <= i < n[0] (likewise j, l), slab by slab in z. The field is
  * evaluated only at lattice points of blocks of `block` cells a side whose interval bound holds
  * T (the cells of the other blocks have all corners on one side). Ambiguous faces (amb[config]
  * bit f) are decided by F at their centre; triangles of (config * 64 + joined) from table
  * ((256 * 64, 12, 3) int8 cube edge ids) and count. gpar = {origin x, y, z, h, T};
- * gi = {n x, y, z, block, edge steps}. Returns a mesh handle (advgfx_mb_take frees it) or NULL
- * when out of memory; stats = {V, F, lattice evaluations, face samples, root evaluations,
- * blocks tested, blocks kept, mixed cells}. axes: NULL (the uniform lattice), or the plane
+ * gi = {n x, y, z, block, edge steps}. axes: NULL (the uniform lattice), or the plane
  * coordinates of the three axes one after the other (n x + 1, n y + 1, n z + 1 values, each
  * increasing: the lattice through the field's critical points, polygonize._lattice_axes); the
  * cells are then the boxes between neighbouring planes, the interval test of a block is over
- * the cube around its box and the face samples at the centres of the faces. (ABI 9) */
-void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double *el,
-                           const int64_t *start, const int64_t *items, const double *gpar,
-                           const int64_t *gi, const int64_t *amb, const int8_t *table,
-                           const int64_t *count, const double *axes, int64_t *stats)
+ * the cube around its box and the face samples at the centres of the faces. Every array is
+ * read until advgfx_mb_take. Returns the marching, or NULL when out of memory. */
+void *advgfx_mb_march_new(const int64_t *ipar, const double *fpar, const double *el,
+                          const int64_t *start, const int64_t *items, const double *gpar,
+                          const int64_t *gi, const int64_t *amb, const int8_t *table,
+                          const int64_t *count, const double *axes)
 {
-    const mb_field fd = mb_make(ipar, fpar, el, start, items);
-    const double o[3] = {gpar[0], gpar[1], gpar[2]}, h = gpar[3], T = gpar[4];
-    const int64_t nx = gi[0], ny = gi[1], nz = gi[2], B = gi[3], steps = gi[4];
-    mb_lattice lat_ = {o, {NULL, NULL, NULL}, h};
+    mb_march *M = calloc(1, sizeof(mb_march));
+    if (!M) return NULL;
+    M->fd = mb_make(ipar, fpar, el, start, items);
+    for (int a = 0; a < 3; ++a) M->o[a] = gpar[a];
+    M->h = gpar[3]; M->T = gpar[4];
+    M->nx = gi[0]; M->ny = gi[1]; M->nz = gi[2]; M->B = gi[3]; M->steps = gi[4];
+    M->lat.o = M->o; M->lat.h = M->h;
+    M->lat.ax[0] = M->lat.ax[1] = M->lat.ax[2] = NULL;
     if (axes) {
-        lat_.ax[0] = axes;
-        lat_.ax[1] = axes + nx + 1;
-        lat_.ax[2] = axes + nx + 1 + ny + 1;
+        M->lat.ax[0] = axes;
+        M->lat.ax[1] = axes + M->nx + 1;
+        M->lat.ax[2] = axes + M->nx + 1 + M->ny + 1;
     }
-    const mb_lattice *LT = &lat_;
-    const int64_t px = nx + 1, py = ny + 1, P = px * py;
-    const int64_t bx = (nx + B - 1) / B, by = (ny + B - 1) / B, bz = (nz + B - 1) / B;
-    mb_mesh *m = calloc(1, sizeof(mb_mesh));
-    uint8_t *flag = calloc((size_t)(bx * by * bz), 1);
-    int64_t *stamp = malloc((size_t)(fd.k > 0 ? fd.k : 1) * sizeof(int64_t));
-    double *val = malloc((size_t)(2 * P) * sizeof(double));
-    int64_t *ids = malloc((size_t)(5 * P) * sizeof(int64_t));
-    uint8_t *need = malloc((size_t)P), *ins = malloc((size_t)(2 * P));
-    mb_local local;
-    local.e = malloc((size_t)(fd.k > 0 ? fd.k : 1) * sizeof(double *));
+    M->amb = amb; M->table = table; M->count = count;
+    M->bx = (M->nx + M->B - 1) / M->B; M->by = (M->ny + M->B - 1) / M->B; M->bz = (M->nz + M->B - 1) / M->B;
     /* the elements each kept block's interval test gathered (over the box around its bounding
      * sphere, so every element that reaches a point of the block): the edge roots of its cells
      * evaluate these, gathered once per block instead of once per vertex. One block for the
      * whole grid (no culling) would list every element: there each vertex gathers its own. */
-    const int pooled = B <= 8;
-    const double **pool = NULL;
-    int64_t pool_n = 0, pool_cap = 0;
-    int64_t *blk_start = malloc((size_t)(bx * by * bz + 1) * sizeof(int64_t));
-    for (int a = 0; a < 8; ++a) stats[a] = 0;
-    if (!m || !flag || !stamp || !val || !ids || !need || !ins || !local.e || !blk_start) goto fail;
-    for (int64_t i = 0; i < fd.k; ++i) stamp[i] = -1;
-    /* blocks the surface may cross */
-    for (int64_t z = 0; z < bz; ++z)
+    M->pooled = M->B <= 8;
+    const int64_t nb = M->bx * M->by * M->bz;
+    M->flag = calloc((size_t)nb, 1);
+    M->row_part = calloc((size_t)M->bz, 1);
+    M->blk_start = calloc((size_t)nb, sizeof(int64_t));
+    M->blk_n = calloc((size_t)nb, sizeof(int64_t));
+    if (!M->flag || !M->row_part || !M->blk_start || !M->blk_n) { mb_march_free(M); return NULL; }
+    return M;
+}
+
+/* a part's buffers (once) */
+static int mb_part_init(const mb_march *M, mb_part *p)
+{
+    if (p->stamp) return 1;
+    const int64_t k = M->fd.k > 0 ? M->fd.k : 1, P = (M->nx + 1) * (M->ny + 1);
+    p->stamp = malloc((size_t)k * sizeof(int64_t));
+    p->local.e = malloc((size_t)k * sizeof(double *));
+    p->val = malloc((size_t)(2 * P) * sizeof(double));
+    p->ids = malloc((size_t)(5 * P) * sizeof(int64_t));
+    p->need = malloc((size_t)P);
+    p->ins = malloc((size_t)(2 * P));
+    if (!p->stamp || !p->local.e || !p->val || !p->ids || !p->need || !p->ins) return 0;
+    for (int64_t i = 0; i < M->fd.k; ++i) p->stamp[i] = -1;
+    return 1;
+}
+
+/* the interval tests of the blocks of rows [z0, z1) into part `which`: their flags, and the
+ * elements of the kept ones into its pool. Returns 0, or -1 when out of memory. */
+int64_t advgfx_mb_march_blocks(void *handle, int64_t which, int64_t z0, int64_t z1)
+{
+    mb_march *M = handle;
+    mb_part *p = &M->part[which];
+    if (!mb_part_init(M, p)) return -1;
+    if (which + 1 > M->nparts) M->nparts = which + 1;
+    const mb_lattice *LT = &M->lat;
+    const int64_t B = M->B, bx = M->bx, by = M->by, nn[3] = {M->nx, M->ny, M->nz};
+    const double h = M->h, *o = M->o;
+    for (int64_t z = z0; z < z1; ++z) {
+        M->row_part[z] = (uint8_t)which;
         for (int64_t y = 0; y < by; ++y)
             for (int64_t x = 0; x < bx; ++x) {
                 double C[3] = {o[0] + ((double)(x * B) + 0.5 * (double)B) * h,
                                o[1] + ((double)(y * B) + 0.5 * (double)B) * h,
                                o[2] + ((double)(z * B) + 0.5 * (double)B) * h};
                 double lo, hi, half = 0.5 * (double)B * h;
-                if (axes) {  /* the cube around the block's box */
-                    const int64_t ib[3] = {x, y, z}, nn[3] = {nx, ny, nz};
+                if (LT->ax[0]) {  /* the cube around the block's box */
+                    const int64_t ib[3] = {x, y, z};
                     half = 0.0;
                     for (int a = 0; a < 3; ++a) {
                         const int64_t k1 = (ib[a] + 1) * B < nn[a] ? (ib[a] + 1) * B : nn[a];
@@ -928,21 +1001,65 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                     half *= 1.0 + 1e-12;
                 }
                 const int64_t b = x + bx * (y + by * z);
-                mb_interval(&fd, C, half, stamp, b, &local, &lo, &hi);
-                flag[b] = lo <= T && hi >= T;
-                stats[6] += flag[b];
-                blk_start[b] = pool_n;
-                if (pooled && flag[b]) {
-                    if (!mb_grow((void **)&pool, &pool_cap, pool_n + local.n, sizeof(double *))) goto fail;
-                    memcpy(pool + pool_n, local.e, (size_t)local.n * sizeof(double *));
-                    pool_n += local.n;
+                mb_interval(&M->fd, C, half, p->stamp, b, &p->local, &lo, &hi);
+                M->flag[b] = lo <= M->T && hi >= M->T;
+                p->stats[6] += M->flag[b];
+                ++p->stats[5];
+                M->blk_start[b] = p->pool_n;
+                M->blk_n[b] = 0;
+                if (M->pooled && M->flag[b]) {
+                    if (!mb_grow((void **)&p->pool, &p->pool_cap, p->pool_n + p->local.n, sizeof(double *)))
+                        return -1;
+                    memcpy(p->pool + p->pool_n, p->local.e, (size_t)p->local.n * sizeof(double *));
+                    p->pool_n += p->local.n;
+                    M->blk_n[b] = p->local.n;
                 }
             }
-    stats[5] = bx * by * bz;
+    }
+    return 0;
+}
+
+/* the block row at which to cut the slabs in two parts of about as many kept blocks (after
+ * every row's interval test); 0 when there are fewer than two rows */
+int64_t advgfx_mb_march_split(void *handle)
+{
+    const mb_march *M = handle;
+    const int64_t row = M->bx * M->by;
+    int64_t total = 0, run = 0;
+    for (int64_t b = 0; b < row * M->bz; ++b) total += M->flag[b];
+    for (int64_t z = 0; z + 1 < M->bz; ++z) {
+        for (int64_t b = z * row; b < (z + 1) * row; ++b) run += M->flag[b];
+        if (2 * run >= total) return z + 1;
+    }
+    return M->bz > 1 ? M->bz - 1 : 0;
+}
+
+/* The cells of slabs [l0, l1) (layers l0 .. l1) into part `which`'s mesh; l0 a multiple of the
+ * block edge. Returns 0, or -1 when out of memory. */
+int64_t advgfx_mb_march_slabs(void *handle, int64_t which, int64_t l0, int64_t l1)
+{
+    mb_march *M = handle;
+    mb_part *p = &M->part[which];
+    if (!mb_part_init(M, p)) return -1;
+    if (which + 1 > M->nparts) M->nparts = which + 1;
+    p->l0 = l0; p->l1 = l1;
+    const mb_field fd = M->fd;
+    const mb_lattice *LT = &M->lat;
+    const double *o = M->o, h = M->h, T = M->T;
+    const int64_t nx = M->nx, ny = M->ny, nz = M->nz, B = M->B, steps = M->steps, bx = M->bx, by = M->by;
+    const int64_t px = nx + 1, py = ny + 1, P = px * py, nb = bx * by * M->bz;
+    const int64_t *amb = M->amb, *count = M->count;
+    const int8_t *table = M->table;
+    const int pooled = M->pooled;
+    mb_mesh *m = &p->m;
+    int64_t *stats = p->stats, *stamp = p->stamp, *ids = p->ids;
+    uint8_t *need = p->need, *ins = p->ins;
+    mb_local local = p->local;
+    double *val = p->val;
     double *lay[2] = {val, val + P};
     int64_t *vx[2] = {ids, ids + P}, *vy[2] = {ids + 2 * P, ids + 3 * P}, *vz = ids + 4 * P;
     for (int64_t i = 0; i < 5 * P; ++i) ids[i] = -1;
-    for (int64_t l = 0; l <= nz; ++l) {
+    for (int64_t l = l0; l <= l1 && l <= nz; ++l) {
         double *v = lay[l & 1];
         int64_t *cx = vx[l & 1], *cy = vy[l & 1];
         for (int64_t i = 0; i < P; ++i) cx[i] = cy[i] = -1;
@@ -951,7 +1068,7 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
         for (int64_t i = 0; i < P; ++i) need[i] = 0;
         for (int64_t cz = l - 1; cz <= l; ++cz) {
             if (cz < 0 || cz >= nz || (cz == l && l >= 1 && cz / B == (l - 1) / B)) continue;
-            const uint8_t *fl = flag + bx * by * (cz / B);
+            const uint8_t *fl = M->flag + bx * by * (cz / B);
             for (int64_t y = 0; y < by; ++y)
                 for (int64_t x = 0; x < bx; ++x) {
                     if (!fl[x + bx * y]) continue;
@@ -966,17 +1083,18 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
             v[i] = 0.0;
         }
         uint8_t *in = ins + (l & 1) * P;
-        stats[2] += need_count;
+        /* the first layer of a second part is the first's last too: counted once */
+        if (!(l == l0 && which > 0)) stats[2] += need_count;
         if (need_count) mb_splat_layer(&fd, LT, l, px, py, need, v);
         for (int64_t i = 0; i < P; ++i) in[i] = v[i] > T;
-        if (l == 0) continue;
+        if (l == l0) continue;
         /* slab of cells between layers l - 1 (corners 0-3) and l (corners 4-7) */
         const int64_t cz = l - 1;
         const int lower = (l - 1) & 1, upper = l & 1;
         const double *v0 = lay[lower], *v1 = lay[upper];
         const uint8_t *in0 = ins + lower * P, *in1 = ins + upper * P;
         for (int64_t i = 0; i < P; ++i) vz[i] = -1;
-        const uint8_t *fl = flag + bx * by * (cz / B);
+        const uint8_t *fl = M->flag + bx * by * (cz / B);
         for (int64_t cj = 0; cj < ny; ++cj)
             for (int64_t ci = 0; ci < nx; ++ci) {
                 if (!fl[bx * (cj / B) + ci / B]) { ci += B - 1 - ci % B; continue; }
@@ -999,7 +1117,7 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                     double x[3] = {o[0] + ((double)ci + off[0]) * h,
                                    o[1] + ((double)cj + off[1]) * h,
                                    o[2] + ((double)cz + off[2]) * h};
-                    if (axes) {
+                    if (LT->ax[0]) {
                         const int64_t c3[3] = {ci, cj, cz};
                         for (int a = 0; a < 3; ++a)
                             x[a] = a == k ? LT->ax[a][c3[a] + s]
@@ -1009,7 +1127,7 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                     if (mb_eval(&fd, x, NULL, NULL) > T) joined |= 1 << fi;
                 }
                 const int64_t index = (int64_t)config * 64 + joined, nt = count[index];
-                if (!mb_grow((void **)&m->tri, &m->capt, 3 * (m->nt + nt), sizeof(int64_t))) goto fail;
+                if (!mb_grow((void **)&m->tri, &m->capt, 3 * (m->nt + nt), sizeof(int64_t))) return -1;
                 for (int64_t t = 0; t < nt; ++t)
                     for (int c = 0; c < 3; ++c) {
                         const int ed = table[(index * 12 + t) * 3 + c];
@@ -1019,7 +1137,7 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                         if (*slot < 0) {
                             if (!mb_grow((void **)&m->V, &m->capv, 3 * (m->nv + 1), sizeof(double)) ||
                                 !mb_grow((void **)&m->N, &m->capn, 4 * (m->nv + 1), sizeof(double)))
-                                goto fail;
+                                return -1;
                             const int64_t lat[3] = {ci + (a & 1), cj + ((a >> 1) & 1), cz + ((a >> 2) & 1)};
                             double pa[3], e[3], G[3];
                             for (int q = 0; q < 3; ++q) {
@@ -1028,6 +1146,7 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                             }
                             const double t0 = (T - f[a]) / (f[b] - f[a]);
                             double *V = m->V + 3 * m->nv, *N = m->N + 4 * m->nv, Fv;
+                            int64_t spent;
                             if (steps > 0) {
                                 double elo[3], ehi[3];
                                 for (int q = 0; q < 3; ++q) {
@@ -1036,25 +1155,32 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                                 }
                                 mb_local edge_local = local;
                                 if (pooled) {
-                                    const int64_t b = ci / B + bx * (cj / B + by * (cz / B));
-                                    const int64_t end = b + 1 < bx * by * bz ? blk_start[b + 1] : pool_n;
-                                    edge_local.n = end - blk_start[b];
-                                    edge_local.e = pool + blk_start[b];
+                                    const int64_t bb = ci / B + bx * (cj / B + by * (cz / B));
+                                    edge_local.n = M->blk_n[bb];
+                                    edge_local.e = M->part[M->row_part[cz / B]].pool + M->blk_start[bb];
                                 } else {
-                                    mb_gather(&fd, elo, ehi, stamp, bx * by * bz + m->nv, &local);
+                                    mb_gather(&fd, elo, ehi, stamp, nb + m->nv, &local);
                                     edge_local = local;
                                 }
-                                stats[4] += mb_edge_root(&fd, &edge_local, pa, e, f[a] > T, T,
-                                                         t0 < 0.0 ? 0.0 : (t0 > 1.0 ? 1.0 : t0),
-                                                         steps, V, G, &Fv);
+                                spent = mb_edge_root(&fd, &edge_local, pa, e, f[a] > T, T,
+                                                     t0 < 0.0 ? 0.0 : (t0 > 1.0 ? 1.0 : t0),
+                                                     steps, V, G, &Fv);
                             } else {
                                 const double tt = t0 < 0.0 ? 0.0 : (t0 > 1.0 ? 1.0 : t0);
                                 for (int q = 0; q < 3; ++q) V[q] = pa[q] + tt * e[q];
                                 Fv = mb_eval(&fd, V, G, NULL);
-                                ++stats[4];
+                                spent = 1;
                             }
+                            stats[4] += spent;
                             N[0] = Fv;
                             for (int q = 0; q < 3; ++q) N[q + 1] = G[q];
+                            if (which > 0 && cz == l0 && k != 2 && !(a >> 2)) {
+                                /* on the plane between the parts: maybe the first part's */
+                                if (!mb_grow((void **)&p->bnd, &p->capbnd, 4 * (p->nbnd + 1), sizeof(int64_t)))
+                                    return -1;
+                                int64_t *r = p->bnd + 4 * p->nbnd++;
+                                r[0] = m->nv; r[1] = k; r[2] = pi; r[3] = spent;
+                            }
                             *slot = m->nv++;
                         }
                         m->tri[3 * m->nt + 3 * t + c] = *slot;
@@ -1062,27 +1188,86 @@ void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double
                 m->nt += nt;
             }
     }
-    stats[0] = m->nv; stats[1] = m->nt;
-    free(flag); free(stamp); free(val); free(ids); free(need); free(ins); free(local.e);
-    free(pool); free(blk_start);
-    return m;
-fail:
-    if (m) { free(m->V); free(m->N); free(m->tri); free(m); }
-    free(flag); free(stamp); free(val); free(ids); free(need); free(ins); free(local.e);
-    free(pool); free(blk_start);
-    return NULL;
+    p->local = local;
+    return 0;
 }
 
-/* copy a mesh of advgfx_mb_polygonize into V (nv, 3), FG (nv, 4: F and its gradient at each
- * vertex), tri (nt, 3) and free it; any NULL output: only free */
+/* After every part: the second part's vertices on the plane between the parts that the first
+ * part has too become the first's (their evaluations uncounted), the rest numbered after the
+ * first's in their own order; stats = {V, F, lattice evaluations, face samples, root
+ * evaluations, blocks tested, blocks kept, mixed cells} of the whole. Returns 0, or -1 when
+ * out of memory. */
+int64_t advgfx_mb_march_finish(void *handle, int64_t *stats)
+{
+    mb_march *M = handle;
+    for (int a = 0; a < 8; ++a) {
+        stats[a] = 0;
+        for (int i = 0; i < M->nparts; ++i) stats[a] += M->part[i].stats[a];
+    }
+    M->nv = M->part[0].m.nv; M->nt = M->part[0].m.nt;
+    if (M->nparts > 1) {
+        mb_part *p0 = &M->part[0], *p1 = &M->part[1];
+        const int64_t n1 = p1->m.nv, P = (M->nx + 1) * (M->ny + 1), top = p0->l1 & 1;
+        M->remap = malloc((size_t)(n1 > 0 ? n1 : 1) * sizeof(int64_t));
+        if (!M->remap) return -1;
+        for (int64_t j = 0; j < n1; ++j) M->remap[j] = 0;
+        /* the first part's vertices on its last layer's x and y edges */
+        const int64_t *first[2] = {p0->ids + top * P, p0->ids + (2 + top) * P};
+        for (int64_t r = 0; r < p1->nbnd; ++r) {
+            const int64_t *b = p1->bnd + 4 * r, id0 = first[b[1]][b[2]];
+            if (id0 >= 0) { M->remap[b[0]] = -1 - id0; stats[4] -= b[3]; }
+        }
+        int64_t next = M->nv;
+        for (int64_t j = 0; j < n1; ++j)
+            M->remap[j] = M->remap[j] < 0 ? -1 - M->remap[j] : next++;
+        M->nv = next;
+        M->nt += p1->m.nt;
+    }
+    stats[0] = M->nv; stats[1] = M->nt;
+    return 0;
+}
+
+/* One-part marching (advgfx_mb_march_* over every row and slab): the mesh handle, or NULL when
+ * out of memory; stats as advgfx_mb_march_finish's. (ABI 9) */
+void *advgfx_mb_polygonize(const int64_t *ipar, const double *fpar, const double *el,
+                           const int64_t *start, const int64_t *items, const double *gpar,
+                           const int64_t *gi, const int64_t *amb, const int8_t *table,
+                           const int64_t *count, const double *axes, int64_t *stats)
+{
+    for (int a = 0; a < 8; ++a) stats[a] = 0;
+    mb_march *M = advgfx_mb_march_new(ipar, fpar, el, start, items, gpar, gi, amb, table, count, axes);
+    if (!M || advgfx_mb_march_blocks(M, 0, 0, M->bz) || advgfx_mb_march_slabs(M, 0, 0, M->nz) ||
+        advgfx_mb_march_finish(M, stats)) {
+        mb_march_free(M);
+        return NULL;
+    }
+    return M;
+}
+
+/* copy the mesh of a marching (advgfx_mb_polygonize, advgfx_mb_march_finish) into V (nv, 3),
+ * FG (nv, 4: F and its gradient at each vertex), tri (nt, 3) and free it; any NULL output:
+ * only free */
 void advgfx_mb_take(void *handle, double *V, double *N, int64_t *tri)
 {
-    mb_mesh *m = handle;
-    if (!m) return;
-    if (V) memcpy(V, m->V, (size_t)(3 * m->nv) * sizeof(double));
-    if (N) memcpy(N, m->N, (size_t)(4 * m->nv) * sizeof(double));
-    if (tri) memcpy(tri, m->tri, (size_t)(3 * m->nt) * sizeof(int64_t));
-    free(m->V); free(m->N); free(m->tri); free(m);
+    mb_march *M = handle;
+    if (!M) return;
+    const mb_mesh *m0 = &M->part[0].m, *m1 = &M->part[1].m;
+    if (V && N && tri) {
+        memcpy(V, m0->V, (size_t)(3 * m0->nv) * sizeof(double));
+        memcpy(N, m0->N, (size_t)(4 * m0->nv) * sizeof(double));
+        memcpy(tri, m0->tri, (size_t)(3 * m0->nt) * sizeof(int64_t));
+        if (M->nparts > 1) {
+            for (int64_t j = 0; j < m1->nv; ++j) {
+                const int64_t d = M->remap[j];
+                if (d < m0->nv) continue;  /* the first part's */
+                memcpy(V + 3 * d, m1->V + 3 * j, 3 * sizeof(double));
+                memcpy(N + 4 * d, m1->N + 4 * j, 4 * sizeof(double));
+            }
+            int64_t *t1 = tri + 3 * m0->nt;
+            for (int64_t c = 0; c < 3 * m1->nt; ++c) t1[c] = M->remap[m1->tri[c]];
+        }
+    }
+    mb_march_free(M);
 }
 
 /* ---- #16: critical points of the field near the threshold (ABI 9) -------------------------- */
