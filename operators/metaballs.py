@@ -6,7 +6,6 @@ import bpy
 import numpy as np
 
 from ..addon import bridge, bridge_meta, reports
-from ..addon.geometry.implicit.closed_mesh import closed_topology
 from ..addon.geometry.implicit.forces import FORCES
 from ..addon.geometry.implicit.metaballs import metaball_field
 from ..addon.geometry.mesh.arrays import MeshArrays
@@ -68,11 +67,12 @@ def polygonize_report(obj, force="blender", resolution=None, target_error=None, 
     with reports.stopwatch() as elapsed:
         field, default_cell = field_of(obj, force, **point_options)
         cell = resolution or (None if target_error else default_cell)
+        # the polygonizer's meshes are closed and oriented: verified in linear time (the general
+        # topology, three times over, took 3-4x the polygonization; with two threads beside
+        # the distance measurement); else the general one
         result = polygonize(field, cell, target_error=target_error or None, adaptive=adaptive,
-                            newton_steps=newton_steps)
-        # the polygonizer's meshes are closed and oriented: verified in two sorts (the general
-        # topology, three times over, took 3-4x the polygonization); else the general one
-        topo = closed_topology(len(result.positions), result.corners.reshape(-1, 3))
+                            newton_steps=newton_steps, topology=True)
+        topo = result.closed_topology()
         arrays = MeshArrays(result.positions, result.offsets, result.corners,
                             name=f"{obj.name}_polygonized",
                             edges=None if topo is None else topo.edges,

@@ -107,6 +107,10 @@ class Polygonization:
         Critical points of the field with a neck or gap under 1.5 cells across that the
         uniform lattice got wrong, through which the lattice was laid (:mod:`.critical`,
         ``_lattice_axes``; marching cubes only).
+    topology : ClosedTopology or None
+        With ``topology=True``: :func:`~.closed_mesh.closed_topology` of the output (its edges
+        and components, verified closed, manifold and oriented; None where it is not), as
+        verified on the array ``topology_of``; read it through :meth:`closed_topology`.
     refine : dict
         With ``target_error`` (adaptive refinement, :mod:`.refine`): ``rounds``, ``splits``
         (edges split: new vertices), ``refined_faces`` (faces cut), ``blocked``, ``flips``,
@@ -130,11 +134,21 @@ class Polygonization:
     flips: int = 0
     critical_points: int = 0
     refine: dict = dc_field(default_factory=dict)
+    topology: object = None
+    topology_of: object = None
+
+    def closed_topology(self):
+        """:func:`~.closed_mesh.closed_topology` of the triangles ``corners`` as they are: the
+        one verified with ``topology=True`` while ``corners`` is still the array it checked,
+        else computed now (a mesh replaced after polygonizing is checked itself)."""
+        if self.topology_of is not None and self.topology_of is self.corners:
+            return self.topology
+        return closed_topology(len(self.positions), self.corners.reshape(-1, 3))
 
 
 def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newton_steps=1,
                edge_steps=None, max_cells=20_000_000, method="cubes", measure=True, flip=True,
-               refine=True, max_vertices=4_000_000):
+               refine=True, max_vertices=4_000_000, topology=False):
     """Polygonize ``field.values(x) = field.threshold`` into a closed, oriented triangle mesh.
 
     Parameters
@@ -180,6 +194,10 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         With ``target_error``: adaptive refinement (default) or the uniform cell search.
     max_vertices : int
         With ``target_error`` and ``refine``: the refinement stops before it would exceed this.
+    topology : bool
+        Also verify the output's closed topology (``topology``; what the operator builds its
+        mesh from): with the native marcher on two threads (:func:`~..native.threads`) beside
+        the distance measurement, which then times both.
 
     Returns
     -------
@@ -219,7 +237,7 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
             else extent / 256.0
         cell_size = max(cell_size, extent / 256.0)
         if target_error is None:
-            return _run(field, lo, hi, cell_size, *opts, start)
+            return _run(field, lo, hi, cell_size, *opts, start, topology)
         if refine:  # the base: 1/10 of the smallest radius, where the topology is right
             feature = field.feature_size()
             cell_size = min(max(feature / 10.0 if feature > 0 else 0.0, extent / 256.0),
@@ -229,13 +247,18 @@ def polygonize(field, cell_size=None, *, target_error=None, adaptive=True, newto
         if not (math.isfinite(cell_size) and cell_size > 0):
             raise ValueError(f"cell size must be a finite number > 0 (got {cell_size})")
         if target_error is None:
-            return _run(field, lo, hi, cell_size, *opts, start)
+            return _run(field, lo, hi, cell_size, *opts, start, topology)
     target_error = float(target_error)
     if not (math.isfinite(target_error) and target_error > 0):
         raise ValueError(f"target error must be a finite number > 0 (got {target_error})")
     if refine:
-        return _refined(field, lo, hi, cell_size, target_error, opts, max_vertices, start)
-    return _search(field, lo, hi, cell_size, target_error, opts, start)
+        result = _refined(field, lo, hi, cell_size, target_error, opts, max_vertices, start)
+    else:
+        result = _search(field, lo, hi, cell_size, target_error, opts, start)
+    if topology:
+        result.topology = closed_topology(len(result.positions), result.corners.reshape(-1, 3))
+        result.topology_of = result.corners
+    return result
 
 
 def _refined(field, lo, hi, h, target, opts, max_vertices, start):
@@ -344,7 +367,7 @@ def _search(field, lo, hi, h, target, opts, start):
 
 
 def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method, measure, flip,
-         start):
+         start, topology=False):
     T = field.threshold
     n = np.ceil((hi - lo) / h).astype(np.int64) + 2  # cells per axis, one of margin each side
     if n.max() > _MAX_AXIS:
@@ -383,7 +406,7 @@ def _run(field, lo, hi, h, adaptive, newton_steps, edge_steps, max_cells, method
         aligned += int(wrong.sum())
     counts["field_evaluations"] += spent
     return _result(field, V, faces, F, G, h, measure, start, flip=flip, method=method,
-                   critical_points=aligned, **counts)
+                   critical_points=aligned, topology=topology, **counts)
 
 
 def _march(field, n, origin, h, T, adaptive, newton_steps, edge_steps, max_cells, method, axes):
@@ -486,11 +509,12 @@ def _march(field, n, origin, h, T, adaptive, newton_steps, edge_steps, max_cells
                                 field_evaluations=int(evaluations), closed=False)
 
 
-def _result(field, V, faces, F, G, h, measure, start, closed=False, flip=True, **counts):
+def _result(field, V, faces, F, G, h, measure, start, closed=False, flip=True, topology=False,
+            **counts):
     """The Polygonization of vertices ``V`` with ``F``, ``G`` there: normals, the creased edges
     flipped (``flip``, :mod:`.flips`), vertex residual, the time so far, then the distance
     measurement (timed apart; ``closed``: the native marcher's mesh, closed by construction,
-    its edges taken without a sort)."""
+    its edges taken without a sort) and, with ``topology``, the closed topology beside it."""
     gn = row_norms(G)[:, None]
     normals = -G / np.where(gn > 0, gn, 1.0)
     faces, flips, spent = flip_creased_edges(field, V, faces, normals) if flip else (faces, 0, 0)
@@ -498,16 +522,27 @@ def _result(field, V, faces, F, G, h, measure, start, closed=False, flip=True, *
     vertex_err = surface_error(_Known(field.threshold, F, G), V)
     nf = len(faces)
     elapsed = time.perf_counter() - start
-    err, measured = {}, time.perf_counter()
-    if measure:
+    err, topo, measured = {}, None, time.perf_counter()
+
+    def distance():
         # vertices at the edge roots (residual at rounding) bound their faces' samples too
         on_surface = vertex_err["max_abs"] <= 1e-12 * max(vertex_err["diagonal"], 1e-300)
-        err = mesh_distance(field, V, faces, h, diagonal=vertex_err["diagonal"], closed=closed,
-                            on_surface=on_surface, normals=normals)
+        return mesh_distance(field, V, faces, h, diagonal=vertex_err["diagonal"], closed=closed,
+                             on_surface=on_surface, normals=normals)
+
+    if measure and topology:  # two independent passes over the final mesh
+        err, topo = native.beside(distance, lambda: closed_topology(len(V), faces))
+    elif measure:
+        err = distance()
+    measure_time = time.perf_counter() - measured
+    if topology and not measure:
+        topo = closed_topology(len(V), faces)
+    corners = faces.ravel()
     return Polygonization(
-        positions=V, offsets=np.arange(0, 3 * nf + 1, 3, dtype=np.int64), corners=faces.ravel(),
+        positions=V, offsets=np.arange(0, 3 * nf + 1, 3, dtype=np.int64), corners=corners,
         normals=normals, cell_size=float(h), error=err, time_s=elapsed, vertex_error=vertex_err,
-        measure_time_s=time.perf_counter() - measured, flips=flips, **counts)
+        measure_time_s=measure_time, flips=flips, topology=topo,
+        topology_of=corners if topology else None, **counts)
 
 
 _EMPTY = ("the surface is empty at this resolution: the field never crosses the threshold on the "
