@@ -1949,35 +1949,47 @@ static int32_t mb_root(int32_t *parent, int32_t x)
     while (parent[x] != x) { parent[x] = parent[parent[x]]; x = parent[x]; }
     return x;
 }
-typedef struct { int32_t head, corner; } mb_half;
+/* a corner c at vertex v: its half-edge v -> head and the one into v, tail -> v, of its face */
+typedef struct { int32_t head, tail, corner; } mb_half;
 void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_t *edges,
                                int64_t *corner_edge, int64_t *stats)
 {
     const int64_t C = 3 * nt;
     stats[0] = 0; stats[1] = 0;
     if (n <= 0 || nt <= 0 || C % 2 || C >= INT32_MAX || n >= INT32_MAX) return;
-    int32_t *off = calloc((size_t)(n + 1), sizeof(int32_t)), *twin = malloc((size_t)C * sizeof(int32_t));
+    int32_t *off = calloc((size_t)(n + 1), sizeof(int32_t)), *perm = NULL;
     mb_half *out = malloc((size_t)C * sizeof(mb_half));
-    if (!off || !out || !twin) { stats[0] = -1; goto done; }
+    if (!off || !out) { stats[0] = -1; goto done; }
 #define MB_NEXT(c) ((c) % 3 == 2 ? (c) - 2 : (c) + 1)
+#define MB_PREV(c) ((c) % 3 == 0 ? (c) + 2 : (c) - 1)
     for (int64_t c = 0; c < C; ++c) {
         const int64_t a = tri[c], b = tri[MB_NEXT(c)];
         if (a < 0 || a >= n || a == b) goto done;
         ++off[a];
     }
-    for (int64_t v = 0; v < n; ++v)
+    int32_t most = 0;
+    for (int64_t v = 0; v < n; ++v) {
         if (off[v] == 0) goto done;  /* a vertex on no face (checked on the counts: after the
                                         running sum below every entry past the first is > 0) */
+        if (off[v] > most) most = off[v];
+    }
+    perm = malloc((size_t)most * sizeof(int32_t));
+    if (!perm) { stats[0] = -1; goto done; }
     for (int64_t v = 0; v < n; ++v) off[v + 1] += off[v];   /* off[v]: the end of v's run */
     for (int64_t c = C - 1; c >= 0; --c) {
         const int32_t j = --off[tri[c]];
         out[j].corner = (int32_t)c; out[j].head = (int32_t)tri[MB_NEXT(c)];
+        out[j].tail = (int32_t)tri[MB_PREV(c)];
     }
-    /* off[v]: now the start of v's run (off[n] = C) */
-    for (int64_t c = 0; c < C; ++c) twin[c] = -1;
+    /* off[v]: now the start of v's run (off[n] = C). Each vertex's faces are its run: the twin
+     * of its half-edge v -> b is the half-edge b -> v into v of another of its faces, so every
+     * check is on the run alone. Heads distinct (no v -> b twice), each head the tail of
+     * exactly one of the run's faces (then the tails are the heads again: each edge of v has
+     * two faces, traversing it in opposite directions), and the faces one cycle around v of
+     * "the face across the outgoing edge" (manifold at v). */
     int64_t e = 0;
     for (int64_t v = 0; v < n; ++v) {
-        const int32_t lo = off[v], hi = off[v + 1];
+        const int32_t lo = off[v], hi = off[v + 1], deg = hi - lo;
         for (int32_t j = lo + 1; j < hi; ++j) {  /* v's few outgoing half-edges by head */
             const mb_half h = out[j];
             int32_t i = j - 1;
@@ -1985,30 +1997,28 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
             out[i + 1] = h;
         }
         for (int32_t j = lo; j < hi; ++j) {
-            const int32_t b = out[j].head, c = out[j].corner;
+            const int32_t b = out[j].head;
             if (j > lo && out[j - 1].head == b) goto done;  /* v -> b twice */
-            if (b < v) {  /* its twin b -> v was found from b */
-                if (twin[c] < 0) goto done;
-                continue;
-            }
             int32_t found = -1;
-            for (int32_t i = off[b]; i < off[b + 1]; ++i)
-                if (out[i].head == v) {
-                    if (found >= 0) goto done;
-                    found = out[i].corner;
+            for (int32_t i = lo; i < hi; ++i)
+                if (out[i].tail == b) {
+                    if (found >= 0) goto done;  /* b -> v twice */
+                    found = i - lo;
                 }
-            if (found < 0) goto done;
-            twin[c] = found; twin[found] = c;
+            if (found < 0) goto done;  /* v -> b without b -> v: open or misoriented */
+            perm[j - lo] = found;
+        }
+        int32_t steps = 0, i = 0;
+        do { i = perm[i]; ++steps; } while (i != 0 && steps <= deg);
+        if (steps != deg) goto done;  /* two fans at v: pinched */
+        for (int32_t j = lo; j < hi; ++j) {
+            const int32_t b = out[j].head;
+            if (b < v) continue;  /* numbered from b */
+            const int32_t mate = out[lo + perm[j - lo]].corner;  /* b -> v is its face's prev */
             edges[2 * e] = v; edges[2 * e + 1] = b;
-            corner_edge[c] = corner_edge[found] = e;
+            corner_edge[out[j].corner] = corner_edge[MB_PREV(mate)] = e;
             ++e;
         }
-        int32_t steps = 0, c = out[lo].corner;
-        do {
-            c = MB_NEXT(twin[c]);
-            ++steps;
-        } while (c != out[lo].corner && steps <= hi - lo);
-        if (steps != hi - lo) goto done;
     }
     if (2 * e != C) goto done;
     int32_t *parent = off;
@@ -2020,8 +2030,9 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
     }
     stats[0] = 1; stats[1] = k;
 #undef MB_NEXT
+#undef MB_PREV
 done:
-    free(off); free(out); free(twin);
+    free(off); free(out); free(perm);
 }
 
 /* ---- #16: the mesh-side test of the critical-point check (polygonize._crossings) ---------- */
