@@ -1593,11 +1593,13 @@ static int mb_face_sample(const double *V, int64_t nt, const int64_t *tri, const
     if (k == 0) {
         for (int a = 0; a < 3; ++a)
             p[a] = (V[3 * ids[0] + a] + V[3 * ids[1] + a] + V[3 * ids[2] + a]) / 3.0;
+        double near = INFINITY;  /* the nearest corner's: one root (sqrt is monotone) */
         for (int c = 0; c < 3; ++c) {
             double r2 = 0.0;
             for (int a = 0; a < 3; ++a) r2 += (p[a] - V[3 * ids[c] + a]) * (p[a] - V[3 * ids[c] + a]);
-            if (sqrt(r2) < *bound) *bound = sqrt(r2);
+            if (r2 < near) near = r2;
         }
+        *bound = sqrt(near);
         return 1;
     }
     const int64_t u = is_edge ? ids[0] : ids[k - 1], w = is_edge ? ids[1] : ids[k % 3];
