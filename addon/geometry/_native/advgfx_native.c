@@ -1815,21 +1815,25 @@ void advgfx_mb_flip_creases(const int64_t *ipar, const double *fpar, const doubl
     const mb_field fd = mb_make(ipar, fpar, el, start, items);
     const double T = par[0], min_dot = par[1], gain = par[2];
     stats[0] = stats[1] = stats[2] = 0;
+    /* the candidate triangles (an edge whose end normals are more than acos(min_dot) apart):
+     * the normals stay, so only a flipped triangle can change, and a flip only changes
+     * candidates: each round's candidates are the last round's that still are, in order */
+    int64_t *ct = malloc((size_t)(nt > 0 ? nt : 1) * sizeof(int64_t)), nct = 0;
+    if (!ct) { stats[2] = -1; return; }
     for (int64_t round = 0; round < rounds; ++round) {
-        int64_t *ct = NULL, *cj = NULL, *ctw = NULL, *best = NULL, *q = NULL;
+        int64_t *cj = NULL, *ctw = NULL, *best = NULL, *q = NULL;
         double *imp = NULL;
         mb_rank_item *order = NULL;
         unsigned char *mark = NULL;
         mb_map he = {0, NULL, NULL}, ex = {0, NULL, NULL}, nw = {0, NULL, NULL};
-        int64_t nct = 0, nc = 0, done = 0;
-        ct = malloc((size_t)(nt > 0 ? nt : 1) * sizeof(int64_t));
-        if (!ct) goto oom;
-        for (int64_t t = 0; t < nt; ++t) {
-            const int64_t *f = tri + 3 * t;
+        int64_t nc = 0, done = 0, last = nct;
+        nct = 0;
+        for (int64_t r = 0; r < (round ? last : nt); ++r) {
+            const int64_t t = round ? ct[r] : r, *f = tri + 3 * t;
             if (mb_ndot(N, f[0], f[1]) < min_dot || mb_ndot(N, f[1], f[2]) < min_dot ||
                 mb_ndot(N, f[2], f[0]) < min_dot) ct[nct++] = t;
         }
-        if (!nct) { free(ct); break; }
+        if (!nct) break;
         /* the candidate triangles' half-edges: local j = 3 * (index in ct) + k */
         if (!mb_map_init(&he, 3 * nct)) goto oom;
 #define MB_A(j) tri[3 * ct[(j) / 3] + (j) % 3]
@@ -1923,16 +1927,17 @@ void advgfx_mb_flip_creases(const int64_t *ipar, const double *fpar, const doubl
         }
         stats[0] += flips;
     next:
-        free(ct); free(cj); free(ctw); free(mark); free(imp); free(q); free(order); free(best);
+        free(cj); free(ctw); free(mark); free(imp); free(q); free(order); free(best);
         mb_map_free(&he); mb_map_free(&ex); mb_map_free(&nw);
         if (done) break;
         continue;
     oom:
-        free(ct); free(cj); free(ctw); free(mark); free(imp); free(q); free(order); free(best);
+        free(cj); free(ctw); free(mark); free(imp); free(q); free(order); free(best);
         mb_map_free(&he); mb_map_free(&ex); mb_map_free(&nw);
         stats[2] = -1;
-        return;
+        break;
     }
+    free(ct);
 }
 
 /* implicit/closed_mesh.closed_topology in C: the edges (E = 3 nt / 2, sorted by (min, max)) and
