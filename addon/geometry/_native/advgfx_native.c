@@ -617,7 +617,12 @@ static double mb_eval(const mb_field *fd, const double *x, double *G, double *S)
  * its support box does), so each evaluation visits the few live elements instead of a whole
  * bucket; and the elements an interval bound sums. e: room for every element (k); n = -1: no
  * list (mb_eval_local is mb_eval). Each element is taken once (stamp[element] = tag). */
-typedef struct { int64_t n; const double **e; } mb_local;
+typedef struct {
+    int64_t n;
+    const double **e;
+    const double *pk;  /* or, when not NULL, n balls under a similarity packed as (centre, 1 / R'^2,
+                          signed stiffness): mb_add's arithmetic on 5 contiguous doubles each */
+} mb_local;
 
 static void mb_gather(const mb_field *fd, const double *lo, const double *hi, int64_t *stamp,
                       int64_t tag, mb_local *L)
@@ -659,6 +664,26 @@ static void mb_gather(const mb_field *fd, const double *lo, const double *hi, in
 static double mb_eval_local(const mb_field *fd, const mb_local *L, const double *x, double *G, double *S)
 {
     if (L->n < 0) return mb_eval(fd, x, G, S);
+    if (L->pk) {  /* mb_add's ball-under-a-similarity branch, step by step */
+        double F = 0.0, sum = 0.0;
+        if (G) G[0] = G[1] = G[2] = 0.0;
+        for (int64_t j = 0; j < L->n; ++j) {
+            const double *e = L->pk + 5 * j;
+            const double dx = x[0] - e[0], dy = x[1] - e[1], dz = x[2] - e[2];
+            const double q = (dx * dx + dy * dy + dz * dz) * e[3];
+            if (!(q < fd->qsup)) continue;
+            double f, df;
+            mb_force(fd->force, q, &f, &df);
+            F += e[4] * f;
+            sum += fabs(e[4] * f);
+            if (G) {
+                const double w = 2.0 * e[4] * df * e[3];
+                G[0] += w * dx; G[1] += w * dy; G[2] += w * dz;
+            }
+        }
+        if (S) *S = sum;
+        return F;
+    }
     double F = 0.0, sum = 0.0;
     if (G) G[0] = G[1] = G[2] = 0.0;
     for (int64_t j = 0; j < L->n; ++j) mb_add(fd, L->e[j], x, &F, G, &sum);
@@ -864,7 +889,9 @@ static const int mb_edge_k[12] = {0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2};
 typedef struct {
     mb_mesh m;
     const double **pool;            /* the elements of the kept blocks of its rows, one run each */
-    int64_t pool_n, pool_cap, stats[8];
+    double *packed;                 /* the same packed for mb_local.pk (every element a ball
+                                       under a similarity) */
+    int64_t pool_n, pool_cap, packed_cap, stats[8];
     int64_t *stamp, *ids, *bnd, nbnd, capbnd, l0, l1;
     double *val;
     uint8_t *need, *ins;
@@ -888,13 +915,13 @@ typedef struct {
     const int8_t *table;
     uint8_t *flag, *row_part;
     int64_t *blk_start, *blk_n, *remap;
-    int pooled;
+    int pooled, balls;  /* balls: every element a ball under a similarity (packed pools) */
     mb_part part[2];
 } mb_march;
 
 static void mb_part_free(mb_part *p)
 {
-    free(p->m.V); free(p->m.N); free(p->m.tri); free(p->pool); free(p->stamp); free(p->ids);
+    free(p->m.V); free(p->m.N); free(p->m.tri); free(p->pool); free(p->packed); free(p->stamp); free(p->ids);
     free(p->bnd); free(p->val); free(p->need); free(p->ins); free(p->local.e);
     memset(p, 0, sizeof(*p));
 }
@@ -945,6 +972,8 @@ void *advgfx_mb_march_new(const int64_t *ipar, const double *fpar, const double 
      * evaluate these, gathered once per block instead of once per vertex. One block for the
      * whole grid (no culling) would list every element: there each vertex gathers its own. */
     M->pooled = M->B <= 8;
+    M->balls = 1;
+    for (int64_t i = 0; i < M->fd.k; ++i) M->balls &= M->fd.el[i * MB_STRIDE + 24] != 0.0;
     const int64_t nb = M->bx * M->by * M->bz;
     M->flag = calloc((size_t)nb, 1);
     M->row_part = calloc((size_t)M->bz, 1);
@@ -1011,6 +1040,16 @@ int64_t advgfx_mb_march_blocks(void *handle, int64_t which, int64_t z0, int64_t 
                     if (!mb_grow((void **)&p->pool, &p->pool_cap, p->pool_n + p->local.n, sizeof(double *)))
                         return -1;
                     memcpy(p->pool + p->pool_n, p->local.e, (size_t)p->local.n * sizeof(double *));
+                    if (M->balls) {
+                        if (!mb_grow((void **)&p->packed, &p->packed_cap, 5 * (p->pool_n + p->local.n),
+                                     sizeof(double)))
+                            return -1;
+                        for (int64_t j = 0; j < p->local.n; ++j) {
+                            const double *e = p->local.e[j];
+                            double *d = p->packed + 5 * (p->pool_n + j);
+                            d[0] = e[9]; d[1] = e[10]; d[2] = e[11]; d[3] = e[25]; d[4] = e[16];
+                        }
+                    }
                     p->pool_n += p->local.n;
                     M->blk_n[b] = p->local.n;
                 }
@@ -1156,8 +1195,10 @@ int64_t advgfx_mb_march_slabs(void *handle, int64_t which, int64_t l0, int64_t l
                                 mb_local edge_local = local;
                                 if (pooled) {
                                     const int64_t bb = ci / B + bx * (cj / B + by * (cz / B));
+                                    const mb_part *owner = &M->part[M->row_part[cz / B]];
                                     edge_local.n = M->blk_n[bb];
-                                    edge_local.e = M->part[M->row_part[cz / B]].pool + M->blk_start[bb];
+                                    edge_local.e = owner->pool + M->blk_start[bb];
+                                    edge_local.pk = M->balls ? owner->packed + 5 * M->blk_start[bb] : NULL;
                                 } else {
                                     mb_gather(&fd, elo, ehi, stamp, nb + m->nv, &local);
                                     edge_local = local;
