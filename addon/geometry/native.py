@@ -134,9 +134,10 @@ def set_threads(n):
 
 def beside(first, second):
     """``first()`` here and ``second()`` on one worker thread at the same time where
-    :func:`threads` is 2 (the C calls release the GIL: ctypes), else one after the other;
-    both results. Two independent computations, so the results do not depend on it."""
-    if threads() < 2:
+    :func:`threads` is 2 and the library is in use (its C calls release the GIL: ctypes), else
+    one after the other; both results. Two independent computations, so the results do not
+    depend on it."""
+    if threads() < 2 or not available():
         return first(), second()
     if _STATE["pool"] is None:
         from concurrent.futures import ThreadPoolExecutor
