@@ -67,3 +67,25 @@ def test_refuses_what_is_not_a_closed_oriented_manifold(case):
     else:
         tri = np.vstack([tri, tri])
     assert closed_topology(n, tri) is None
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_polygonize_topology_is_the_final_meshes(threads):
+    """``polygonize(topology=True)`` (the operator's path; with two threads beside the distance
+    figure) gives the final mesh's topology, and a mesh replaced afterwards is checked itself."""
+    from dataclasses import replace
+
+    f = metaball_field([[0, 0, 0], [1.8, 0, 0], [0.9, 1.4, 0.3]], radius=1.2, stiffness=2.0,
+                       threshold=0.6)
+    old = native.set_threads(threads)
+    try:
+        p = polygonize(f, 0.2, topology=True)
+    finally:
+        native.set_threads(old)
+    tri = p.corners.reshape(-1, 3)
+    got, oracle = p.closed_topology(), _general(len(p.positions), tri)
+    assert got is not None and p.error["samples"] > 0
+    np.testing.assert_array_equal(got.edges, oracle.edges)
+    assert got.n_components == oracle.n_components and np.array_equal(got.corner_edge, oracle.corner_edge)
+    opened = replace(p, corners=tri[1:].ravel(), offsets=p.offsets[:-1])
+    assert opened.closed_topology() is None  # not the one verified on the whole mesh
