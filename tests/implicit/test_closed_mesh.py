@@ -86,6 +86,7 @@ def test_polygonize_topology_is_the_final_meshes(threads):
     got, oracle = p.closed_topology(), _general(len(p.positions), tri)
     assert got is not None and p.error["samples"] > 0
     np.testing.assert_array_equal(got.edges, oracle.edges)
-    assert got.n_components == oracle.n_components and np.array_equal(got.corner_edge, oracle.corner_edge)
+    np.testing.assert_array_equal(got.corner_edge, oracle.corner_edge)
+    assert got.n_components == oracle.n_components
     opened = replace(p, corners=tri[1:].ravel(), offsets=p.offsets[:-1])
     assert opened.closed_topology() is None  # not the one verified on the whole mesh
