@@ -1741,7 +1741,7 @@ void advgfx_mb_mesh_distance_n(const int64_t *ipar, const double *fpar, const do
             double p[3], bound, est, up, rG[4];
             if (!mb_face_sample(V, nt, tri, edges, i, k, p, &bound)) continue;
             ++stats[0];
-            if (skip && e >= 0.0 && (bound <= mx || MB_E2_MARGIN * e <= mx)) {
+            if (skip && e >= 0.0 && (MB_E2_MARGIN * e <= mx || bound <= mx)) {
                 sum += e < bound ? e : bound;  /* the quadratic model: no evaluation */
                 ++stats[4];
                 continue;
