@@ -2008,12 +2008,14 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
     int32_t *off = calloc((size_t)(n + 1), sizeof(int32_t)), *perm = NULL;
     mb_half *out = malloc((size_t)C * sizeof(mb_half));
     if (!off || !out) { stats[0] = -1; goto done; }
-#define MB_NEXT(c) ((c) % 3 == 2 ? (c) - 2 : (c) + 1)
 #define MB_PREV(c) ((c) % 3 == 0 ? (c) + 2 : (c) - 1)
-    for (int64_t c = 0; c < C; ++c) {
-        const int64_t a = tri[c], b = tri[MB_NEXT(c)];
-        if (a < 0 || a >= n || a == b) goto done;
-        ++off[a];
+    for (int64_t t = 0; t < nt; ++t) {  /* by face: no corner index modulo 3 */
+        const int64_t *f = tri + 3 * t;
+        for (int k = 0; k < 3; ++k) {
+            const int64_t a = f[k], b = f[k == 2 ? 0 : k + 1];
+            if (a < 0 || a >= n || a == b) goto done;
+            ++off[a];
+        }
     }
     int32_t most = 0;
     for (int64_t v = 0; v < n; ++v) {
@@ -2024,10 +2026,13 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
     perm = malloc((size_t)most * sizeof(int32_t));
     if (!perm) { stats[0] = -1; goto done; }
     for (int64_t v = 0; v < n; ++v) off[v + 1] += off[v];   /* off[v]: the end of v's run */
-    for (int64_t c = C - 1; c >= 0; --c) {
-        const int32_t j = --off[tri[c]];
-        out[j].corner = (int32_t)c; out[j].head = (int32_t)tri[MB_NEXT(c)];
-        out[j].tail = (int32_t)tri[MB_PREV(c)];
+    for (int64_t t = nt - 1; t >= 0; --t) {  /* corners C - 1 down to 0 */
+        const int64_t *f = tri + 3 * t;
+        for (int k = 2; k >= 0; --k) {
+            const int32_t j = --off[f[k]];
+            out[j].corner = (int32_t)(3 * t + k); out[j].head = (int32_t)f[k == 2 ? 0 : k + 1];
+            out[j].tail = (int32_t)f[k == 0 ? 2 : k - 1];
+        }
     }
     /* off[v]: now the start of v's run (off[n] = C). Each vertex's faces are its run: the twin
      * of its half-edge v -> b is the half-edge b -> v into v of another of its faces, so every
@@ -2047,13 +2052,14 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
         for (int32_t j = lo; j < hi; ++j) {
             const int32_t b = out[j].head;
             if (j > lo && out[j - 1].head == b) goto done;  /* v -> b twice */
-            int32_t found = -1;
-            for (int32_t i = lo; i < hi; ++i)
-                if (out[i].tail == b) {
-                    if (found >= 0) goto done;  /* b -> v twice */
-                    found = i - lo;
-                }
-            if (found < 0) goto done;  /* v -> b without b -> v: open or misoriented */
+            int32_t found = -1, hits = 0;  /* without a branch on where it is */
+            for (int32_t i = lo; i < hi; ++i) {
+                const int32_t hit = out[i].tail == b;
+                hits += hit;
+                found = hit ? i - lo : found;
+            }
+            /* none: v -> b without b -> v, open or misoriented; two: b -> v twice */
+            if (hits != 1) goto done;
             perm[j - lo] = found;
         }
         int32_t steps = 0, i = 0;
@@ -2077,7 +2083,6 @@ void advgfx_mb_closed_topology(int64_t n, int64_t nt, const int64_t *tri, int64_
         if (ra != rb) { parent[ra < rb ? rb : ra] = ra < rb ? ra : rb; --k; }
     }
     stats[0] = 1; stats[1] = k;
-#undef MB_NEXT
 #undef MB_PREV
 done:
     free(off); free(out); free(perm);
