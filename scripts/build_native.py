@@ -3,8 +3,9 @@
 Compiles ``addon/geometry/_native/advgfx_native.c`` with the system C compiler into a shared
 library and packs it, with a two-line loader package, as a ``py3-none`` wheel in ``wheels/``
 (plain C called through ctypes: no Python ABI, one build per platform). The library uses only
-``memset``, ``sqrt``, ``atan2`` and ``sincos`` (GLIBC_2.2.5 symbols), so the Linux build is tagged
-manylinux2014 (glibc 2.17).
+libc and libm (malloc, memcpy, sqrt, exp, atan2, sincos, ...) at symbol versions no newer than
+glibc 2.17, so the Linux build is tagged manylinux2014 (glibc 2.17; Blender 4.2 needs 2.28, the
+VFX platform's Rocky 8): checked here on the built library, which fails the build otherwise.
 Checks that the built library exports the expected version.
 
 Run:  .venv/bin/python scripts/build_native.py     (then: pip install wheels/advgfx_native-*.whl)
@@ -22,7 +23,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 SOURCE = ROOT / "addon" / "geometry" / "_native" / "advgfx_native.c"
-VERSION = "1.8.0"
+VERSION = "1.9.0"
 NAME = "advgfx_native"
 
 INIT = '''"""C kernels of the Advanced Graphics Toolkit (loaded with ctypes by addon/geometry/native.py)."""
@@ -39,6 +40,26 @@ def platform_tag():
     raise SystemExit(f"build_native: no recipe for {sys.platform} {machine} yet")
 
 
+GLIBC_FLOOR = (2, 17)  # the manylinux2014 tag's promise
+
+
+def glibc_versions(data):
+    """The ``GLIBC_x.y`` symbol versions an ELF library's bytes name (its version needs)."""
+    import re
+
+    return sorted({tuple(int(p) for p in m.group(1).split(b"."))
+                   for m in re.finditer(rb"GLIBC_(\d+\.\d+(?:\.\d+)?)\x00", data)})
+
+
+def check_glibc(data, floor):
+    newer = [v for v in glibc_versions(data) if v > floor]
+    if newer:
+        raise SystemExit("build_native: the library needs glibc "
+                         + ", ".join(".".join(map(str, v)) for v in newer)
+                         + f", newer than its tag's {'.'.join(map(str, floor))}: pin the symbol "
+                         "(see the .symver line in advgfx_native.c)")
+
+
 def record_line(name, data):
     digest = base64.urlsafe_b64encode(hashlib.sha256(data).digest()).rstrip(b"=").decode()
     return f"{name},sha256={digest},{len(data)}"
@@ -50,8 +71,9 @@ def main():
         lib_path = Path(tmp) / lib_name
         subprocess.run(["gcc", "-O2", "-std=c99", "-fPIC", "-shared", "-Wall", "-Werror",
                         "-o", str(lib_path), str(SOURCE), "-lm"], check=True)
+        check_glibc(lib_path.read_bytes(), GLIBC_FLOOR)
         lib = ctypes.CDLL(str(lib_path))
-        assert lib.advgfx_native_version() == 9
+        assert lib.advgfx_native_version() == 10
         files = {
             f"{NAME}/__init__.py": INIT.format(lib=lib_name).encode(),
             f"{NAME}/{lib_name}": lib_path.read_bytes(),

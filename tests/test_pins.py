@@ -90,3 +90,20 @@ def test_requirements_pins_are_the_locked_versions():
         name = re.sub(r"\[.*\]", "", name).lower()
         for v, _ in matrix():
             assert lock(v).get(name) == version, f"bpy-{v}.txt pins {name}=={lock(v).get(name)}, requirements.txt {version}"
+
+
+def test_native_libraries_need_no_glibc_newer_than_their_tag():
+    # a manylinux_2_17 wheel whose library asks for GLIBC_2.29 (exp, since glibc 2.29) fails to
+    # load on a studio's glibc 2.28 (Rocky 8) and Blender quietly falls back to numpy; the
+    # versions a library needs are the GLIBC_x.y names in its version-needs strings
+    import zipfile
+
+    wheels = [w for w in manifest_wheels() if w.startswith("advgfx_native-") and "manylinux_" in w]
+    assert wheels
+    for name in wheels:
+        floor = tuple(int(p) for p in re.search(r"manylinux_(\d+)_(\d+)_", name).groups())
+        with zipfile.ZipFile(ROOT / "wheels" / name) as z:
+            (lib,) = [n for n in z.namelist() if n.endswith(".so")]
+            data = z.read(lib)
+        found = {tuple(int(p) for p in m.split(b".")) for m in re.findall(rb"GLIBC_(\d+\.\d+(?:\.\d+)?)\x00", data)}
+        assert found and max(found) <= floor, f"{name}: needs glibc {sorted(v for v in found if v > floor)}"

@@ -23,7 +23,7 @@ __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing",
            "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans", "split_edges", "ls_ring_offsets",
            "rs_smooth", "side_edges", "midpoint_moves"]
 
-VERSION = 9  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
+VERSION = 10  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": "", "threads": None, "pool": None}
 
 # every entry point and its C signature: a library that lacks one is refused whole

@@ -11,7 +11,14 @@
 #include <stdint.h>
 #include <string.h>
 
-#define ADVGFX_NATIVE_VERSION 9
+#if defined(__GLIBC__) && defined(__x86_64__)
+/* glibc 2.29 gave exp a second symbol version; bind the first (the same function behind an
+ * errno wrapper), so the library needs no glibc newer than the manylinux2014 tag's 2.17:
+ * scripts/build_native.py checks every symbol version the library asks for. */
+__asm__(".symver exp,exp@GLIBC_2.2.5");
+#endif
+
+#define ADVGFX_NATIVE_VERSION 10
 
 int advgfx_native_version(void) { return ADVGFX_NATIVE_VERSION; }
 
