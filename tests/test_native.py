@@ -280,3 +280,9 @@ def test_ring_offsets_are_the_ring_sums_then_the_numpy_passes_bit_for_bit(size, 
     want -= w_self[:, None] * X
     want *= scale[:, None]
     assert np.array_equal(native.ls_ring_offsets(n, corners, size, X, 4.0, w_opp, w_self, scale), want)
+    # the largest row length alone (the limit error's number) is largest_row_norm's of them
+    from addon.geometry.mesh.bounds import largest_row_norm
+    assert native.ls_ring_offset_norm(n, corners, size, X, 4.0, w_opp, w_self, scale) == largest_row_norm(want)
+    assert native.ls_ring_offset_norm(0, corners[:0], size, X[:0], 4.0, w_opp, w_self[:0], scale[:0]) == 0.0
+    X[7, 1] = np.nan   # NaN propagates, as numpy's max
+    assert np.isnan(native.ls_ring_offset_norm(n, corners, size, X, 4.0, w_opp, w_self, scale))

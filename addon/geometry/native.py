@@ -20,7 +20,7 @@ import numpy as np
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_critical", "mb_polygonize", "mb_project", "mb_mesh_distance",
            "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans",
-           "split_edges", "ls_ring_offsets", "rs_smooth", "side_edges", "midpoint_moves"]
+           "split_edges", "ls_ring_offsets", "ls_ring_offset_norm", "rs_smooth", "side_edges", "midpoint_moves"]
 
 VERSION = 9  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -59,6 +59,7 @@ _SIGNATURES = {
     # and the 1-to-4 split's child edges (#17, third round)
     "advgfx_ls_split_edges": [_I64] * 3 + [_PTR] * 8,
     "advgfx_ls_ring_offsets": [_I64] * 4 + [_PTR] * 2 + [ctypes.c_double] * 2 + [_PTR] * 3,
+    "advgfx_ls_ring_offset_max": [_I64] * 4 + [_PTR] * 2 + [ctypes.c_double] * 2 + [_PTR] * 2,
     "advgfx_ls_side_edges": [_I64] * 2 + [_PTR] * 6,
     "advgfx_ls_midpoint_moves": [_I64] * 3 + [_PTR] * 2 + [_I64] + [_PTR] * 2,
     # the radiosity vertex target's fit (#18, ABI 9)
@@ -68,7 +69,7 @@ _SIGNATURES = {
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int,
              "advgfx_ls_split_edges": ctypes.c_int, "advgfx_rs_smooth": ctypes.c_int,
              "advgfx_ls_side_edges": ctypes.c_int64,
-             "advgfx_ls_midpoint_moves": ctypes.c_double}
+             "advgfx_ls_midpoint_moves": ctypes.c_double, "advgfx_ls_ring_offset_max": ctypes.c_double}
 
 
 def _load():
@@ -160,17 +161,34 @@ def side_order(n, a, b=None):
 def ls_ring_offsets(n, corners, size, X, w_next, w_opp, w_self, scale):
     """(n, k): ``scale[v] * (ring sum - w_self[v] x[v])`` per vertex, the ring sum as in
     :func:`ls_ring_sums` (the same operations as that and two numpy passes)."""
+    corners, X, w_self, scale = _ring_arguments(n, corners, size, X, w_self, scale)
+    out = np.empty((n, X.shape[1]))
+    _load().advgfx_ls_ring_offsets(n, corners.size // size, size, X.shape[1], _ptr(corners, np.int64),
+                                   _ptr(X, np.float64), float(w_next), float(w_opp), _ptr(w_self, np.float64),
+                                   _ptr(scale, np.float64), _ptr(out, np.float64))
+    return out
+
+
+def ls_ring_offset_norm(n, corners, size, X, w_next, w_opp, w_self, scale):
+    """``largest_row_norm(ls_ring_offsets(...))`` (:func:`..mesh.bounds.largest_row_norm`, the
+    same float) without the (n, k) offsets: the one number the limit error reports."""
+    corners, X, w_self, scale = _ring_arguments(n, corners, size, X, w_self, scale)
+    best = _load().advgfx_ls_ring_offset_max(n, corners.size // size, size, X.shape[1], _ptr(corners, np.int64),
+                                             _ptr(X, np.float64), float(w_next), float(w_opp),
+                                             _ptr(w_self, np.float64), _ptr(scale, np.float64))
+    if best < 0:
+        raise MemoryError("advgfx_ls_ring_offset_max: out of memory")
+    return float(np.sqrt(best))
+
+
+def _ring_arguments(n, corners, size, X, w_self, scale):
     corners = np.ascontiguousarray(corners, dtype=np.int64)
     X = np.ascontiguousarray(X, dtype=np.float64)
     w_self = np.ascontiguousarray(w_self, dtype=np.float64)
     scale = np.ascontiguousarray(scale, dtype=np.float64)
     if corners.size % size or X.ndim != 2 or w_self.shape != (n,) or scale.shape != (n,) or len(X) != n:
         raise ValueError("corners must fill whole faces, values be (n, k) and the weights (n,)")
-    out = np.empty((n, X.shape[1]))
-    _load().advgfx_ls_ring_offsets(n, corners.size // size, size, X.shape[1], _ptr(corners, np.int64),
-                                   _ptr(X, np.float64), float(w_next), float(w_opp), _ptr(w_self, np.float64),
-                                   _ptr(scale, np.float64), _ptr(out, np.float64))
-    return out
+    return corners, X, w_self, scale
 
 
 def split_edges(n, E, ce, own_sorted, edge_sorted, pos, slot_out, slot_in):

@@ -418,3 +418,19 @@ def test_local_limit_offsets_equal_the_assembled_masks(name, ring_sums):
     want = _limit_operator(*args) @ X - X
     scale = max(float(np.ptp(V, axis=0).max()), 1.0)
     assert np.abs(_limit_offsets(*args, x["manifold"], X) - want).max() <= 1e-12 * scale
+
+
+@pytest.mark.parametrize("name", CLOSED + OPEN + NONMANIFOLD)
+@pytest.mark.parametrize("beta", ["LOOP", "WARREN"])
+def test_limit_error_is_the_largest_local_offset_bit_for_bit(name, beta, ring_sums):
+    # the error figure (its clean vertices' largest offset in one C pass, the others' rows laid
+    # out alone) is the largest row length of the whole local offsets, the same float, with the
+    # C library and without
+    from addon.geometry.mesh.bounds import largest_row_norm
+    from addon.geometry.subdivision.loop import _limit_offsets
+    V, o, c = _shape(name)
+    ref = loop_refinement(len(V), o, c, 2, beta, cache=False)
+    X = ref.apply(V)
+    x = ref.extra
+    D = _limit_offsets(x["topology"], x["edge_sharpness"], x["vertex_sharpness"], beta, x["manifold"], X)
+    assert limit_error(X, ref, 1.0) == largest_row_norm(D)

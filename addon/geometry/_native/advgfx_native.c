@@ -2195,6 +2195,31 @@ void advgfx_ls_ring_offsets(int64_t n, int64_t F, int64_t size, int64_t k, const
     }
 }
 
+/* The largest Euclidean length of a row of advgfx_ls_ring_offsets' (n, k) result, without
+ * returning it (#17, fifth round: the limit error is that one number): the same offsets, the
+ * squares summed column by column from 0 as bounds.largest_row_norm does, their largest
+ * (NaN if any is NaN, as numpy's max); the caller takes the square root. -1 when out of
+ * memory; 0 when n is 0. */
+double advgfx_ls_ring_offset_max(int64_t n, int64_t F, int64_t size, int64_t k, const int64_t *corners,
+                                 const double *X, double w_next, double w_opp, const double *w_self,
+                                 const double *scale)
+{
+    double *out = (double *)malloc((size_t)(n * k > 0 ? n * k : 1) * sizeof(double));
+    double best = 0.0;
+    int nan = 0;
+    if (!out) return -1.0;
+    advgfx_ls_ring_offsets(n, F, size, k, corners, X, w_next, w_opp, w_self, scale, out);
+    for (int64_t v = 0; v < n; ++v) {
+        const double *o = out + v * k;
+        double s = 0.0;
+        for (int64_t d = 0; d < k; ++d) s += o[d] * o[d];
+        if (s != s) nan = 1;
+        else if (s > best) best = s;
+    }
+    free(out);
+    return nan ? (double)NAN : best;
+}
+
 /* ======================================================================================== *
  * The edges of a mesh (#17, h_ops, fourth round): mesh.topology.Topology's edges and
  * subdivision.triangles.triangle_edges, whose numpy forms (the side keys, a counting sort, a

@@ -167,10 +167,51 @@ def limit_error(V_refined, ref, diagonal=None):
             V = np.asarray(V_refined, dtype=np.float64)
             if diagonal is None:
                 diagonal = bounding_box_diagonal(V)
-            D = _limit_offsets(x["topology"], es, vs, x["beta"], x["manifold"], V)
-            d = largest_row_norm(D)
+            d = _largest_limit_offset(x["topology"], es, vs, x["beta"], x["manifold"], V)
             return float(d / diagonal) if diagonal > 0 else float(d)
     return limit_distance(L, V_refined, diagonal)
+
+
+def _largest_limit_offset(topo, es, vs, beta, manifold, V):
+    """``largest_row_norm(_limit_offsets(...))``, the same float; where the native library is
+    there the clean vertices' offsets are never stored (one C pass returns their largest),
+    only the others' rows are laid out."""
+    if not native.available() or (topo.n_faces and np.any(topo.face_sizes != 3)):
+        return largest_row_norm(_limit_offsets(topo, es, vs, beta, manifold, V))
+    clean, val, chi = _ring_weights(topo, es, vs, beta, manifold)
+    d = native.ls_ring_offset_norm(topo.n_verts, topo.corners, 3, V, 1.0, 0.0, val, chi)   # chi (ring - val V)
+    sp = np.flatnonzero(~clean)   # (their rows above are 0: chi is)
+    if sp.size:
+        d = max(d, largest_row_norm(_special_rows(topo, es, vs, beta, clean, V, sp)))
+    return d
+
+
+def _ring_weights(topo, es, vs, beta, manifold):
+    """``(clean, val, chi)``, (n,) each: the vertices whose limit is their ring's (smooth, faces
+    closing consistently around them), their valence (float, at least 1) and their ring
+    weight ``chi`` (0 elsewhere), from one value per valence."""
+    corners = topo.corners
+    smooth = topo.vertex_corner_count == topo.vertex_degree
+    if es.any() or vs.any():   # (no sharpness: every rule is smooth)
+        smooth &= _rules(topo, es, vs) == _SMOOTH
+    clean = smooth
+    if not manifold:
+        edges, ce = topo.edges, topo.corner_edge
+        side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
+        clean[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
+    degree = np.maximum(topo.vertex_degree, 1)
+    # elementwise of the valence alone: a table of its values gives the same floats
+    table = np.arange(int(degree.max(initial=1)) + 1, dtype=np.float64)
+    table[0] = 1.0
+    chi_of = limit_chi(_BETA_FUNCTIONS[beta](table), table)
+    val = table[degree]
+    chi = np.where(clean, chi_of[degree], 0.0)
+    return clean, val, chi
+
+
+def _special_rows(topo, es, vs, beta, clean, V, sp):
+    """``L @ V - V`` on the rows ``sp`` (the vertices not ``clean``) through their mask rows."""
+    return (_limit_operator(topo, es, vs, beta, local=True, only=~clean) @ V)[sp] - V[sp]
 
 
 def _limit_offsets(topo, es, vs, beta, manifold, V):
@@ -181,14 +222,7 @@ def _limit_offsets(topo, es, vs, beta, manifold, V):
     n, corners = topo.n_verts, topo.corners
     if topo.n_faces and np.any(topo.face_sizes != 3):   # (refined levels are triangles)
         return _limit_operator(topo, es, vs, beta, local=True) @ V - V
-    rule = _rules(topo, es, vs)
-    clean = (rule == _SMOOTH) & (topo.vertex_corner_count == topo.vertex_degree)
-    if not manifold:
-        edges, ce = topo.edges, topo.corner_edge
-        side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
-        clean[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
-    val = np.maximum(topo.vertex_degree, 1).astype(np.float64)
-    chi = np.where(clean, limit_chi(_BETA_FUNCTIONS[beta](val), val), 0.0)
+    clean, val, chi = _ring_weights(topo, es, vs, beta, manifold)
     if native.available():   # the ring sums in one pass over the corners, all columns at once
         out = native.ls_ring_offsets(n, corners, 3, V, 1.0, 0.0, val, chi)   # chi (ring - val V)
     else:   # corner slot by slot (whole contiguous rows; the next corner of slot j is slot j + 1)
@@ -201,12 +235,12 @@ def _limit_offsets(topo, es, vs, beta, manifold, V):
             out[:, k] = chi * (np.bincount(flat, weights=x[nxt], minlength=n) - val * x)
     sp = np.flatnonzero(~clean)
     if sp.size:
-        out[sp] = (_limit_operator(topo, es, vs, beta, local=True, only=~clean) @ V)[sp] - V[sp]
+        out[sp] = _special_rows(topo, es, vs, beta, clean, V, sp)
     return out
 
 
 def _semi_sharp(es, vs):
-    return bool(np.any((es > 0) & (es < INFINITE_SHARPNESS)) or np.any((vs > 0) & (vs < INFINITE_SHARPNESS)))
+    return any(bool(s.any() and np.any((s > 0) & (s < INFINITE_SHARPNESS))) for s in (es, vs))
 
 
 def _build(n, offsets, corners, levels, beta, ec, vc, boundary, limit, triangulate, csr=False):
