@@ -310,6 +310,22 @@ def test_cached_refinement_reapplies_to_new_positions():
     np.testing.assert_array_equal(ref.face_parent, np.repeat(np.arange(len(c) // 3), 16))
 
 
+def test_cache_hits_only_on_equal_arrays_and_keeps_its_own_copies():
+    V, o, c = meshes.torus(12, 8, triangles=True)
+    ref = loop_refinement(len(V), o, c, 1)
+    assert loop_refinement(len(V), o.copy(), c.copy(), 1) is ref          # equal values: a hit
+    flipped = c.reshape(-1, 3)[:, ::-1].ravel().copy()                   # same shapes, other faces
+    other = loop_refinement(len(V), o, flipped, 1)
+    assert other is not ref
+    np.testing.assert_array_equal(other.apply(V), loop_refinement(len(V), o, flipped, 1, cache=False).apply(V))
+    assert loop_refinement(len(V), o, c, 1, "WARREN") is not ref          # another scalar
+    mine = c.copy()
+    fresh = loop_refinement(len(V), o, mine, 2)
+    mine[:3] = mine[3:6]                                                  # the caller's array changes
+    assert loop_refinement(len(V), o, c, 2) is fresh                      # the cache held a copy
+    assert loop_refinement(len(V), o, mine, 2) is not fresh
+
+
 def test_child_edges_match_a_fresh_topology():
     V, o, c = _shape("loop_xord_boundary")
     topo = Topology(len(V), o, c)

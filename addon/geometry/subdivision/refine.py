@@ -11,8 +11,6 @@ the sparse products.
 
 from __future__ import annotations
 
-import hashlib
-from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -224,35 +222,33 @@ def use_stencils(flag):
 
 
 # -- cache ----------------------------------------------------------------------------------
-_CACHE: "OrderedDict[str, Refinement]" = OrderedDict()
+# entries (shape key, the key's arrays, refinement), oldest first; a lookup compares the arrays
+# only of entries whose shapes, dtypes and scalars already match (a miss, the first click on a
+# mesh, then costs nothing: a SHA-256 of an 81,920-triangle mesh's 2.6 MB of faces took 1.9 ms)
+_CACHE: "list[tuple[tuple, tuple, Refinement]]" = []
 _CACHE_SIZE = 8
 
 
-def topology_key(*parts):
-    """Hex digest of arrays and scalars (array bytes, dtype and shape all count). SHA-256: the
-    processors' SHA extensions make it 2.8x faster than BLAKE2b here (1.9 against 5.2 ms for
-    the 2.6 MB of an 81,920-triangle mesh's faces), and a key is computed on every click."""
-    h = hashlib.sha256()
-    for p in parts:
-        if isinstance(p, np.ndarray):
-            a = np.ascontiguousarray(p)
-            h.update(str((a.dtype.str, a.shape)).encode())
-            h.update(a.view(np.uint8).ravel() if a.size else b"")
-        else:
-            h.update(repr(p).encode())
-        h.update(b"|")
-    return h.hexdigest()
+def _shape_key(parts):
+    """What ``parts`` (arrays and scalars) are without their arrays' values: every array's dtype
+    and shape, every scalar's repr, and where the arrays stand among them."""
+    return tuple(("array", p.dtype.str, p.shape) if isinstance(p, np.ndarray) else ("value", repr(p))
+                 for p in parts)
 
 
 def cached_refinement(key, build):
-    """Return the cached :class:`Refinement` for ``key``, building it with ``build()`` if absent."""
-    if key in _CACHE:
-        _CACHE.move_to_end(key)
-        return _CACHE[key]
+    """The cached :class:`Refinement` for ``key`` (a tuple of arrays and scalars), building it with
+    ``build()`` if absent. A hit needs every scalar equal (by repr, as the key tells 1 from 1.0)
+    and every array equal in dtype, shape and values (the cache keeps its own copies)."""
+    shape = _shape_key(key)
+    arrays = [p for p in key if isinstance(p, np.ndarray)]
+    for i, (s, held, ref) in enumerate(_CACHE):
+        if s == shape and all(np.array_equal(a, b) for a, b in zip(held, arrays)):
+            _CACHE.append(_CACHE.pop(i))
+            return ref
     ref = build()
-    _CACHE[key] = ref
-    while len(_CACHE) > _CACHE_SIZE:
-        _CACHE.popitem(last=False)
+    _CACHE.append((shape, tuple(np.array(a, copy=True) for a in arrays), ref))
+    del _CACHE[:-_CACHE_SIZE]
     return ref
 
 
@@ -323,7 +319,7 @@ def scheme_refinement(build, cache, *key):
     None counts as the word "none")."""
     if not cache:
         return build()
-    return cached_refinement(topology_key(*("none" if k is None else k for k in key)), build)
+    return cached_refinement(tuple("none" if k is None else k for k in key), build)
 
 
 def limit_distance(L, V_refined, diagonal=None):
