@@ -73,6 +73,7 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
     attributes, dropped, split = {}, [], {}
     parent = ref.face_parent
     has_parent = parent >= 0
+    every_parent = bool(has_parent.all())
     corner_ops = ref.extra.get("corner_ops") if corner_refiner is None else None
     corner_ok = corner_refiner is not None or corner_ops is not None
     corner_attrs = [(n, a) for n, a in arrays.attributes.items()
@@ -85,8 +86,11 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
             values = ref.apply(attr.values.reshape(len(attr.values), -1), limit=False)
             attributes[attr_name] = Attribute("POINT", attr.data_type, values.reshape((-1,) + attr.values.shape[1:]))
         elif attr.domain == "FACE":
-            values = np.zeros((len(parent),) + attr.values.shape[1:], dtype=attr.values.dtype)
-            values[has_parent] = attr.values[parent[has_parent]]
+            if every_parent:   # (np.take: the same rows, without a masked gather and scatter)
+                values = np.take(attr.values, parent, axis=0)
+            else:
+                values = np.zeros((len(parent),) + attr.values.shape[1:], dtype=attr.values.dtype)
+                values[has_parent] = attr.values[parent[has_parent]]
             attributes[attr_name] = Attribute("FACE", attr.data_type, values)
         elif attr.domain == "CORNER" and attr.data_type in FLOAT_TYPES and corner_ok:
             continue  # below, all corner attributes share one corner topology each
@@ -126,7 +130,8 @@ def refine_mesh(arrays: MeshArrays, ref, corner_refiner=None, limit=None, name=N
         name=name or arrays.name,
         shape_keys=shape_keys, key_settings=dict(arrays.key_settings),
     )
-    refined.flags = refine_flags(refined, ref.face_parent, arrays.flags, face_edges=True)
+    refined.flags = refine_flags(refined, ref.face_parent, arrays.flags, face_edges=True,
+                                 corner_count=lambda: topo.vertex_corner_count)
     return refined, sorted(dropped), split
 
 
@@ -152,7 +157,7 @@ def refine_shape_keys(ref, keys, limit=None):
     return [ShapeKey(k.name, out[:, 3 * i:3 * i + 3], dict(k.settings)) for i, k in enumerate(keys)]
 
 
-def refine_flags(refined, face_parent, flags, face_edges=False):
+def refine_flags(refined, face_parent, flags, face_edges=False, corner_count=None):
     """Selection and hidden state of a refined mesh from its parent faces' (see module notes).
 
     Parameters
@@ -166,6 +171,9 @@ def refine_flags(refined, face_parent, flags, face_edges=False):
     face_edges : bool
         ``refined.edges`` are its face topology's (every edge lies on a face), as
         :func:`refine_mesh` builds them: with every face selected, so is every edge.
+    corner_count : callable, optional
+        Returns the (n',) number of corners at each refined vertex (a refinement's topology
+        knows it from its parent's): with every face selected, a vertex is when it has one.
 
     Returns
     -------
@@ -187,6 +195,8 @@ def refine_flags(refined, face_parent, flags, face_edges=False):
                                    len(refined.edges))):
             if index is None:
                 selected = np.ones(size, dtype=bool)
+            elif kind == "vert" and corner_count is not None:
+                selected = corner_count() > 0
             else:
                 selected = np.zeros(size, dtype=bool)
                 selected[index] = True
