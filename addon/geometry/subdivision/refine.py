@@ -5,8 +5,8 @@ the refined faces, a child-to-parent face map and the per-level sparse operators
 (``new_values = S @ old_values``, see :mod:`.sparse`). Positions, colours, vertex groups and any
 float attribute go through the same operator; face-corner data (UVs) is refined on its own
 corner topology (:func:`refine_corner_values`) so seams stay seams. Topology steps are cached
-by a hash of their inputs, so re-applying to new positions (animation, shape keys) costs only
-the sparse products.
+by their inputs (looked up by shapes and scalars, then compared array by array), so
+re-applying to new positions (animation, shape keys) costs only the sparse products.
 """
 
 from __future__ import annotations
