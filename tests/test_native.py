@@ -280,9 +280,27 @@ def test_ring_offsets_are_the_ring_sums_then_the_numpy_passes_bit_for_bit(size, 
     want -= w_self[:, None] * X
     want *= scale[:, None]
     assert np.array_equal(native.ls_ring_offsets(n, corners, size, X, 4.0, w_opp, w_self, scale), want)
-    # the largest row length alone (the limit error's number) is largest_row_norm's of them
+
+
+def test_loop_limit_norm_is_the_largest_ring_offset_bit_for_bit():
+    # Loop's limit error in one call: weights per vertex from its degree and corner count,
+    # then the largest row length of ls_ring_offsets' (the numpy passes') rows, the same float
     from addon.geometry.mesh.bounds import largest_row_norm
-    assert native.ls_ring_offset_norm(n, corners, size, X, 4.0, w_opp, w_self, scale) == largest_row_norm(want)
-    assert native.ls_ring_offset_norm(0, corners[:0], size, X[:0], 4.0, w_opp, w_self[:0], scale[:0]) == 0.0
+    rng = np.random.default_rng(3)
+    n, F = 500, 900
+    corners = rng.integers(0, n, 3 * F)
+    X = rng.normal(size=(n, 3))
+    degree = np.bincount(corners, minlength=n)
+    count = degree.copy()
+    count[::7] += 1                          # not clean: corner count and degree differ
+    eligible = rng.random(n) < 0.9
+    chi_of = rng.random(int(degree.max()) + 1)
+    for elig in (None, eligible):
+        clean = (count == degree) & (True if elig is None else elig)
+        val = np.maximum(degree, 1).astype(np.float64)
+        chi = np.where(clean, chi_of[np.maximum(degree, 1)], 0.0)
+        want = largest_row_norm(native.ls_ring_offsets(n, corners, 3, X, 1.0, 0.0, val, chi))
+        assert native.loop_limit_norm(n, corners, X, degree, count, elig, chi_of) == (want, int((~clean).sum()))
+    assert native.loop_limit_norm(0, corners[:0], X[:0], degree[:0], count[:0], None, chi_of) == (0.0, 0)
     X[7, 1] = np.nan   # NaN propagates, as numpy's max
-    assert np.isnan(native.ls_ring_offset_norm(n, corners, size, X, 4.0, w_opp, w_self, scale))
+    assert np.isnan(native.loop_limit_norm(n, corners, X, degree, count, None, chi_of)[0])

@@ -20,7 +20,7 @@ import numpy as np
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_critical", "mb_polygonize", "mb_project", "mb_mesh_distance",
            "mb_closed_topology", "mb_flip_creases", "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans",
-           "split_edges", "ls_ring_offsets", "ls_ring_offset_norm", "rs_smooth", "side_edges", "midpoint_moves"]
+           "split_edges", "ls_ring_offsets", "loop_limit_norm", "rs_smooth", "side_edges", "midpoint_moves"]
 
 VERSION = 9  # the C library's ABI (ADVGFX_NATIVE_VERSION): a library of any other is not used
 _STATE = {"lib": None, "loaded": False, "on": True, "why": ""}
@@ -59,7 +59,7 @@ _SIGNATURES = {
     # and the 1-to-4 split's child edges (#17, third round)
     "advgfx_ls_split_edges": [_I64] * 3 + [_PTR] * 8,
     "advgfx_ls_ring_offsets": [_I64] * 4 + [_PTR] * 2 + [ctypes.c_double] * 2 + [_PTR] * 3,
-    "advgfx_ls_ring_offset_max": [_I64] * 4 + [_PTR] * 2 + [ctypes.c_double] * 2 + [_PTR] * 2,
+    "advgfx_ls_loop_limit_max": [_I64] * 3 + [_PTR] * 7,
     "advgfx_ls_side_edges": [_I64] * 2 + [_PTR] * 6,
     "advgfx_ls_midpoint_moves": [_I64] * 3 + [_PTR] * 2 + [_I64] + [_PTR] * 2,
     # the radiosity vertex target's fit (#18, ABI 9)
@@ -69,7 +69,7 @@ _SIGNATURES = {
 _RESTYPES = {"advgfx_mb_polygonize": ctypes.c_void_p, "advgfx_ls_side_order": ctypes.c_int,
              "advgfx_ls_split_edges": ctypes.c_int, "advgfx_rs_smooth": ctypes.c_int,
              "advgfx_ls_side_edges": ctypes.c_int64,
-             "advgfx_ls_midpoint_moves": ctypes.c_double, "advgfx_ls_ring_offset_max": ctypes.c_double}
+             "advgfx_ls_midpoint_moves": ctypes.c_double, "advgfx_ls_loop_limit_max": ctypes.c_double}
 
 
 def _load():
@@ -169,16 +169,30 @@ def ls_ring_offsets(n, corners, size, X, w_next, w_opp, w_self, scale):
     return out
 
 
-def ls_ring_offset_norm(n, corners, size, X, w_next, w_opp, w_self, scale):
-    """``largest_row_norm(ls_ring_offsets(...))`` (:func:`..mesh.bounds.largest_row_norm`, the
-    same float) without the (n, k) offsets: the one number the limit error reports."""
-    corners, X, w_self, scale = _ring_arguments(n, corners, size, X, w_self, scale)
-    best = _load().advgfx_ls_ring_offset_max(n, corners.size // size, size, X.shape[1], _ptr(corners, np.int64),
-                                             _ptr(X, np.float64), float(w_next), float(w_opp),
-                                             _ptr(w_self, np.float64), _ptr(scale, np.float64))
+def loop_limit_norm(n, corners, X, degree, corner_count, eligible, chi_of):
+    """``(largest row length, number of vertices not clean)`` of Loop's local limit offsets on
+    triangles ``corners`` (:func:`..subdivision.loop._largest_limit_offset`): a vertex is clean
+    when its corner count is its degree (and ``eligible``, (n,) bool or None); its ring weight
+    is ``chi_of[max(degree, 1)]``; rows not clean count 0."""
+    corners = np.ascontiguousarray(corners, dtype=np.int64)
+    X = np.ascontiguousarray(X, dtype=np.float64)
+    degree = np.ascontiguousarray(degree, dtype=np.int64)
+    corner_count = np.ascontiguousarray(corner_count, dtype=np.int64)
+    chi_of = np.ascontiguousarray(chi_of, dtype=np.float64)
+    if eligible is not None:
+        eligible = np.ascontiguousarray(eligible, dtype=np.uint8)
+    if (corners.size % 3 or X.ndim != 2 or len(X) != n or degree.shape != (n,) or corner_count.shape != (n,)
+            or (eligible is not None and eligible.shape != (n,)) or chi_of.size <= int(degree.max(initial=1))):
+        raise ValueError("loop_limit_norm: triangles, (n, k) values, (n,) counts and a weight per valence")
+    special = np.zeros(1, dtype=np.int64)
+    best = _load().advgfx_ls_loop_limit_max(n, corners.size // 3, X.shape[1], _ptr(corners, np.int64),
+                                            _ptr(X, np.float64), _ptr(degree, np.int64),
+                                            _ptr(corner_count, np.int64),
+                                            None if eligible is None else _ptr(eligible, np.uint8),
+                                            _ptr(chi_of, np.float64), _ptr(special, np.int64))
     if best < 0:
-        raise MemoryError("advgfx_ls_ring_offset_max: out of memory")
-    return float(np.sqrt(best))
+        raise MemoryError("advgfx_ls_loop_limit_max: out of memory")
+    return float(np.sqrt(best)), int(special[0])
 
 
 def _ring_arguments(n, corners, size, X, w_self, scale):

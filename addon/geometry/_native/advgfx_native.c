@@ -2220,6 +2220,33 @@ double advgfx_ls_ring_offset_max(int64_t n, int64_t F, int64_t size, int64_t k, 
     return nan ? (double)NAN : best;
 }
 
+/* Loop's limit error on a triangle mesh in one call (#17, fifth round): the weights of
+ * loop._ring_weights per vertex on the fly, then advgfx_ls_ring_offset_max's number. A vertex
+ * is clean when its corner count equals its degree (and eligible[v], when eligible is not
+ * NULL); val = max(degree, 1) as a double; chi = chi_of[val] when clean, else 0 (chi_of:
+ * (max degree + 1,) the weight per valence, computed by the caller). *n_special is set to the
+ * number of vertices not clean (their rows count 0 here). -1 when out of memory. */
+double advgfx_ls_loop_limit_max(int64_t n, int64_t F, int64_t k, const int64_t *corners, const double *X,
+                                const int64_t *degree, const int64_t *corner_count, const uint8_t *eligible,
+                                const double *chi_of, int64_t *n_special)
+{
+    double *w = (double *)malloc((size_t)(2 * n > 0 ? 2 * n : 1) * sizeof(double));
+    int64_t special = 0;
+    double best;
+    if (!w) return -1.0;
+    for (int64_t v = 0; v < n; ++v) {
+        int64_t d = degree[v] > 1 ? degree[v] : 1;
+        int clean = corner_count[v] == degree[v] && (!eligible || eligible[v]);
+        w[v] = (double)d;
+        w[n + v] = clean ? chi_of[d] : 0.0;
+        special += !clean;
+    }
+    best = advgfx_ls_ring_offset_max(n, F, 3, k, corners, X, 1.0, 0.0, w, w + n);
+    free(w);
+    *n_special = special;
+    return best;
+}
+
 /* ======================================================================================== *
  * The edges of a mesh (#17, h_ops, fourth round): mesh.topology.Topology's edges and
  * subdivision.triangles.triangle_edges, whose numpy forms (the side keys, a counting sort, a

@@ -174,38 +174,53 @@ def limit_error(V_refined, ref, diagonal=None):
 
 def _largest_limit_offset(topo, es, vs, beta, manifold, V):
     """``largest_row_norm(_limit_offsets(...))``, the same float; where the native library is
-    there the clean vertices' offsets are never stored (one C pass returns their largest),
-    only the others' rows are laid out."""
+    there one C pass weighs the vertices and returns the clean ones' largest offset without
+    storing any, and only the others' rows are laid out (when there are any)."""
     if not native.available() or (topo.n_faces and np.any(topo.face_sizes != 3)):
         return largest_row_norm(_limit_offsets(topo, es, vs, beta, manifold, V))
-    clean, val, chi = _ring_weights(topo, es, vs, beta, manifold)
-    d = native.ls_ring_offset_norm(topo.n_verts, topo.corners, 3, V, 1.0, 0.0, val, chi)   # chi (ring - val V)
-    sp = np.flatnonzero(~clean)   # (their rows above are 0: chi is)
-    if sp.size:
-        d = max(d, largest_row_norm(_special_rows(topo, es, vs, beta, clean, V, sp)))
+    degree = topo.vertex_degree
+    d, special = native.loop_limit_norm(topo.n_verts, topo.corners, V, degree, topo.vertex_corner_count,
+                                        _eligible(topo, es, vs, manifold), _chi_of(beta, degree))
+    if special:   # (their rows count 0 above: chi is 0 there)
+        clean = _ring_weights(topo, es, vs, beta, manifold)[0]
+        d = max(d, largest_row_norm(_special_rows(topo, es, vs, beta, clean, V, np.flatnonzero(~clean))))
     return d
+
+
+def _eligible(topo, es, vs, manifold):
+    """(n,) bool: the vertices whose rule is smooth and whose edges each have one face on
+    either side (the mesh need not be manifold), or None when that is every vertex."""
+    eligible = None
+    if es.any() or vs.any():   # (no sharpness: every rule is smooth)
+        eligible = _rules(topo, es, vs) == _SMOOTH
+    if not manifold:
+        corners, edges, ce = topo.corners, topo.edges, topo.corner_edge
+        side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
+        if eligible is None:
+            eligible = np.ones(topo.n_verts, dtype=bool)
+        eligible[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
+    return eligible
+
+
+def _chi_of(beta, degree):
+    """Loop's limit weight ``chi`` per valence ``0..max(degree)`` (valence 0 counted as 1):
+    elementwise of the valence alone, so a table gives the same floats as every vertex's."""
+    table = np.arange(int(degree.max(initial=1)) + 1, dtype=np.float64)
+    table[0] = 1.0
+    return limit_chi(_BETA_FUNCTIONS[beta](table), table)
 
 
 def _ring_weights(topo, es, vs, beta, manifold):
     """``(clean, val, chi)``, (n,) each: the vertices whose limit is their ring's (smooth, faces
     closing consistently around them), their valence (float, at least 1) and their ring
     weight ``chi`` (0 elsewhere), from one value per valence."""
-    corners = topo.corners
-    smooth = topo.vertex_corner_count == topo.vertex_degree
-    if es.any() or vs.any():   # (no sharpness: every rule is smooth)
-        smooth &= _rules(topo, es, vs) == _SMOOTH
-    clean = smooth
-    if not manifold:
-        edges, ce = topo.edges, topo.corner_edge
-        side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
-        clean[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
+    clean = topo.vertex_corner_count == topo.vertex_degree
+    eligible = _eligible(topo, es, vs, manifold)
+    if eligible is not None:
+        clean &= eligible
     degree = np.maximum(topo.vertex_degree, 1)
-    # elementwise of the valence alone: a table of its values gives the same floats
-    table = np.arange(int(degree.max(initial=1)) + 1, dtype=np.float64)
-    table[0] = 1.0
-    chi_of = limit_chi(_BETA_FUNCTIONS[beta](table), table)
-    val = table[degree]
-    chi = np.where(clean, chi_of[degree], 0.0)
+    val = degree.astype(np.float64)
+    chi = np.where(clean, _chi_of(beta, degree)[degree], 0.0)
     return clean, val, chi
 
 
