@@ -167,10 +167,66 @@ def limit_error(V_refined, ref, diagonal=None):
             V = np.asarray(V_refined, dtype=np.float64)
             if diagonal is None:
                 diagonal = bounding_box_diagonal(V)
-            D = _limit_offsets(x["topology"], es, vs, x["beta"], x["manifold"], V)
-            d = largest_row_norm(D)
+            d = _largest_limit_offset(x["topology"], es, vs, x["beta"], x["manifold"], V)
             return float(d / diagonal) if diagonal > 0 else float(d)
     return limit_distance(L, V_refined, diagonal)
+
+
+def _largest_limit_offset(topo, es, vs, beta, manifold, V):
+    """``largest_row_norm(_limit_offsets(...))``, the same float; where the native library is
+    there one C pass weighs the vertices and returns the clean ones' largest offset without
+    storing any, and only the others' rows are laid out (when there are any)."""
+    if not native.available() or (topo.n_faces and np.any(topo.face_sizes != 3)):
+        return largest_row_norm(_limit_offsets(topo, es, vs, beta, manifold, V))
+    degree = topo.vertex_degree
+    d, special = native.loop_limit_norm(topo.n_verts, topo.corners, V, degree, topo.vertex_corner_count,
+                                        _eligible(topo, es, vs, manifold), _chi_of(beta, degree))
+    if special:   # (their rows count 0 above: chi is 0 there)
+        clean = _ring_weights(topo, es, vs, beta, manifold)[0]
+        d = max(d, largest_row_norm(_special_rows(topo, es, vs, beta, clean, V, np.flatnonzero(~clean))))
+    return d
+
+
+def _eligible(topo, es, vs, manifold):
+    """(n,) bool: the vertices whose rule is smooth and whose edges each have one face on
+    either side (the mesh need not be manifold), or None when that is every vertex."""
+    eligible = None
+    if es.any() or vs.any():   # (no sharpness: every rule is smooth)
+        eligible = _rules(topo, es, vs) == _SMOOTH
+    if not manifold:
+        corners, edges, ce = topo.corners, topo.edges, topo.corner_edge
+        side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
+        if eligible is None:
+            eligible = np.ones(topo.n_verts, dtype=bool)
+        eligible[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
+    return eligible
+
+
+def _chi_of(beta, degree):
+    """Loop's limit weight ``chi`` per valence ``0..max(degree)`` (valence 0 counted as 1):
+    elementwise of the valence alone, so a table gives the same floats as every vertex's."""
+    table = np.arange(int(degree.max(initial=1)) + 1, dtype=np.float64)
+    table[0] = 1.0
+    return limit_chi(_BETA_FUNCTIONS[beta](table), table)
+
+
+def _ring_weights(topo, es, vs, beta, manifold):
+    """``(clean, val, chi)``, (n,) each: the vertices whose limit is their ring's (smooth, faces
+    closing consistently around them), their valence (float, at least 1) and their ring
+    weight ``chi`` (0 elsewhere), from one value per valence."""
+    clean = topo.vertex_corner_count == topo.vertex_degree
+    eligible = _eligible(topo, es, vs, manifold)
+    if eligible is not None:
+        clean &= eligible
+    degree = np.maximum(topo.vertex_degree, 1)
+    val = degree.astype(np.float64)
+    chi = np.where(clean, _chi_of(beta, degree)[degree], 0.0)
+    return clean, val, chi
+
+
+def _special_rows(topo, es, vs, beta, clean, V, sp):
+    """``L @ V - V`` on the rows ``sp`` (the vertices not ``clean``) through their mask rows."""
+    return (_limit_operator(topo, es, vs, beta, local=True, only=~clean) @ V)[sp] - V[sp]
 
 
 def _limit_offsets(topo, es, vs, beta, manifold, V):
@@ -181,14 +237,7 @@ def _limit_offsets(topo, es, vs, beta, manifold, V):
     n, corners = topo.n_verts, topo.corners
     if topo.n_faces and np.any(topo.face_sizes != 3):   # (refined levels are triangles)
         return _limit_operator(topo, es, vs, beta, local=True) @ V - V
-    rule = _rules(topo, es, vs)
-    clean = (rule == _SMOOTH) & (topo.vertex_corner_count == topo.vertex_degree)
-    if not manifold:
-        edges, ce = topo.edges, topo.corner_edge
-        side = np.bincount(2 * ce + (corners != edges[ce, 0]), minlength=2 * topo.n_edges).reshape(-1, 2)
-        clean[edges[(side[:, 0] != 1) | (side[:, 1] != 1)].ravel()] = False
-    val = np.maximum(topo.vertex_degree, 1).astype(np.float64)
-    chi = np.where(clean, limit_chi(_BETA_FUNCTIONS[beta](val), val), 0.0)
+    clean, val, chi = _ring_weights(topo, es, vs, beta, manifold)
     if native.available():   # the ring sums in one pass over the corners, all columns at once
         out = native.ls_ring_offsets(n, corners, 3, V, 1.0, 0.0, val, chi)   # chi (ring - val V)
     else:   # corner slot by slot (whole contiguous rows; the next corner of slot j is slot j + 1)
@@ -201,12 +250,12 @@ def _limit_offsets(topo, es, vs, beta, manifold, V):
             out[:, k] = chi * (np.bincount(flat, weights=x[nxt], minlength=n) - val * x)
     sp = np.flatnonzero(~clean)
     if sp.size:
-        out[sp] = (_limit_operator(topo, es, vs, beta, local=True, only=~clean) @ V)[sp] - V[sp]
+        out[sp] = _special_rows(topo, es, vs, beta, clean, V, sp)
     return out
 
 
 def _semi_sharp(es, vs):
-    return bool(np.any((es > 0) & (es < INFINITE_SHARPNESS)) or np.any((vs > 0) & (vs < INFINITE_SHARPNESS)))
+    return any(bool(s.any() and np.any((s > 0) & (s < INFINITE_SHARPNESS))) for s in (es, vs))
 
 
 def _build(n, offsets, corners, levels, beta, ec, vc, boundary, limit, triangulate, csr=False):
