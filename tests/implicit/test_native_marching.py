@@ -206,3 +206,33 @@ def test_two_thread_marching_is_the_one_thread_mesh(jitter):
     assert np.prod(n) >= native._TWO_THREAD_CELLS and len(runs[0][0]) > 10_000
     for one, two in zip(*runs):
         np.testing.assert_array_equal(one, two)  # vertices, F, gradients, triangles, counts
+
+
+@pytest.mark.parametrize("scene", ["mixed", "flat", "layers"])
+def test_two_thread_polygonization_is_the_one_thread_one(scene, monkeypatch):
+    # the whole call (critical points, re-marching, flips, distance figure) on both thread
+    # counts: every element kind; a scene a few cells thick in z; two layers far apart in z, so
+    # that one part of the split has most of the surface
+    rng = np.random.default_rng(7)
+    if scene == "mixed":
+        f, h = _mixed("blender", 5), 0.06
+    else:
+        C = rng.uniform(0, 6, (25, 3))
+        C[:, 2] = C[:, 2] * 0.05 if scene == "flat" else np.where(rng.random(25) < 0.5, 0.0, 6.0)
+        f, h = metaball_field(C, radius=1.2, stiffness=2.0, threshold=0.6,
+                              negative=[True] * 3 + [False] * 22), 0.05
+    calls, beside = [], native.beside
+    monkeypatch.setattr(native, "beside", lambda *a: calls.append(1) or beside(*a))
+    runs = []
+    for threads in (1, 2):
+        old = native.set_threads(threads)
+        try:
+            runs.append(polygonize(f, h))
+        finally:
+            native.set_threads(old)
+        assert bool(calls) == (threads == 2)  # the split marcher ran on two threads only
+    one, two = runs
+    assert len(one.positions) > 15_000
+    for name in ("positions", "offsets", "corners"):
+        np.testing.assert_array_equal(getattr(one, name), getattr(two, name))
+    assert one.error == two.error and one.critical_points == two.critical_points
