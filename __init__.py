@@ -24,5 +24,7 @@ def unregister():
         module.unregister()
     _modules.clear()
     from .addon import reports
+    from .addon.geometry import native
 
     reports.clear()
+    native.shutdown()  # the marcher's worker thread

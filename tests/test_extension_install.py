@@ -72,7 +72,19 @@ INSTALL = textwrap.dedent('''
     report = reports.get(sphere, "bake_ao")
     assert report["engine"] == "embree" and 0 < report["ao_mean"] < 1, report
     print("AO", report["engine"], report["ao_mean"], "native", native.available())
+    # the metaball marcher, on two threads where two cores are free (the split's worker thread)
+    bpy.ops.object.metaball_add(type="BALL", location=(0, 0, 6))
+    ball = bpy.context.active_object
+    ball.data.elements.new().co = (1.2, 0.3, 0.0)
+    native.set_threads(2)
+    assert bpy.ops.advgfx.polygonize(resolution=0.03) == {"FINISHED"}
+    report = reports.get(ball, "polygonize")
+    assert report["closed"] and report["components"] == 1 and report["V"] > 10000, report
+    import threading
+    worker = lambda: [t for t in threading.enumerate() if t.name.startswith("advgfx_native")]
+    assert not native.available() or worker(), "the two-thread marcher did not run"
     addon_utils.disable(module)
+    assert not worker(), "a worker thread left behind"
     assert not hasattr(bpy.types, "ADVGFX_PT_invariants"), "panel left behind"
     assert "check_invariants" not in dir(bpy.ops.advgfx), "operator left behind"
     assert bpy.ops.extensions.package_uninstall(

@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["available", "use_native", "cc_level", "csr_rows", "normals_spacing", "occluded8", "ao_trace", "round_stats",
            "intersect8", "rad_light8", "mb_eval", "mb_critical", "mb_polygonize", "mb_project", "mb_mesh_distance",
-           "mb_closed_topology", "mb_flip_creases", "mb_crossings", "threads", "set_threads", "beside",
+           "mb_closed_topology", "mb_flip_creases", "mb_crossings", "threads", "set_threads", "beside", "shutdown",
            "sm_smooth", "ls_ring_sums", "side_order", "vertex_fans", "split_edges", "ls_ring_offsets",
            "loop_limit_norm", "rs_smooth", "side_edges", "midpoint_moves"]
 
@@ -154,6 +154,14 @@ def beside(first, second):
     finally:
         there = later.result()
     return here, there
+
+
+def shutdown():
+    """Stop :func:`beside`'s worker thread (the add-on's ``unregister``: a disabled add-on
+    leaves no thread behind); a later :func:`beside` starts it again."""
+    pool, _STATE["pool"] = _STATE["pool"], None
+    if pool is not None:
+        pool.shutdown(wait=True)
 
 
 def use_native(flag):
