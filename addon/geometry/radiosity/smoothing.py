@@ -54,7 +54,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import scipy.sparse as sp
 
 from .. import native
 from ..occlusion.smoothing import RIDGE, fit_kept
@@ -98,15 +97,20 @@ def _windows(indptr, adj, N, usable, rings):
     vertices within ``rings`` steps through the sheet's pairs whose normals are within
     ``WINDOW_ANGLE`` of its own (the numpy form of the C kernel's breadth-first walk)."""
     n = len(N)
-    step = sp.csr_matrix((np.ones(len(adj)), adj, indptr), shape=(n, n)) + sp.diags(usable.astype(np.float64))
-    step = step.tocsr()
-    step.data[:] = 1.0
-    reach = step
+    # the step's structure (numpy only: Blender ships without scipy): the sheet's pairs and each
+    # usable vertex itself, as sorted keys i * n + j; a ring more is every key (i, m) joined
+    # with the step's row m, reachability (each (i, j) once), not path counts
+    rows = np.repeat(np.arange(n, dtype=np.int64), np.diff(indptr))
+    diag = np.flatnonzero(usable).astype(np.int64)
+    reach = np.unique(np.concatenate([rows * n + np.asarray(adj, dtype=np.int64), diag * n + diag]))
+    s_ptr = np.concatenate([[0], np.cumsum(np.bincount(reach // n, minlength=n))]).astype(np.int64)
+    s_col = reach % n
     for _ in range(int(rings) - 1):
-        reach = reach @ step
-        reach.data[:] = 1.0  # reachability, not path counts
-    reach = reach.tocoo()
-    i, j = reach.row, reach.col
+        m = reach % n
+        cnt = s_ptr[m + 1] - s_ptr[m]
+        at = np.repeat(s_ptr[m] - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()), dtype=np.int64)
+        reach = np.unique(np.repeat(reach - m, cnt) + s_col[at])
+    i, j = reach // n, reach % n
     keep = usable[i] & ((N[i] * N[j]).sum(axis=1) >= math.cos(math.radians(WINDOW_ANGLE)))
     i, j = i[keep], j[keep]
     order = np.lexsort((j, i))
