@@ -151,3 +151,29 @@ def test_the_lattice_through_the_critical_points_has_the_fields_topology(make, h
     u = polygonize(f, h, measure=False)
     iu = invariants(u.positions, u.offsets, u.corners)
     assert (iu.components, iu.euler) != expected
+
+
+@pytest.mark.parametrize("make, h", [(_sixty, 0.2), (_benchmark, 0.1)], ids=["sixty", "benchmark"])
+def test_without_scipy_the_seeds_find_every_point_a_brute_force_search_finds(make, h, monkeypatch):
+    # inside Blender (no scipy): the pairs by blocks, the nearest neighbours' simplices instead
+    # of Delaunay's; the same points as the brute-force search
+    from addon.geometry.implicit import critical
+
+    f = make()
+    Q, _, _ = _brute_force(f, h, 0.08)
+    monkeypatch.setattr(critical, "_KDTree", None)
+    P, width, _ = _found(f, h)
+    d = np.linalg.norm(Q[:, None] - P[None], axis=2).min(axis=1)
+    assert len(Q) >= 3 and d.max() < 1e-6, Q[d >= 1e-6]
+
+
+@pytest.mark.parametrize("make, h, expected", CASES,
+                         ids=[f"{m.__name__[1:]}-{h}" for m, h, _ in CASES])
+def test_without_scipy_the_lattice_has_the_fields_topology(make, h, expected, monkeypatch):
+    from addon.geometry.implicit import critical
+
+    monkeypatch.setattr(critical, "_KDTree", None)
+    p = polygonize(make(), h, measure=False)
+    inv = invariants(p.positions, p.offsets, p.corners)
+    assert inv.manifold and inv.oriented and inv.boundary_loops == 0
+    assert (inv.components, inv.euler) == expected and p.critical_points > 0

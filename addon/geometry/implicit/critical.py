@@ -29,6 +29,13 @@ import numpy as np
 
 from .. import native
 
+try:  # optional (Blender ships without scipy): the seeds' pair search and Delaunay
+    from scipy.spatial import cKDTree as _KDTree, Delaunay as _Delaunay, QhullError as _QhullError
+except ImportError:  # pragma: no cover
+    _KDTree = None
+
+_NEAREST = 8  # without scipy: the simplices among each centre's nearest meeting neighbours
+
 __all__ = ["critical_points"]
 
 #: a point is *narrow* when its width is below this many cells: its neck or gap, twice the
@@ -71,13 +78,14 @@ def seeds_of_centres(c, reach):
     """Starting points for the critical points of a field of blobs centred at ``c`` (k, 3)
     whose supports reach ``reach`` (k,) from their centres: the centres, the midpoints of the
     pairs whose supports meet, the centroids of the Delaunay triangles and tetrahedra."""
-    from scipy.spatial import cKDTree, Delaunay, QhullError
-
     c = np.asarray(c, dtype=np.float64).reshape(-1, 3)
+    reach = np.asarray(reach, dtype=np.float64).reshape(-1)
     k = len(c)
     out = [c]
+    if _KDTree is None:
+        return _seeds_without_scipy(c, reach, out)
     if k >= 2:
-        pairs = cKDTree(c).query_pairs(2.0 * float(np.max(reach)), output_type="ndarray")
+        pairs = _KDTree(c).query_pairs(2.0 * float(np.max(reach)), output_type="ndarray")
         if len(pairs):
             meet = np.linalg.norm(c[pairs[:, 0]] - c[pairs[:, 1]], axis=1) < (
                 reach[pairs[:, 0]] + reach[pairs[:, 1]])
@@ -87,13 +95,11 @@ def seeds_of_centres(c, reach):
         simplices = None
         if k >= 5:
             try:  # joggled: also for coplanar centres (a ring, a slab)
-                simplices = Delaunay(c, qhull_options="QJ").simplices
-            except QhullError:
+                simplices = _Delaunay(c, qhull_options="QJ").simplices
+            except _QhullError:
                 simplices = None
         if simplices is None:
-            tris = np.array(list(itertools.combinations(range(k), 3)), dtype=np.int64)
-            tets = np.array(list(itertools.combinations(range(k), 4)), dtype=np.int64)
-            tets = tets.reshape(-1, 4)
+            tris, tets = _all_simplices(k)
         else:
             tris = np.sort(simplices[:, [0, 1, 2, 0, 1, 3, 0, 2, 3, 1, 2, 3]].reshape(-1, 3), axis=1)
             key = (tris[:, 0] * k + tris[:, 1]) * k + tris[:, 2]
@@ -102,6 +108,66 @@ def seeds_of_centres(c, reach):
         out.append(c[tris].mean(axis=1))
         if len(tets):
             out.append(c[tets].mean(axis=1))
+    return np.concatenate(out)
+
+
+def _all_simplices(k):
+    tris = np.array(list(itertools.combinations(range(k), 3)), dtype=np.int64).reshape(-1, 3)
+    tets = np.array(list(itertools.combinations(range(k), 4)), dtype=np.int64).reshape(-1, 4)
+    return tris, tets
+
+
+def _seeds_without_scipy(c, reach, out):
+    """:func:`seeds_of_centres` in numpy alone (inside Blender): the same pairs (every pair
+    whose supports meet, by blocks of rows); in place of the Delaunay simplices, the
+    triangles and tetrahedra whose every pair is among the ``_NEAREST`` nearest meeting
+    neighbours of its lower end (all of them up to 4 centres)."""
+    k = len(c)
+    if k < 2:
+        return np.concatenate(out)
+    lo, hi, dist = [], [], []
+    for start in range(0, k, 512):
+        rows = np.arange(start, min(k, start + 512))
+        d = np.linalg.norm(c[rows, None] - c[None], axis=2)
+        i, j = np.nonzero((d < reach[rows, None] + reach[None]) & (np.arange(k)[None] > rows[:, None]))
+        lo.append(rows[i]), hi.append(j), dist.append(d[i, j])
+    lo, hi, dist = np.concatenate(lo), np.concatenate(hi), np.concatenate(dist)
+    out.append(0.5 * (c[lo] + c[hi]))
+    if k < 3:
+        return np.concatenate(out)
+    if k <= 4:
+        tris, tets = _all_simplices(k)
+    else:
+        # each centre's nearest meeting neighbours (either way), as sorted keys a * k + b, a < b
+        a, b, d = np.concatenate([lo, hi]), np.concatenate([hi, lo]), np.concatenate([dist, dist])
+        order = np.lexsort((d, a))
+        a, b = a[order], b[order]
+        first = np.searchsorted(a, a, side="left")
+        near = (np.arange(len(a)) - first) < _NEAREST
+        key = np.unique(np.minimum(a[near], b[near]) * k + np.maximum(a[near], b[near]))
+        e0, e1 = key // k, key % k
+        start = np.searchsorted(e0, np.arange(k + 1))  # e0 sorted: row starts
+
+        def extend(simplex, last):
+            # (m, s) simplices whose ends are sorted -> (m', s + 1) with a larger last vertex
+            # joined to every vertex of the simplex
+            i = simplex[:, 0]
+            pos = np.searchsorted(key, i * k + last, side="right")
+            cnt = np.maximum(start[i + 1] - pos, 0)
+            at = np.repeat(pos - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()), dtype=np.int64)
+            grown = np.column_stack([np.repeat(simplex, cnt, axis=0), e1[at]])
+            ok = np.ones(len(grown), bool)
+            for col in range(1, grown.shape[1] - 1):
+                want = grown[:, col] * k + grown[:, -1]
+                where = np.minimum(np.searchsorted(key, want), len(key) - 1)
+                ok &= key[where] == want
+            return grown[ok]
+
+        tris = extend(np.column_stack([e0, e1]), e1)
+        tets = extend(tris, tris[:, 2])
+    out.append(c[tris].mean(axis=1))
+    if len(tets):
+        out.append(c[tets].mean(axis=1))
     return np.concatenate(out)
 
 
