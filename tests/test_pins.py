@@ -95,9 +95,14 @@ def test_requirements_pins_are_the_locked_versions():
 def test_native_libraries_need_no_glibc_newer_than_their_tag():
     # a manylinux_2_17 wheel whose library asks for GLIBC_2.29 (exp, since glibc 2.29) fails to
     # load on a studio's glibc 2.28 (Rocky 8) and Blender quietly falls back to numpy; the
-    # versions a library needs are the GLIBC_x.y names in its version-needs strings
+    # versions a library needs are the GLIBC_x.y names in its version-needs strings (read as
+    # the build reads them; the floor here is the wheel's own tag)
+    import importlib.util
     import zipfile
 
+    spec = importlib.util.spec_from_file_location("build_native", ROOT / "scripts" / "build_native.py")
+    build = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(build)
     wheels = [w for w in manifest_wheels() if w.startswith("advgfx_native-") and "manylinux_" in w]
     assert wheels
     for name in wheels:
@@ -105,5 +110,5 @@ def test_native_libraries_need_no_glibc_newer_than_their_tag():
         with zipfile.ZipFile(ROOT / "wheels" / name) as z:
             (lib,) = [n for n in z.namelist() if n.endswith(".so")]
             data = z.read(lib)
-        found = {tuple(int(p) for p in m.split(b".")) for m in re.findall(rb"GLIBC_(\d+\.\d+(?:\.\d+)?)\x00", data)}
+        found = build.glibc_versions(data)
         assert found and max(found) <= floor, f"{name}: needs glibc {sorted(v for v in found if v > floor)}"
